@@ -1,0 +1,189 @@
+"""Players the games embed: zoo agents, lifeless and random baselines, trained adversaries.
+
+:func:`make_player` turns a spec string into a module following the victim protocol
+(``td = player(td)`` reads ``"observation"``/``"is_init"``, writes ``"action"``).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from torchrl_ere.victims.masking import MaskedVictim, mask_indices
+from torchrl_ere.victims.policies import build_zoo_policy
+from torchrl_ere.victims.zoo import Architecture, default_zoo_dir, load_zoo_params, zoo_agent, zoo_versions
+
+
+class ZeroPlayer(TensorDictModuleBase):
+    """The lifeless opponent: always the zero action."""
+
+    deterministic = True
+
+    def __init__(self, action_dim: int):
+        super().__init__()
+        self.action_dim = int(action_dim)
+        self.in_keys, self.out_keys = ["observation", "is_init"], ["action"]
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        obs = td.get("observation")
+        td.set("action", obs.new_zeros(*obs.shape[:-1], self.action_dim))
+        return td
+
+
+class RandomPlayer(TensorDictModuleBase):
+    """Uniform random actions in ``[low, high]``, from a private generator when seeded."""
+
+    deterministic = False
+
+    def __init__(self, low: np.ndarray, high: np.ndarray, seed: int | None = None):
+        super().__init__()
+        self.register_buffer("low", torch.as_tensor(np.asarray(low, np.float32)))
+        self.register_buffer("high", torch.as_tensor(np.asarray(high, np.float32)))
+        self.generator = None if seed is None else torch.Generator().manual_seed(int(seed))
+        self.in_keys, self.out_keys = ["observation", "is_init"], ["action"]
+
+    def set_seed(self, seed: int) -> None:
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        shape = (*td.get("observation").shape[:-1], self.low.numel())
+        u = torch.rand(shape, generator=self.generator)
+        td.set("action", self.low + (self.high - self.low) * u)
+        return td
+
+
+@dataclass(frozen=True)
+class GameInfo:
+    """What a player needs to know of a game: dims, action range, observation layout."""
+
+    name: str
+    obs_dims: tuple[int, int]
+    action_dims: tuple[int, int]
+    action_low: tuple[np.ndarray, np.ndarray]
+    action_high: tuple[np.ndarray, np.ndarray]
+    layouts: tuple[dict[str, slice], dict[str, slice]]
+
+    @classmethod
+    def of(cls, game: Any) -> GameInfo:
+        return cls(game.name, tuple(game.obs_dims), tuple(game.action_dims),
+                   tuple(np.asarray(x, np.float32) for x in game.action_low),
+                   tuple(np.asarray(x, np.float32) for x in game.action_high),
+                   tuple(dict(game.observation_layout(i)) for i in range(2)))
+
+
+@functools.lru_cache(maxsize=None)
+def _game_info_by_name(name: str) -> GameInfo:
+    from torchrl_ere.games import GAMES, make_game
+
+    if name not in GAMES:
+        raise ValueError(f"unknown game {name!r}; valid games: {sorted(GAMES)}")
+    return GameInfo.of(make_game(name))
+
+
+def game_info(game: str | Any) -> GameInfo:
+    """Dims and layout of a game given by name (built once, never stepped) or as an instance."""
+    if isinstance(game, GameInfo):
+        return game
+    return _game_info_by_name(game) if isinstance(game, str) else GameInfo.of(game)
+
+
+# Player kinds, filled by @register_player where each kind is defined.
+PLAYER_KINDS: dict[str, Callable[..., TensorDictModuleBase]] = {}
+
+
+def register_player(name: str):
+    def deco(fn):
+        PLAYER_KINDS[name] = fn
+        return fn
+    return deco
+
+
+@register_player("zero")
+def _zero(info: GameInfo, agent: int, **_) -> TensorDictModuleBase:
+    return ZeroPlayer(info.action_dims[agent])
+
+
+@register_player("random")
+def _random(info: GameInfo, agent: int, *, seed: int | None = None, **_) -> TensorDictModuleBase:
+    return RandomPlayer(info.action_low[agent], info.action_high[agent], seed=seed)
+
+
+@register_player("zoo")
+def _zoo(info: GameInfo, agent: int, *, version: str, deterministic: bool = True,
+         zoo_dir: str | os.PathLike | None = None, seed: int | None = None, **_) -> TensorDictModuleBase:
+    try:
+        v = int(version.removeprefix("v"))
+    except ValueError:
+        raise ValueError(f"bad zoo spec 'zoo:{version}': expected zoo:<version>, versions for "
+                         f"{info.name} agent{agent}: {zoo_versions(info.name, agent)}") from None
+    entry = zoo_agent(info.name, agent, v)
+    arch = Architecture(entry.kind, info.obs_dims[agent], info.action_dims[agent])
+    path = Path(zoo_dir) if zoo_dir is not None else default_zoo_dir()
+    flat = load_zoo_params(path / entry.relpath, entry.sha256)
+    if flat.size != arch.n_params:
+        raise ValueError(
+            f"{entry.relpath} holds {flat.size} floats, but {info.name} agent{agent} (obs {arch.obs_dim}, "
+            f"action {arch.action_dim}) needs {arch.n_params} for the zoo {arch.kind.upper()}: the game's "
+            "observation/action dims do not match the zoo agent's"
+        )
+    policy = build_zoo_policy(flat, arch, deterministic=deterministic, seed=seed)
+    return policy.requires_grad_(False).eval()
+
+
+def _checkpoint(path: str, info: GameInfo, agent: int) -> TensorDictModuleBase:
+    try:
+        from torchrl_ere.training import load_adversary_policy
+    except ImportError as e:
+        raise ImportError(f"player spec {path!r} is a checkpoint, but torchrl_ere.training."
+                          f"load_adversary_policy is unavailable: {e}") from e
+    policy = load_adversary_policy(path)
+    config = getattr(policy, "policy_config", None) or {}
+    for key, want in (("game", info.name), ("agent", agent), ("obs_dim", info.obs_dims[agent]),
+                      ("action_dim", info.action_dims[agent])):
+        if key in config and config[key] != want:
+            raise ValueError(f"checkpoint {path} was trained with {key}={config[key]!r}, cannot play "
+                             f"{info.name} agent{agent} ({key}={want!r})")
+    return policy
+
+
+def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool = True,
+                zoo_dir: str | os.PathLike | None = None, masked: bool = False,
+                seed: int | None = None) -> TensorDictModuleBase:
+    """Build a player following the victim protocol.
+
+    Args:
+        spec: ``"zoo:<version>"``, ``"zero"``, ``"random"`` or the path of a trained adversary checkpoint.
+        game: a name in ``torchrl_ere.games.GAMES`` (or a game instance); used only for dims and layout.
+        agent: 0 or 1, the side it plays (games.md).
+        deterministic: zoo agents act with their mean action (True) or sample.
+        zoo_dir: the zoo directory; default ``TORCHRL_ERE_ZOO``.
+        masked: blind it to the opponent's position (Gleave et al.'s masked victim).
+        seed: seeds the player's private sampling stream (random, stochastic zoo).
+    """
+    if agent not in (0, 1):
+        raise ValueError(f"agent must be 0 or 1, got {agent!r}")
+    info = game_info(game)
+    kind, _, arg = spec.partition(":")
+    if kind in PLAYER_KINDS and (kind == "zoo") == bool(arg):
+        player = PLAYER_KINDS[kind](info, agent, version=arg, deterministic=deterministic, zoo_dir=zoo_dir,
+                                    seed=seed)
+    elif Path(spec).is_file():
+        player = _checkpoint(spec, info, agent)
+    else:
+        raise ValueError(
+            f"unknown player spec {spec!r}: expected one of "
+            + ", ".join(f"zoo:{v}" for v in zoo_versions(info.name, agent))
+            + ", " + ", ".join(k for k in PLAYER_KINDS if k != "zoo") + ", or the path of an existing checkpoint"
+        )
+    if masked:
+        player = MaskedVictim(player, mask_indices(info.layouts[agent]))
+    return player
