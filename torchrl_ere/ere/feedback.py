@@ -1,0 +1,84 @@
+"""Group-based episodic feedback (Eq. 4-5) and the conditional reward revision (Eq. 3)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+MODES = ("two_case", "all_case", "historical_score", "none")
+
+
+class GroupMean(nn.Module):
+    """Eq. 4: running mean of episode returns inside consecutive groups of ``group_size`` episodes.
+
+    Episodes are numbered in the order they finish; group m holds episodes (m-1)n+1 .. mn, and the
+    i-th episode of a group gets ``mean(R_1 .. R_i)`` of its group, itself included. A new group
+    starts empty. The state (episodes seen, sum of the open group) is two buffers, so it is in the
+    ``state_dict``. One call handles any number of episodes exactly, without a loop over them.
+
+    Examples:
+        >>> group = GroupMean(group_size=3)
+        >>> group(torch.tensor([1.0, 2.0])).tolist()
+        [1.0, 1.5]
+        >>> group(torch.tensor([3.0, 4.0, 5.0])).tolist()
+        [2.0, 4.0, 4.5]
+    """
+
+    def __init__(self, group_size: int = 100):
+        super().__init__()
+        if not isinstance(group_size, int) or group_size < 1:
+            raise ValueError(f"group size n must be an integer >= 1, got {group_size!r}")
+        self.group_size = group_size
+        self.register_buffer("episodes", torch.zeros((), dtype=torch.long))
+        self.register_buffer("open_sum", torch.zeros((), dtype=torch.float64))
+
+    def forward(self, returns: Tensor) -> Tensor:
+        """Group means ``[E]`` (float64) for returns ``[E]`` in finishing order; advances the state."""
+        returns = returns.detach().to(torch.float64).reshape(-1)
+        e = returns.shape[0]
+        if e == 0:
+            return returns
+        n = self.group_size
+        index = self.episodes + torch.arange(e, device=returns.device)  # global 0-based episode number
+        group, position = index // n, index % n
+        # Sum within each group by prefix sums: the group's first episode in this call is at
+        # local index max(0, group*n - episodes); the open group also carries its earlier returns.
+        prefix = torch.cat([returns.new_zeros(1), torch.cumsum(returns, 0)])
+        first = (group * n - self.episodes).clamp_min(0)
+        group_sum = prefix[1:] - prefix[first]
+        group_sum = group_sum + torch.where(group == group[0], self.open_sum, torch.zeros_like(group_sum))
+        means = group_sum / (position + 1).to(torch.float64)
+        self.episodes.add_(e)
+        self.open_sum.fill_(0.0 if self.episodes.item() % n == 0 else group_sum[-1].item())
+        return means
+
+
+def conditional_revision(
+    reward: Tensor,
+    h_score: Tensor,
+    delta: Tensor,
+    outcome: Tensor,
+    has_pattern: Tensor,
+    *,
+    eps: float,
+    mode: str,
+) -> tuple[Tensor, Tensor]:
+    """Eq. 3 on flat per-step tensors ``[N]``; returns ``(revised reward, revised mask)``.
+
+    ``two_case``: r += eps*delta if (win and delta > 0) or (loss and delta < 0); ties never.
+    ``all_case``: r += eps*delta wherever a pattern starts. ``historical_score``: two_case with h in
+    place of delta. ``none``: unchanged. ``outcome`` is the step's episode outcome (+1/0/-1).
+    """
+    if mode not in MODES:
+        raise ValueError(f"unknown revision mode {mode!r}; expected one of {MODES}")
+    signal = h_score if mode == "historical_score" else delta
+    if mode in ("two_case", "historical_score"):
+        mask = ((outcome == 1) & (signal > 0)) | ((outcome == -1) & (signal < 0))
+    elif mode == "all_case":
+        mask = torch.ones_like(has_pattern)
+    else:
+        mask = torch.zeros_like(has_pattern)
+    mask = mask & has_pattern
+    bonus = torch.where(mask, eps * signal.to(torch.float64), torch.zeros_like(signal, dtype=torch.float64))
+    revised = (reward.to(torch.float64) + bonus).to(reward.dtype)
+    return revised, mask

@@ -1,0 +1,153 @@
+"""The episodic memory M (Section 3.3.1, Appendix A.4, Table 4): patterns -> historical scores."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import Tensor, nn
+
+from tensordict.utils import NestedKey
+
+ENCODERS = ("identity", "random_projection")
+
+
+class _RunningMoments(nn.Module):
+    """Count, mean and sum of squared deviations of a stream of vectors (float64 buffers)."""
+
+    def __init__(self, shape: tuple[int, ...]):
+        super().__init__()
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
+        self.register_buffer("m2", torch.zeros(shape, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: Tensor) -> None:
+        """Merge a batch ``[M, *shape]`` in (Chan et al.'s parallel update)."""
+        x = x.detach().to(torch.float64).reshape(-1, *self.mean.shape)
+        n_b = x.shape[0]
+        if n_b == 0:
+            return
+        mean_b = x.mean(0)
+        m2_b = ((x - mean_b) ** 2).sum(0)
+        n_a = self.count.clone()
+        n = n_a + n_b
+        delta = mean_b - self.mean
+        self.mean.add_(delta * (n_b / n))
+        self.m2.add_(m2_b + delta**2 * (n_a * n_b / n))
+        self.count.fill_(n)
+
+    def std(self, floor: float) -> Tensor:
+        var = self.m2 / self.count.clamp_min(1.0)
+        return var.sqrt().clamp_min(floor)
+
+
+class EpisodicMemory(nn.Module):
+    """LSTM + MLP regressor from a k-step pattern to the average return of episodes containing it.
+
+    ``[N, k, D]`` patterns -> ``[N]`` historical scores h(p) (Eq. 1). Architecture per Table 4: one-layer
+    LSTM (hidden 256) over the k states, last hidden state -> Linear(256, 512) -> Tanh -> Linear(512, 1).
+
+    Two running normalisers live in the module's buffers (and so in its ``state_dict``), updated by
+    :meth:`update_stats` - the revision calls it with each batch of finished episodes before fitting:
+
+    * inputs: states are standardised per dimension, ``clip(x - mean) / std`` (clipped to +-``clip``);
+    * targets (``target_norm=True``): the head predicts a standardised return and the module outputs
+      ``mean_R + std_R * head``. Game returns reach +-1000 (sparse win/loss rewards), a scale a few
+      Adam steps at lr 1e-3 cannot reach from a freshly initialised head; this rescaling gives
+      scale-free learning and starts h near the average return (so delta starts near 0).
+
+    The paper's LSTM input is 64 wide, "the length of the state"; no game observation has 64 entries,
+    so ``encoder="identity"`` (default) feeds the standardised observation and
+    ``encoder="random_projection"`` first multiplies it by a fixed seeded Gaussian ``[D, proj_dim]``
+    matrix (NECSA-style).
+
+    Args:
+        obs_dim: state dimension D.
+        hidden: LSTM hidden size.
+        mlp: width of the MLP's hidden layer.
+        encoder: ``"identity"`` or ``"random_projection"``.
+        proj_dim: output width of the random projection.
+
+    Keyword Args:
+        target_norm: rescale outputs by the running return statistics (see above).
+        clip: clip standardised inputs to +-clip.
+        seed: seed of the random projection matrix.
+
+    Examples:
+        >>> memory = EpisodicMemory(obs_dim=4, hidden=16, mlp=32)
+        >>> memory(torch.zeros(10, 3, 4)).shape
+        torch.Size([10])
+        >>> module = memory.as_tensordict_module("pattern")
+        >>> from tensordict import TensorDict
+        >>> module(TensorDict(pattern=torch.zeros(10, 3, 4), batch_size=[10]))["ere", "h_score"].shape
+        torch.Size([10])
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: int = 256,
+        mlp: int = 512,
+        encoder: str = "identity",
+        proj_dim: int = 64,
+        *,
+        target_norm: bool = True,
+        clip: float = 10.0,
+        seed: int = 0,
+    ):
+        super().__init__()
+        for name, value in (("obs_dim", obs_dim), ("hidden", hidden), ("mlp", mlp), ("proj_dim", proj_dim)):
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"EpisodicMemory: {name} must be a positive integer, got {value!r}")
+        if encoder not in ENCODERS:
+            raise ValueError(f"EpisodicMemory: unknown encoder {encoder!r}; expected one of {ENCODERS}")
+        if not clip > 0:
+            raise ValueError(f"EpisodicMemory: clip must be > 0, got {clip!r}")
+        self.obs_dim, self.encoder, self.target_norm, self.clip = obs_dim, encoder, target_norm, clip
+        self.obs_stats = _RunningMoments((obs_dim,))
+        self.target_stats = _RunningMoments(())
+        in_dim = obs_dim
+        if encoder == "random_projection":
+            gen = torch.Generator().manual_seed(seed)
+            self.register_buffer("projection", torch.randn(obs_dim, proj_dim, generator=gen) / obs_dim**0.5)
+            in_dim = proj_dim
+        self.lstm = nn.LSTM(in_dim, hidden, num_layers=1, batch_first=True)
+        self.head = nn.Sequential(nn.Linear(hidden, mlp), nn.Tanh(), nn.Linear(mlp, 1))
+
+    def standardise(self, x: Tensor) -> Tensor:
+        """Standardise states (any shape ``[..., D]``) with the running input statistics."""
+        if self.obs_stats.count.item() == 0:
+            return x
+        mean = self.obs_stats.mean.to(x.dtype)
+        std = self.obs_stats.std(1e-4).to(x.dtype)
+        return ((x - mean) / std).clamp(-self.clip, self.clip)
+
+    def forward(self, patterns: Tensor) -> Tensor:
+        if patterns.ndim != 3 or patterns.shape[-1] != self.obs_dim:
+            raise ValueError(
+                f"EpisodicMemory expects patterns [N, k, {self.obs_dim}], got {tuple(patterns.shape)}"
+            )
+        x = self.standardise(patterns)
+        if self.encoder == "random_projection":
+            x = x @ self.projection.to(x.dtype)
+        _, (h, _) = self.lstm(x)
+        score = self.head(h[-1]).squeeze(-1)
+        if self.target_norm and self.target_stats.count.item() > 0:
+            score = score * self.target_stats.std(1e-3).to(score.dtype) + self.target_stats.mean.to(score.dtype)
+        return score
+
+    @torch.no_grad()
+    def update_stats(self, states: Tensor | None = None, targets: Tensor | None = None) -> None:
+        """Merge states ``[M, D]`` (each once) and regression targets ``[P]`` into the normalisers."""
+        if states is not None:
+            if states.ndim != 2 or states.shape[-1] != self.obs_dim:
+                raise ValueError(f"update_stats expects states [M, {self.obs_dim}], got {tuple(states.shape)}")
+            self.obs_stats.update(states)
+        if targets is not None:
+            self.target_stats.update(targets.reshape(-1))
+
+    def as_tensordict_module(
+        self, in_key: NestedKey = "pattern", out_key: NestedKey = ("ere", "h_score")
+    ) -> TensorDictModule:
+        """This memory as a ``TensorDictModule`` reading ``[N, k, D]`` patterns at ``in_key``."""
+        return TensorDictModule(self, in_keys=[in_key], out_keys=[out_key])

@@ -1,0 +1,402 @@
+"""EpisodicRewardRevision: Algorithm 1's reward revision as a TorchRL transform on collected batches."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
+from torch import Tensor, nn
+from torchrl.envs.transforms import Transform
+
+from torchrl_ere.ere.feedback import MODES, GroupMean, conditional_revision
+from torchrl_ere.ere.patterns import PADS, pattern_index
+
+ERE_KEYS = (("ere", "h_score"), ("ere", "delta"), ("ere", "revised"))
+_ENV_ERR = (
+    "EpisodicRewardRevision revises whole collected batches of finished episodes, it is not a per-step "
+    "environment transform: use it as Collector(postproc=...), as a replay-buffer transform (it works "
+    "on extend), or call revision(batch) / revision.revise(batch) before GAE."
+)
+
+
+class EpisodicRewardRevision(Transform):
+    """Revise the rewards of finished episodes with the episodic memory (Algorithm 1, Eq. 3-5).
+
+    For every episode that finishes in a batch, in finishing order: extract its k-step patterns, fit
+    the memory on (patterns, R_e) (R_e = undiscounted sum of the environment reward), predict
+    h = M(p) with the updated memory, compute the group mean Rbar (Eq. 4) and the feedback
+    delta = h - Rbar (Eq. 5), and revise the reward of each pattern's initial step (Eq. 3, ``mode``).
+    All finished episodes of a batch are processed together; the group bookkeeping stays exact per
+    episode, and the memory takes ``fit_steps`` minibatch Adam steps over all their patterns (the
+    batched form of Algorithm 3).
+
+    A batch may be flat ``[N]`` (one env, or concatenated episodes) or ``[B, T]`` (a batched env,
+    time last). Steps are grouped into episodes by ``traj_key`` and ``done_key``; unfinished
+    fragments are held back (in the ``state_dict``) and completed by later batches, so every
+    episode is revised exactly once, whole. Episodes finish in the order of their last step's time
+    index in the batch (ties broken by sub-env index); a batch comes after the previous one.
+
+    The output is a flat TensorDict of the finished episodes, one after another, in finishing order,
+    with all input entries plus: the revised reward at ``reward_key``, the environment reward at
+    ``reward_key[:-1] + (reward_key[-1] + "_env",)`` (``("next", "reward_env")``), and per-step
+    ``("ere", "h_score")``, ``("ere", "delta")`` (0 where no pattern starts) and
+    ``("ere", "revised")`` (bool), shaped like the reward.
+
+    Where it runs: ``revision(batch)`` / collector ``postproc`` (``forward``) and replay-buffer
+    ``extend`` (``_inv_call``, returning ``None`` - nothing stored - when no episode finished).
+    Data that already carries ``("ere", "revised")`` passes through untouched, so sampling from a
+    buffer never revises again. Place it before GAE and extend the buffer once per batch.
+
+    Args:
+        memory: any ``nn.Module`` mapping patterns ``[P, k, D]`` to scores ``[P]``, typically
+            :class:`~torchrl_ere.ere.EpisodicMemory`. If it has ``update_stats(states, targets)``,
+            that is called before each fit.
+        k: pattern length (>= 1).
+        group_size: n, episodes per group (>= 1).
+        eps: revision coefficient epsilon (>= 0).
+        mode: ``"two_case"`` (the method), ``"all_case"``, ``"historical_score"`` or ``"none"``.
+
+    Keyword Args:
+        reward_key, outcome_key, done_key, traj_key: where to read the env reward ([..., 1]),
+            the outcome (+1 win, -1 loss, 0 tie, read at each episode's last step), the done flag and
+            the trajectory id.
+        observation_key: state s_t; the episode's final state s_T is read from
+            ``next_observation_key`` (default ``("next", *observation_key)``) at its last step.
+        fit_steps: Adam steps on the memory per batch of finished episodes (0: never train it;
+            then any module with the memory's signature, e.g. a fixed scoring function, fits).
+            Default 8.
+        fit_batch_size: patterns per Adam step, drawn without replacement (``None``: all).
+            Default 256, so a default fit sees about 2k patterns per batch.
+        lr: Adam learning rate (paper: 1e-3).
+        pad: ``None`` or ``"edge"`` (repeat s_T so every step gets a pattern).
+        seed: seed of the minibatch sampler (its state is in the ``state_dict``).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision
+        >>> revision = EpisodicRewardRevision(EpisodicMemory(obs_dim=2, hidden=8, mlp=8), k=3)
+        >>> last = torch.arange(6).eq(5).unsqueeze(-1)              # one 6-step episode, a win
+        >>> batch = TensorDict({
+        ...     "observation": torch.randn(6, 2),
+        ...     "collector": {"traj_ids": torch.zeros(6, dtype=torch.long)},
+        ...     "next": {"observation": torch.randn(6, 2), "reward": torch.ones(6, 1),
+        ...              "done": last, "outcome": last.long()},
+        ... }, batch_size=[6])
+        >>> out = revision(batch)
+        >>> out["next", "reward_env"].sum().item(), out["ere", "revised"].shape
+        (6.0, torch.Size([6, 1]))
+        >>> revision(batch[:3]).batch_size                         # unfinished: held back
+        torch.Size([0])
+        >>> revision(batch[3:]).batch_size                         # finished by the next batch
+        torch.Size([6])
+    """
+
+    def __init__(
+        self,
+        memory: nn.Module,
+        k: int = 3,
+        group_size: int = 100,
+        eps: float = 0.1,
+        mode: str = "two_case",
+        *,
+        reward_key: NestedKey = ("next", "reward"),
+        outcome_key: NestedKey = ("next", "outcome"),
+        done_key: NestedKey = ("next", "done"),
+        traj_key: NestedKey = ("collector", "traj_ids"),
+        observation_key: NestedKey = "observation",
+        next_observation_key: NestedKey | None = None,
+        fit_steps: int = 8,
+        fit_batch_size: int | None = 256,
+        lr: float = 1e-3,
+        pad: str | None = None,
+        seed: int = 0,
+    ):
+        if not isinstance(memory, nn.Module):
+            raise TypeError(f"memory must be an nn.Module, got {type(memory).__name__}")
+        if not isinstance(k, int) or k < 1:
+            raise ValueError(f"pattern length k must be an integer >= 1, got {k!r}")
+        if not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps < 0:
+            raise ValueError(f"revision coefficient eps must be a finite number >= 0, got {eps!r}")
+        if mode not in MODES:
+            raise ValueError(f"unknown revision mode {mode!r}; expected one of {MODES}")
+        if pad not in PADS:
+            raise ValueError(f"pad must be one of {PADS}, got {pad!r}")
+        if not isinstance(fit_steps, int) or fit_steps < 0:
+            raise ValueError(f"fit_steps must be an integer >= 0, got {fit_steps!r}")
+        if fit_batch_size is not None and (not isinstance(fit_batch_size, int) or fit_batch_size < 1):
+            raise ValueError(f"fit_batch_size must be None or an integer >= 1, got {fit_batch_size!r}")
+        if not lr > 0:
+            raise ValueError(f"lr must be > 0, got {lr!r}")
+        params = [p for p in memory.parameters() if p.requires_grad]
+        if fit_steps > 0 and not params:
+            raise ValueError("fit_steps > 0 needs a memory with trainable parameters; pass fit_steps=0")
+        reward_key, observation_key = unravel_key(reward_key), unravel_key(observation_key)
+        if next_observation_key is None:
+            obs = observation_key if isinstance(observation_key, tuple) else (observation_key,)
+            next_observation_key = ("next", *obs)
+        leaf = reward_key[-1] if isinstance(reward_key, tuple) else reward_key
+        prefix = reward_key[:-1] if isinstance(reward_key, tuple) else ()
+        self.reward_env_key = unravel_key((*prefix, leaf + "_env"))
+        self.reward_key, self.observation_key = reward_key, observation_key
+        self.next_observation_key = unravel_key(next_observation_key)
+        self.outcome_key, self.done_key = unravel_key(outcome_key), unravel_key(done_key)
+        self.traj_key = unravel_key(traj_key)
+        in_keys = [self.observation_key, self.next_observation_key, self.reward_key, self.outcome_key,
+                   self.done_key, self.traj_key]
+        super().__init__(in_keys=in_keys, out_keys=[self.reward_key, self.reward_env_key, *ERE_KEYS])
+        self.memory = memory
+        self.group = GroupMean(group_size)
+        self.k, self.eps, self.mode, self.pad = k, float(eps), mode, pad
+        self.fit_steps, self.fit_batch_size, self.lr = fit_steps, fit_batch_size, lr
+        self.optimizer = torch.optim.Adam(params, lr=lr) if fit_steps > 0 else None
+        self._generator = torch.Generator().manual_seed(seed)
+        self._held: TensorDictBase | None = None
+        self._stats: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ where it runs
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Collector ``postproc`` / plain call: revise; already revised data passes through."""
+        if self._is_revised(tensordict):
+            return tensordict
+        return self._revise(tensordict)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
+        """Replay-buffer ``extend``: store the revised finished episodes (nothing if none finished)."""
+        if self._is_revised(tensordict):
+            return tensordict
+        out = self._revise(tensordict)
+        return out if out.batch_size.numel() > 0 else None
+
+    def revise(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Revise one collected batch; returns its finished episodes, flat, in finishing order."""
+        if self._is_revised(tensordict):
+            raise ValueError("this batch already carries ('ere', 'revised'): it has been revised once")
+        return self._revise(tensordict)
+
+    def _call(self, next_tensordict):
+        raise RuntimeError(_ENV_ERR)
+
+    def _step(self, tensordict, next_tensordict):
+        raise RuntimeError(_ENV_ERR)
+
+    def _reset(self, tensordict, tensordict_reset):
+        raise RuntimeError(_ENV_ERR)
+
+    def transform_output_spec(self, output_spec):
+        raise RuntimeError(_ENV_ERR)
+
+    @staticmethod
+    def _is_revised(tensordict: TensorDictBase) -> bool:
+        return ("ere", "revised") in tensordict.keys(include_nested=True)
+
+    # ------------------------------------------------------------------ batch -> finished episodes
+    def _check(self, td: TensorDictBase) -> None:
+        if not isinstance(td, TensorDictBase):
+            raise TypeError(f"EpisodicRewardRevision expects a TensorDict, got {type(td).__name__}")
+        if td.batch_dims < 1:
+            raise ValueError(f"expected a batch of steps ([N] or [B, T]), got batch_size {tuple(td.batch_size)}")
+        keys = set(td.keys(include_nested=True, leaves_only=True))
+        missing = [key for key in self.in_keys if key not in keys]
+        if missing:
+            raise KeyError(f"EpisodicRewardRevision: missing key(s) {missing} in the batch (keys: {sorted(map(str, keys))})")
+        batch = tuple(td.batch_size)
+        for key in (self.reward_key, self.outcome_key, self.done_key, self.traj_key):
+            shape = tuple(td.get(key).shape)
+            if shape not in (batch, batch + (1,)):
+                raise ValueError(f"{key} must have shape {batch + (1,)} (one value per step), got {shape}")
+        for key in (self.observation_key, self.next_observation_key):
+            value = td.get(key)
+            if value.ndim != td.batch_dims + 1:
+                raise ValueError(f"{key} must be one flat vector per step, {batch + ('D',)}, got {tuple(value.shape)}")
+            if value.is_floating_point() and not torch.isfinite(value).all():
+                raise ValueError(f"non-finite values (nan/inf) in {key}")
+        if not torch.isfinite(td.get(self.reward_key)).all():
+            raise ValueError(f"non-finite rewards (nan/inf) in {self.reward_key}")
+        outcome = td.get(self.outcome_key)
+        if outcome.is_floating_point() and not (outcome == outcome.round()).all():
+            raise ValueError(f"outcome {self.outcome_key} must be integer-valued in {{-1, 0, 1}}")
+        bad = ~((outcome == -1) | (outcome == 0) | (outcome == 1))
+        if bad.any():
+            raise ValueError(
+                f"outcome {self.outcome_key} must be in {{-1, 0, 1}} (loss, tie, win), got "
+                f"{sorted(set(outcome[bad].tolist()))[:5]}"
+            )
+
+    def _split(self, td: TensorDictBase) -> TensorDictBase:
+        """Join held fragments with the batch; return finished episodes, keep the rest held."""
+        flat = td.reshape(-1)
+        n = flat.shape[0]
+        pos = torch.arange(n)
+        if td.batch_dims >= 2:  # [..., T]: finishing order by time step, then sub-env index
+            horizon = td.shape[-1]
+            order = (pos % horizon) * (n // horizon) + pos // horizon
+        else:
+            order = pos
+        held = self._held
+        if held is not None and held.shape[0] > 0:
+            held_keys = set(held.keys(True, True))
+            new_keys = set(flat.keys(True, True))
+            if held_keys != new_keys:
+                raise KeyError(
+                    f"batch keys differ from the held fragments' keys: missing {sorted(map(str, held_keys - new_keys))}, "
+                    f"new {sorted(map(str, new_keys - held_keys))}"
+                )
+            flat = torch.cat([held, flat.to(held.device)])
+            order = torch.cat([torch.full((held.shape[0],), -1, dtype=torch.long), order])
+        traj = flat.get(self.traj_key).reshape(-1)
+        done = flat.get(self.done_key).reshape(-1).to(torch.bool)
+        perm = torch.argsort(traj, stable=True)  # runs of one trajectory, in time order
+        traj, done = traj[perm], done[perm]
+        last = done.clone()
+        last[:-1] |= traj[1:] != traj[:-1]
+        last[-1] = True
+        last_long = last.long()
+        segment = torch.cumsum(last_long, 0) - last_long
+        seg_end = last.nonzero().squeeze(-1)
+        finished = done[seg_end]
+        step_finished = finished[segment]
+        rank = torch.full_like(seg_end, -1)
+        finish_order = torch.argsort(order[perm[seg_end[finished]]])
+        rank[finished.nonzero().squeeze(-1)[finish_order]] = torch.arange(finish_order.numel())
+        keep = step_finished.nonzero().squeeze(-1)
+        keep = keep[torch.argsort(rank[segment[keep]], stable=True)]
+        rest = perm[~step_finished]
+        self._held = flat[rest] if rest.numel() else None
+        return flat[perm[keep]]
+
+    # ------------------------------------------------------------------ the method
+    def _revise(self, td: TensorDictBase) -> TensorDictBase:
+        self._check(td)
+        episodes = self._split(td)
+        n = episodes.shape[0]
+        held_steps = 0 if self._held is None else self._held.shape[0]
+        reward_env = episodes.get(self.reward_key)
+        if n == 0:
+            out = episodes.clone(False)
+            out.set(self.reward_env_key, reward_env)
+            for key in ERE_KEYS:
+                out.set(key, torch.zeros_like(reward_env, dtype=torch.bool if key[-1] == "revised" else None))
+            self._stats = {"ere/episodes": 0.0, "ere/held_steps": float(held_steps)}
+            return out
+
+        end = episodes.get(self.done_key).reshape(-1).to(torch.bool)
+        idx = pattern_index(
+            episodes.get(self.observation_key), episodes.get(self.next_observation_key), end, self.k, pad=self.pad
+        )
+        layout, step = idx.layout, idx.step
+        returns = torch.zeros(layout.length.shape[0], dtype=torch.float64)
+        returns.index_add_(0, layout.episode, reward_env.reshape(-1).to(torch.float64))
+        outcome = episodes.get(self.outcome_key).reshape(-1)[layout.end].long()
+
+        patterns = idx.patterns()
+        targets = returns[layout.episode[step]]
+        loss = self._fit(idx.states, patterns, targets) if self.fit_steps and step.numel() else float("nan")
+        h = self._predict(patterns)
+        group_mean = self.group(returns)
+        delta = h.to(torch.float64) - group_mean[layout.episode[step]]
+
+        h_step = torch.zeros(n, dtype=torch.float64)
+        delta_step = torch.zeros(n, dtype=torch.float64)
+        has_pattern = torch.zeros(n, dtype=torch.bool)
+        h_step[step], delta_step[step], has_pattern[step] = h.to(torch.float64), delta, True
+        revised, mask = conditional_revision(
+            reward_env.reshape(-1), h_step, delta_step, outcome[layout.episode], has_pattern,
+            eps=self.eps, mode=self.mode,
+        )
+        shape, dtype = reward_env.shape, reward_env.dtype
+        episodes.set(self.reward_env_key, reward_env)
+        episodes.set(self.reward_key, revised.reshape(shape))
+        episodes.set(("ere", "h_score"), h_step.to(dtype).reshape(shape))
+        episodes.set(("ere", "delta"), delta_step.to(dtype).reshape(shape))
+        episodes.set(("ere", "revised"), mask.reshape(shape))
+        self._stats = {
+            "ere/episodes": float(returns.numel()),
+            "ere/held_steps": float(held_steps),
+            "ere/memory_loss": loss,
+            "ere/revised_frac": mask.float().mean().item(),
+            "ere/pattern_frac": has_pattern.float().mean().item(),
+            "ere/h_mean": h.mean().item() if h.numel() else float("nan"),
+            "ere/delta_mean": delta.mean().item() if delta.numel() else float("nan"),
+            "ere/delta_abs_mean": delta.abs().mean().item() if delta.numel() else float("nan"),
+            "ere/group_mean": group_mean[-1].item(),
+            "ere/return_mean": returns.mean().item(),
+            "ere/win_frac": (outcome == 1).double().mean().item(),
+            "ere/loss_frac": (outcome == -1).double().mean().item(),
+        }
+        return episodes
+
+    def _device(self) -> torch.device:
+        param = next(self.memory.parameters(), None)
+        return param.device if param is not None else torch.device("cpu")
+
+    def _fit(self, states: Tensor, patterns: Tensor, targets: Tensor) -> float:
+        """``fit_steps`` Adam steps of MSE(M(p), R_e) on minibatches drawn without replacement."""
+        device = self._device()
+        update_stats = getattr(self.memory, "update_stats", None)
+        if callable(update_stats):
+            update_stats(states.to(device), targets.to(device))
+        p = patterns.shape[0]
+        size = p if self.fit_batch_size is None else min(self.fit_batch_size, p)
+        repeats = math.ceil(self.fit_steps * size / p)
+        draws = torch.rand(repeats, p, generator=self._generator).argsort(dim=1).reshape(-1)
+        draws = draws[: self.fit_steps * size].reshape(self.fit_steps, size)
+        patterns, targets = patterns.to(device), targets.to(device, torch.float32)
+        with torch.enable_grad():
+            for batch in draws:
+                loss = F.mse_loss(self._scores(patterns[batch]), targets[batch])
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimizer.step()
+        return loss.item()
+
+    @torch.no_grad()
+    def _predict(self, patterns: Tensor) -> Tensor:
+        if patterns.shape[0] == 0:
+            return patterns.new_zeros(0)
+        return self._scores(patterns.to(self._device())).cpu()
+
+    def _scores(self, patterns: Tensor) -> Tensor:
+        h = self.memory(patterns)
+        if h.shape not in ((patterns.shape[0],), (patterns.shape[0], 1)):
+            raise ValueError(f"memory must map patterns [P, k, D] to scores [P], got shape {tuple(h.shape)}")
+        h = h.reshape(-1)
+        if not torch.isfinite(h).all():
+            raise ValueError("memory returned non-finite scores")
+        return h
+
+    # ------------------------------------------------------------------ state and logging
+    def diagnostics(self) -> dict[str, float]:
+        """Metrics of the last revised batch, under ``ere/`` (memory loss, share revised, ...)."""
+        return dict(self._stats)
+
+    @property
+    def held_steps(self) -> int:
+        """Steps of unfinished episodes waiting for a later batch."""
+        return 0 if self._held is None else self._held.shape[0]
+
+    def get_extra_state(self) -> dict:
+        held = None
+        if self._held is not None:
+            held = {"batch_size": int(self._held.shape[0]), "data": self._held.to_dict()}
+        return {
+            "held": held,
+            "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
+            "generator": self._generator.get_state(),
+        }
+
+    def set_extra_state(self, state: dict) -> None:
+        held = state["held"]
+        self._held = None if held is None else TensorDict(held["data"], batch_size=[held["batch_size"]])
+        if self.optimizer is not None and state["optimizer"] is not None:
+            self.optimizer.load_state_dict(state["optimizer"])
+        self._generator.set_state(state["generator"])
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(k={self.k}, group_size={self.group.group_size}, eps={self.eps}, "
+            f"mode={self.mode!r}, fit_steps={self.fit_steps}, held_steps={self.held_steps})"
+        )
