@@ -230,9 +230,9 @@ class ZooLSTMPolicy(ZooPolicy):
 
 
 def build_zoo_policy(flat: np.ndarray, arch: Architecture, **kwargs) -> ZooPolicy:
-    """The network of ``arch.kind`` loaded from ``flat`` (its size is checked first)."""
+    """The frozen network of ``arch.kind`` loaded from ``flat`` (its size is checked first)."""
     if flat.size != arch.n_params:
         raise ValueError(f"zoo parameters have {flat.size} floats; a {arch.kind.upper()} policy with obs "
                          f"{arch.obs_dim} and action {arch.action_dim} needs {arch.n_params}")
     cls = {"mlp": ZooMLPPolicy, "lstm": ZooLSTMPolicy}[arch.kind]
-    return cls(flat, arch, **kwargs)
+    return cls(flat, arch, **kwargs).requires_grad_(False).eval()
