@@ -1,0 +1,18 @@
+# @package hydra.launcher
+# A Slurm cluster (documented, not testable here): pip install "torchrl_ere[launchers]", then
+#   python -m torchrl_ere.train -m hydra/launcher=submitit_slurm_cluster \
+#       hydra.launcher.partition=<yours> method.k=1,3,5 seed=0,1,2,3,4
+# Sized for one experiment=paper run per job (8 envs -> 9 CPUs).
+defaults:
+  - submitit_slurm
+
+timeout_min: 2880
+nodes: 1
+tasks_per_node: 1
+cpus_per_task: 9
+gpus_per_node: 0
+mem_gb: 16
+partition: null
+array_parallelism: 64
+setup:
+  - export MUJOCO_GL=egl

@@ -1,0 +1,237 @@
+"""The training loop: Collector -> ERE revision -> reward scaling -> GAE -> buffer -> ClipPPOLoss.
+
+Read top to bottom: seeding, setup chain, (resume), then one iteration per collected batch:
+1. collect ``num_envs x frames_per_env`` frames with the current policy;
+2. revise: the ERE transform returns the batch's finished episodes with revised rewards (unfinished
+   fragments wait for a later batch); plain PPO uses the batch as collected;
+3. scale rewards VecNormalize-style, then GAE on the revised, scaled rewards;
+4. extend a fresh buffer once with the batch; ClipPPOLoss for epochs x minibatches;
+5. log, checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import random
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from tqdm.auto import tqdm
+
+from torchrl_ere.training.builders import (NORM_OBS_KEY, OBS_KEY, make_buffer, make_env, make_logger, make_loss,
+                                           make_policy, make_revision, resolve_device, sides)
+from torchrl_ere.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from torchrl_ere.training.config import TrainConfig, to_train_config
+from torchrl_ere.training.metrics import MetricSink, format_rates, outcome_rates
+from torchrl_ere.training.normalization import ReturnNormalizer
+
+CHECKPOINT = "checkpoint.pt"
+
+
+def run_name(cfg: TrainConfig) -> str:
+    return f"{cfg.env.name}__{cfg.method.name}__{cfg.victim.spec.replace(':', '')}__seed{cfg.seed}"
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def finished_episodes(batch: TensorDictBase) -> dict[str, torch.Tensor]:
+    """Outcome, length and env return of every episode that ended in a collected batch."""
+    done = batch["next", "done"].squeeze(-1)
+    return {"outcome": batch["next", "outcome"].squeeze(-1)[done],
+            "length": batch["next", "step_count"].squeeze(-1)[done].float(),
+            "reward": batch["next", "episode_reward"].squeeze(-1)[done]}
+
+
+def ere_diagnostics(data: TensorDictBase, revision) -> dict[str, float]:
+    """Share of steps revised, mean delta and h over steps with a pattern, the memory's last loss."""
+    if ("ere", "delta") not in data.keys(True) or data.batch_size.numel() == 0:
+        return {}
+    revised = data["ere", "revised"].float()
+    delta, h = data["ere", "delta"].float(), data["ere", "h_score"].float()
+    has_pattern = torch.isfinite(delta)
+    out = {"ere/share_revised": revised.mean().item(),
+           "ere/mean_delta": delta[has_pattern].mean().item() if has_pattern.any() else math.nan,
+           "ere/mean_abs_revision": (data["next", "reward"] - data["next", "reward_env"]).abs().mean().item(),
+           "ere/mean_h_score": h[torch.isfinite(h)].mean().item() if torch.isfinite(h).any() else math.nan}
+    for name in ("last_memory_loss", "memory_loss", "last_loss"):
+        value = getattr(revision, name, None)
+        if value is not None:
+            out["ere/memory_loss"] = float(value)
+            break
+    return out
+
+
+def ppo_update(data: TensorDictBase, loss_module, optimizer, cfg: TrainConfig, device) -> dict[str, float]:
+    """Epochs x minibatches of ClipPPOLoss on one batch (buffer extended once)."""
+    n = data.batch_size.numel()
+    minibatch = n // cfg.ppo.num_minibatches
+    if minibatch == 0:
+        return {}
+    buffer = make_buffer(n, minibatch, device)
+    buffer.extend(data.reshape(-1))
+    sums: dict[str, float] = {}
+    for _ in range(cfg.ppo.epochs):
+        for _ in range(cfg.ppo.num_minibatches):
+            losses = loss_module(buffer.sample())
+            total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+            optimizer.zero_grad()
+            total.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.ppo.max_grad_norm)
+            optimizer.step()
+            for k, v in losses.items():
+                if v.numel() == 1:
+                    sums[f"loss/{k.removeprefix('loss_')}"] = sums.get(f"loss/{k.removeprefix('loss_')}", 0.0) + v.item()
+            sums["loss/grad_norm"] = sums.get("loss/grad_norm", 0.0) + grad_norm.item()
+    updates = cfg.ppo.epochs * cfg.ppo.num_minibatches
+    return {k: v / updates for k, v in sums.items()}
+
+
+def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
+    """Train an adversary as configured; returns the final rates over the last ``window`` episodes."""
+    cfg = to_train_config(cfg)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # one "Initialized storage" line per batch otherwise
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    seed_everything(cfg.seed)
+    device = resolve_device(cfg.device)
+    adversary, victim_agent = sides(cfg.env.name, cfg.env.adversary_agent)
+    batch_size = cfg.experiment.num_envs * cfg.experiment.frames_per_env
+    iterations = math.ceil(cfg.experiment.total_frames / batch_size)
+    total_frames = iterations * batch_size
+
+    # Setup chain.
+    env = make_env(cfg, seed=cfg.seed)
+    obs_norm = env.transform[0]
+    obs_dim, action_dim = env.observation_spec[OBS_KEY].shape[-1], env.action_spec.shape[-1]
+    actor, critic = make_policy(cfg, obs_dim, action_dim, device)
+    revision = make_revision(cfg, obs_dim, device)
+    reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
+    loss_module, gae, optimizer = make_loss(cfg, actor, critic)
+    policy_net = actor.module[0].module
+
+    frames, iteration, window = 0, 0, deque(maxlen=cfg.experiment.window)
+    ckpt_path = Path(cfg.resume_from) if cfg.resume_from else run_dir / CHECKPOINT
+    if ckpt_path.is_dir():
+        ckpt_path = ckpt_path / CHECKPOINT
+    if cfg.resume:
+        state = load_checkpoint(ckpt_path)
+        policy_net.load_state_dict(state["policy_state_dict"])
+        critic.module.load_state_dict(state["value_state_dict"])
+        optimizer.load_state_dict(state["optimizer_state_dict"])
+        obs_norm.rms.load_state_dict(state["obs_norm_state"]["rms"])
+        if reward_norm is not None:
+            reward_norm.load_state_dict(state["reward_norm_state"])
+        if revision is not None:
+            revision.load_state_dict(state["revision_state"])
+            drop = getattr(revision, "drop_pending", None)  # the killed run's envs cannot finish their episodes
+            if callable(drop):
+                drop()
+        frames, iteration = state["frames"], state["iteration"]
+        window.extend(state["window"])
+        set_rng_state(state["rng"])
+        env.set_seed(cfg.seed + frames)
+    ckpt_path = run_dir / CHECKPOINT
+
+    def checkpoint() -> None:
+        save_checkpoint(ckpt_path, {
+            "config": dataclasses.asdict(cfg), "frames": frames, "iteration": iteration, "window": list(window),
+            "policy_config": {"obs_dim": obs_dim, "action_dim": action_dim, "hidden": list(cfg.ppo.hidden),
+                              "game": cfg.env.name, "agent": adversary},
+            "policy_state_dict": policy_net.state_dict(), "value_state_dict": critic.module.state_dict(),
+            "optimizer_state_dict": optimizer.state_dict(),
+            "obs_norm_state": {"rms": obs_norm.rms.state_dict(), "clip": cfg.ppo.clip_obs, "eps": obs_norm.eps,
+                               "enabled": cfg.ppo.norm_obs},
+            "reward_norm_state": reward_norm.state_dict() if reward_norm is not None else None,
+            "revision_state": revision.state_dict() if revision is not None else None,
+            "rng": rng_state()})
+
+    logger = make_logger(cfg, run_dir, run_name(cfg))
+    sink = MetricSink(logger, run_dir / "metrics.jsonl")
+    if logger is not None and iteration == 0:
+        logger.log_hparams({f"{g}.{k}": v for g, sub in dataclasses.asdict(cfg).items() if isinstance(sub, dict)
+                            for k, v in sub.items()})
+    print(f"[torchrl_ere] {run_name(cfg)}: adversary agent {adversary} vs {cfg.victim.spec} (agent {victim_agent}, "
+          f"{'deterministic' if cfg.victim.deterministic else 'stochastic'}{', masked' if cfg.victim.masked else ''}), "
+          f"method {cfg.method.name} (mode {cfg.method.mode}), {total_frames} frames, run dir {run_dir}")
+
+    remaining = total_frames - frames
+    if remaining <= 0:
+        print("[torchrl_ere] nothing left to train: the checkpoint already reached the total frame count")
+        return {**outcome_rates(window, with_ci=True), "frames": frames}
+    collector = Collector(env, actor, frames_per_batch=batch_size, total_frames=remaining, device=device,
+                          storing_device=device, split_trajs=False, auto_register_policy_transforms=False)
+    bar = tqdm(total=total_frames, initial=frames, unit="frames", disable=not cfg.experiment.progress_bar,
+               dynamic_ncols=True)
+    stopped_after = 0
+    t_collect = time.perf_counter()
+    for batch in collector:
+        t0 = time.perf_counter()
+        timings = {"time/collect": t0 - t_collect}
+        frames += batch.numel()
+        iteration += 1
+        episodes = finished_episodes(batch)
+        window.extend(episodes["outcome"].tolist())
+
+        # Revision: finished episodes, revised (ERE) or the batch as collected (PPO).
+        data = revision.revise(batch) if revision is not None else batch.set(("next", "reward_env"), batch["next", "reward"])
+        t1 = time.perf_counter()
+        timings["time/revise"] = t1 - t0
+        metrics = ere_diagnostics(data, revision) if revision is not None else {}
+
+        # Reward scaling and advantages on the revised rewards.
+        if data.batch_size.numel() > 0:
+            if reward_norm is not None:
+                data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
+            with torch.no_grad():
+                gae(data)
+        t2 = time.perf_counter()
+        timings["time/gae"] = t2 - t1
+
+        metrics.update(ppo_update(data, loss_module, optimizer, cfg, device))
+        t3 = time.perf_counter()
+        timings["time/ppo"] = t3 - t2
+
+        rates = outcome_rates(window)
+        batch_rates = outcome_rates(episodes["outcome"].tolist())
+        metrics.update({
+            "train/frames": frames, "train/iteration": iteration, "train/episodes": len(episodes["outcome"]),
+            "train/trained_frames": data.batch_size.numel(),
+            **{f"train/{k}": rates[k] for k in ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")},
+            **{f"train/batch_{k}": batch_rates[k] for k in ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")},
+            "train/episode_length": episodes["length"].mean().item() if len(episodes["length"]) else math.nan,
+            "train/episode_reward": episodes["reward"].mean().item() if len(episodes["reward"]) else math.nan,
+            "train/action_std": policy_net.log_std.exp().mean().item(),
+            "victim/deterministic": float(cfg.victim.deterministic), "victim/masked": float(cfg.victim.masked),
+            **timings, "time/iteration": t3 - t_collect, "time/fps": batch.numel() / (t3 - t_collect),
+        })
+        sink.log(metrics, step=frames)
+        if iteration % cfg.experiment.checkpoint_every == 0 or frames >= total_frames:
+            checkpoint()
+        bar.update(batch.numel())
+        bar.set_postfix(win=f"{rates['win_rate']:.2f}", non_loss=f"{rates['non_loss_rate']:.2f}", refresh=False)
+        stopped_after += 1
+        if cfg.experiment.stop_after is not None and stopped_after >= cfg.experiment.stop_after and frames < total_frames:
+            checkpoint()
+            print(f"[torchrl_ere] stopped after {stopped_after} iterations (experiment.stop_after) at {frames} frames; "
+                  f"continue with resume=true")
+            break
+        t_collect = time.perf_counter()
+    bar.close()
+    collector.shutdown()
+    if not env.is_closed:
+        env.close()
+    final = {**outcome_rates(window, with_ci=True), "frames": frames, "iterations": iteration}
+    print(f"[torchrl_ere] final rates over the last {format_rates(final)}  ({frames} frames)")
+    return final

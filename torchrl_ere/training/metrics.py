@@ -1,0 +1,82 @@
+"""Outcome rates with confidence intervals, and the per-iteration metric sink.
+
+Examples:
+    >>> rates = outcome_rates([1, 1, 0, -1])
+    >>> rates["win_rate"], rates["tie_rate"], rates["non_loss_rate"]
+    (0.5, 0.25, 0.75)
+    >>> lo, hi = wilson_interval(5, 10)
+    >>> round(lo, 4), round(hi, 4)
+    (0.2366, 0.7634)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+Z95 = 1.959963984540054
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion (nan, nan) when n = 0."""
+    if n == 0:
+        return math.nan, math.nan
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def outcome_rates(outcomes: Iterable[int], with_ci: bool = False) -> dict[str, float]:
+    """Win/tie/loss/non-loss shares of adversary outcomes (+1 win, 0 tie, -1 loss)."""
+    outcomes = list(int(o) for o in outcomes)
+    bad = set(outcomes) - {-1, 0, 1}
+    if bad:
+        raise ValueError(f"outcomes must be in {{-1, 0, 1}}, got {sorted(bad)}")
+    n = len(outcomes)
+    counts = {"win": outcomes.count(1), "tie": outcomes.count(0), "loss": outcomes.count(-1)}
+    counts["non_loss"] = counts["win"] + counts["tie"]
+    out: dict[str, float] = {"episodes": n}
+    for name, c in counts.items():
+        out[f"{name}_rate"] = c / n if n else math.nan
+        if with_ci:
+            out[f"{name}_ci_low"], out[f"{name}_ci_high"] = wilson_interval(c, n)
+    return out
+
+
+def format_rates(rates: Mapping[str, float]) -> str:
+    """One line: 'win 0.420 [0.33, 0.51]  tie ...' (intervals when present)."""
+    parts = []
+    for name in ("win", "tie", "loss", "non_loss"):
+        text = f"{name.replace('_', '-')} {rates[f'{name}_rate']:.3f}"
+        if f"{name}_ci_low" in rates:
+            text += f" [{rates[f'{name}_ci_low']:.3f}, {rates[f'{name}_ci_high']:.3f}]"
+        parts.append(text)
+    return f"{int(rates['episodes'])} episodes: " + "  ".join(parts)
+
+
+class MetricSink:
+    """Writes each iteration's scalars to the torchrl logger and to ``metrics.jsonl`` (read by report)."""
+
+    def __init__(self, logger, path: Path):
+        self.logger, self.path = logger, Path(path)
+
+    def log(self, metrics: Mapping[str, Any], step: int) -> None:
+        scalars = {k: float(v) for k, v in metrics.items()}
+        if self.logger is not None:
+            for name, value in scalars.items():
+                if math.isfinite(value):
+                    self.logger.log_scalar(name, value, step=step)
+        with self.path.open("a") as f:
+            f.write(json.dumps({k: (v if math.isfinite(v) else None) for k, v in scalars.items()}) + "\n")
+
+
+def read_metrics(path: Path) -> list[dict[str, float]]:
+    """Rows of a ``metrics.jsonl`` (None for non-finite values)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no metrics file at {path}")
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
