@@ -1,0 +1,136 @@
+"""make_player specs and errors, the zero/random players, and the masked victim."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_ere.victims import GameInfo, MaskedVictim, RandomPlayer, ZeroPlayer, make_player, mask_indices
+from torchrl_ere.victims.policies import ZooLSTMPolicy, ZooMLPPolicy
+
+
+def _info(name="SumoAnts", obs=137, act=8, bound=1.0, layout=None) -> GameInfo:
+    layout = layout or {"qpos": slice(0, 15), "other_qpos": slice(107, 122), "other_relxy": slice(122, 124)}
+    return GameInfo(name, (obs, obs), (act, act), (np.full(act, -bound),) * 2, (np.full(act, bound),) * 2,
+                    (layout, layout))
+
+
+def _td(obs, init=True):
+    return TensorDict(observation=obs, is_init=torch.full((*obs.shape[:-1], 1), init), batch_size=obs.shape[:-1])
+
+
+def test_zero_and_random_players():
+    info = _info()
+    zero = make_player("zero", info, 1)
+    td = zero(_td(torch.randn(3, 137)))
+    assert isinstance(zero, ZeroPlayer) and td["action"].shape == (3, 8) and not td["action"].any()
+    rand = make_player("random", _info(bound=0.4), 0, seed=3)
+    a = rand(_td(torch.randn(5000, 137)))["action"]
+    assert isinstance(rand, RandomPlayer) and a.shape == (5000, 8)
+    assert a.min() >= -0.4 and a.max() <= 0.4 and abs(a.mean()) < 0.02 and a.std() > 0.2
+    torch.testing.assert_close(make_player("random", _info(bound=0.4), 0, seed=3)(_td(torch.randn(5000, 137)))["action"], a)
+    assert rand(_td(torch.zeros(137)))["action"].shape == (8,)
+
+
+def test_unknown_specs_list_what_exists(tmp_path):
+    with pytest.raises(ValueError, match=r"unknown player spec 'zoo'.*zoo:1, zoo:2, zoo:3, zoo:4, zero, random"):
+        make_player("zoo", _info(), 0, zoo_dir=tmp_path)
+    with pytest.raises(ValueError, match="unknown player spec 'best'"):
+        make_player("best", _info(), 0, zoo_dir=tmp_path)
+    with pytest.raises(ValueError, match=r"no zoo version 9 for SumoAnts agent1 \(fighter\); published versions: \[1, 2, 3, 4\]"):
+        make_player("zoo:9", _info(), 1, zoo_dir=tmp_path)
+    with pytest.raises(ValueError, match="bad zoo spec 'zoo:latest'"):
+        make_player("zoo:latest", _info(), 1, zoo_dir=tmp_path)
+    with pytest.raises(ValueError, match="agent must be 0 or 1"):
+        make_player("zero", _info(), 2)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        make_player("zoo:1", _info(), 0, zoo_dir=tmp_path)
+
+
+@pytest.mark.zoo
+def test_zoo_players_by_game_and_side(zoo_dir):
+    ants = make_player("zoo:2", _info(), 1, zoo_dir=zoo_dir)
+    assert isinstance(ants, ZooLSTMPolicy) and ants.deterministic
+    assert not any(p.requires_grad for p in ants.parameters())
+    walker = make_player("zoo:v1", _info("YouShallNotPassHumans", 380, 17, 0.4), 1, zoo_dir=zoo_dir,
+                         deterministic=False)
+    assert isinstance(walker, ZooMLPPolicy) and not walker.deterministic
+    with pytest.raises(ValueError, match="no zoo version 2 for YouShallNotPassHumans agent0 \\(blocker\\)"):
+        make_player("zoo:2", _info("YouShallNotPassHumans", 380, 17), 0, zoo_dir=zoo_dir)
+
+
+@pytest.mark.zoo
+def test_zoo_player_size_check_against_the_game(zoo_dir):
+    with pytest.raises(ValueError, match=r"holds 299943 floats, but SumoAnts agent0 \(obs 136, action 8\) needs"):
+        make_player("zoo:1", _info(obs=136), 0, zoo_dir=zoo_dir)
+
+
+def test_checkpoint_spec_uses_the_training_loader(tmp_path, monkeypatch):
+    import types
+    import sys
+
+    ckpt = tmp_path / "adv.pt"
+    ckpt.write_bytes(b"x")
+    loaded = ZeroPlayer(8)
+    loaded.policy_config = {"game": "SumoAnts", "agent": 1, "obs_dim": 137, "action_dim": 8}
+    fake = types.ModuleType("torchrl_ere.training")
+    fake.load_adversary_policy = lambda path: loaded if path == str(ckpt) else None
+    monkeypatch.setitem(sys.modules, "torchrl_ere.training", fake)
+    assert make_player(str(ckpt), _info(), 1) is loaded
+    with pytest.raises(ValueError, match="trained with agent=1, cannot play SumoAnts agent0"):
+        make_player(str(ckpt), _info(), 0)
+
+
+def test_mask_indices_cover_the_opponent_blocks():
+    assert mask_indices(_info().layouts[0]).tolist() == list(range(107, 124))
+    assert mask_indices({"other_qpos": slice(2, 4), "qpos": slice(0, 2)}).tolist() == [2, 3]
+    with pytest.raises(ValueError, match="no 'other_qpos' block"):
+        mask_indices({"qpos": slice(0, 2)})
+
+
+class _Echo(ZeroPlayer):
+    """Writes the observation it saw as its action (to see what the wrapped player gets)."""
+
+    def forward(self, td):
+        return td.set("action", td.get("observation").clone())
+
+
+def test_masked_victim_freezes_opponent_blocks_per_episode():
+    masked = MaskedVictim(_Echo(4), torch.tensor([2, 3]))
+    obs0 = torch.tensor([[0.0, 1.0, 2.0, 3.0], [10.0, 11.0, 12.0, 13.0]])
+    td = masked(_td(obs0))
+    torch.testing.assert_close(td["action"], obs0)
+    obs1 = obs0 + 100
+    td.set("observation", obs1)
+    td.set("is_init", torch.tensor([[False], [True]]))  # env 1 starts a new episode
+    td = masked(td)
+    torch.testing.assert_close(td["action"], torch.tensor([[100.0, 101.0, 2.0, 3.0], [110.0, 111.0, 112.0, 113.0]]))
+    torch.testing.assert_close(td["observation"], obs1)  # the caller's entry is left as observed
+    td.set("observation", obs1 + 1).set("is_init", torch.tensor([[False], [False]]))
+    td = masked(td)
+    torch.testing.assert_close(td["action"][:, 2:], torch.tensor([[2.0, 3.0], [112.0, 113.0]]))
+    with pytest.raises(RuntimeError, match="must pass the victim's extra tensordict keys back"):
+        masked(_td(obs0, init=False))
+
+
+@pytest.mark.zoo
+def test_masked_zoo_victim_keeps_its_lstm_state(zoo_dir):
+    info = _info()
+    plain = make_player("zoo:1", info, 0, zoo_dir=zoo_dir)
+    masked = make_player("zoo:1", info, 0, zoo_dir=zoo_dir, masked=True)
+    assert masked.in_keys[-1] == "mask_frozen_obs" and "zoo_policy_h" in masked.out_keys
+    g = torch.Generator().manual_seed(0)
+    obs = torch.randn(3, 137, generator=g)
+    a, b = plain(_td(obs[0])), masked(_td(obs[0]))
+    torch.testing.assert_close(a["action"], b["action"])  # at the first step nothing is masked yet
+    moved = obs[1].clone()
+    for td in (a, b):
+        td.set("observation", moved).set("is_init", torch.tensor([False]))
+    a, b = plain(a), masked(b)
+    assert not torch.allclose(a["action"], b["action"])
+    blind = obs[1].clone()
+    blind[107:124] = obs[0, 107:124]
+    ref = plain(plain(_td(obs[0])).set("observation", blind).set("is_init", torch.tensor([False])))
+    torch.testing.assert_close(b["action"], ref["action"])
