@@ -1,11 +1,8 @@
+# Gleave et al. 2020: plain PPO on the environment reward, no revision transform at all
+# (the k / n / eps / memory settings are then unused).
 defaults:
   - schema
   - _self_
 
 name: ppo
-mode: none            # two_case (ERE), all_case, historical_score, none (plain PPO: no revision at all)
-k: 3              # pattern length in states (1 = the "state" ablation)
-n: 100             # group size of the running mean of returns (Eq. 4)
-eps: 0.1           # revision strength (Eq. 3)
-fit_steps: 4       # memory gradient steps per batch of finished episodes
-lr: 0.001          # memory Adam learning rate
+mode: none

@@ -11,7 +11,7 @@ from typing import Any
 
 import torch
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
-from torchrl.envs import ClipTransform, Compose, EnvBase, ParallelEnv, RewardSum, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs import Compose, EnvBase, ParallelEnv, RewardSum, SerialEnv, StepCounter, TransformedEnv
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
@@ -55,11 +55,13 @@ def _adversary_env(game: str, adversary: int, victim_spec: str, victim_kwargs: d
 
 
 def make_env(cfg: TrainConfig, *, seed: int, num_envs: int | None = None, parallel: bool | None = None,
-             victim_spec: str | None = None, deterministic_victim: bool | None = None) -> TransformedEnv:
-    """Batched adversary views -> observation normaliser (raw obs kept) -> episode stats -> action clip.
+             victim_spec: str | None = None, deterministic_victim: bool | None = None,
+             normalize: bool = True) -> EnvBase:
+    """Batched adversary views -> observation normaliser (raw obs kept) -> episode return and length.
 
     Sub-env ``i`` gets seed ``seed + i`` for its game and its victim. The observation normaliser is
     the transform at index 0 (``env.transform[0]``); its state goes into every checkpoint.
+    ``normalize=False`` returns the plain batched env (evaluation: a trained player normalises itself).
     """
     num_envs = cfg.experiment.num_envs if num_envs is None else num_envs
     parallel = cfg.experiment.parallel if parallel is None else parallel
@@ -67,23 +69,22 @@ def make_env(cfg: TrainConfig, *, seed: int, num_envs: int | None = None, parall
     victim_kwargs = dict(
         deterministic=cfg.victim.deterministic if deterministic_victim is None else deterministic_victim,
         zoo_dir=cfg.victim.zoo_dir, masked=cfg.victim.masked)
-    env_kwargs = dict(reward=cfg.env.reward, anneal_frames=cfg.env.anneal_frames, autocontact=cfg.env.autocontact)
-    if cfg.env.reward != "anneal":
-        env_kwargs.pop("anneal_frames")
+    env_kwargs = dict(reward=cfg.env.reward, autocontact=cfg.env.autocontact)
+    if cfg.env.reward == "anneal":  # each worker counts its own steps
+        env_kwargs["anneal_frames"] = max(1, cfg.env.anneal_frames // num_envs)
     makers = [functools.partial(_adversary_env, cfg.env.name, adversary, victim_spec or cfg.victim.spec,
                                 victim_kwargs, env_kwargs, seed + i) for i in range(num_envs)]
     batched = (ParallelEnv if parallel and num_envs > 1 else SerialEnv)(num_envs, makers)
+    if not normalize:
+        return batched
     obs_dim = batched.observation_spec[OBS_KEY].shape[-1]
-    low, high = batched.action_spec.space.low, batched.action_spec.space.high
-    if low.unique().numel() != 1 or high.unique().numel() != 1:
-        raise ValueError(f"{cfg.env.name}: per-dimension action bounds are not supported by the action clip")
+    # The adversary's Gaussian sample is stored unclipped (its log-prob stays exact); AdversaryEnv clips
+    # the action it plays to the action range.
     transforms = Compose(
         ObservationNormalizer(obs_dim, in_key=OBS_KEY, out_key=NORM_OBS_KEY, clip=cfg.ppo.clip_obs,
                               update=cfg.ppo.norm_obs),
         RewardSum(in_keys=["reward"], out_keys=["episode_reward"]),
         StepCounter(),
-        # The Gaussian sample is stored unclipped (its log-prob stays exact); the env receives it clipped.
-        ClipTransform(in_keys_inv=["action"], low=low.flatten()[0].item(), high=high.flatten()[0].item()),
     )
     return TransformedEnv(batched, transforms)
 
@@ -107,7 +108,9 @@ def make_revision(cfg: TrainConfig, obs_dim: int, device: torch.device):
     memory = EpisodicMemory(obs_dim, hidden=cfg.memory.hidden, mlp=cfg.memory.mlp, encoder=cfg.memory.encoder,
                             proj_dim=cfg.memory.proj_dim)
     revision = EpisodicRewardRevision(memory, k=cfg.method.k, group_size=cfg.method.n, eps=cfg.method.eps,
-                                      mode=cfg.method.mode, fit_steps=cfg.method.fit_steps, lr=cfg.method.lr)
+                                      mode=cfg.method.mode, fit_steps=cfg.method.fit_steps,
+                                      fit_batch_size=cfg.method.fit_batch_size, lr=cfg.method.lr, pad=cfg.method.pad,
+                                      seed=cfg.seed)
     return revision.to(device)
 
 

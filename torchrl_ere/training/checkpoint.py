@@ -68,8 +68,10 @@ class AdversaryPlayer(TensorDictModuleBase):
     """A trained adversary as a player: frozen obs normalisation -> Gaussian policy (mean or sample)."""
 
     def __init__(self, policy: GaussianPolicyNet, obs_rms: RunningMeanStd, clip: float, eps: float,
-                 norm_obs: bool = True, deterministic: bool = True, seed: int | None = None):
+                 norm_obs: bool = True, deterministic: bool = True, seed: int | None = None,
+                 policy_config: dict | None = None):
         super().__init__()
+        self.policy_config = dict(policy_config or {})  # game, agent, dims: checked by make_player
         self.in_keys, self.out_keys = ["observation"], ["action"]
         self.policy, self.obs_rms = policy.eval().requires_grad_(False), obs_rms
         self.clip, self.eps, self.norm_obs, self.deterministic = clip, eps, norm_obs, deterministic
@@ -104,4 +106,4 @@ def load_adversary_policy(path: str | Path, *, deterministic: bool = True, seed:
     rms = RunningMeanStd((pc["obs_dim"],))
     rms.load_state_dict(norm["rms"])
     return AdversaryPlayer(policy, rms, norm["clip"], norm["eps"], norm_obs=norm["enabled"],
-                           deterministic=deterministic, seed=seed)
+                           deterministic=deterministic, seed=seed, policy_config=pc)

@@ -110,10 +110,14 @@ class MethodConfig:
     """Group size of the running mean of episode returns (Eq. 4)."""
     eps: float = 0.1
     """Revision strength (Eq. 3)."""
-    fit_steps: int = 4
-    """Memory gradient steps per batch of finished episodes; 0 freezes the memory."""
+    fit_steps: int = 8
+    """Memory Adam steps per batch of finished episodes (batched Algorithm 3); 0 freezes the memory."""
+    fit_batch_size: Optional[int] = 256
+    """Patterns per memory Adam step (null: all patterns of the batch)."""
     lr: float = 1e-3
     """Adam learning rate of the episodic memory."""
+    pad: Optional[str] = None
+    """null (steps without a full pattern stay unrevised) or edge (repeat the final state)."""
 
     def __post_init__(self):
         _check(self.mode in MODES, f"method.mode: unknown mode {self.mode!r}; valid: {', '.join(MODES)}")
@@ -121,6 +125,9 @@ class MethodConfig:
         _check(self.n >= 1, f"method.n must be >= 1 (the group size), got {self.n}")
         _check(self.eps >= 0, f"method.eps must be >= 0, got {self.eps}")
         _check(self.fit_steps >= 0, f"method.fit_steps must be >= 0, got {self.fit_steps}")
+        _check(self.fit_batch_size is None or self.fit_batch_size >= 1,
+               f"method.fit_batch_size must be null or >= 1, got {self.fit_batch_size}")
+        _check(self.pad in (None, "edge"), f"method.pad must be null or edge, got {self.pad!r}")
         _check(self.lr > 0, f"method.lr must be > 0, got {self.lr}")
 
 

@@ -40,6 +40,17 @@ def run_name(cfg: TrainConfig) -> str:
     return f"{cfg.env.name}__{cfg.method.name}__{cfg.victim.spec.replace(':', '')}__seed{cfg.seed}"
 
 
+def drop_held_fragments(revision_state: dict) -> dict:
+    """The revision state without its unfinished fragments: a resumed run starts fresh episodes (new
+    envs, new trajectory ids), so the killed run's fragments can never finish. Memory, optimiser,
+    normaliser and group statistics are kept."""
+    state = dict(revision_state)
+    extra = state.get("_extra_state")
+    if isinstance(extra, dict) and extra.get("held") is not None:
+        state["_extra_state"] = {**extra, "held": None}
+    return state
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -55,21 +66,10 @@ def finished_episodes(batch: TensorDictBase) -> dict[str, torch.Tensor]:
 
 
 def ere_diagnostics(data: TensorDictBase, revision) -> dict[str, float]:
-    """Share of steps revised, mean delta and h over steps with a pattern, the memory's last loss."""
-    if ("ere", "delta") not in data.keys(True) or data.batch_size.numel() == 0:
-        return {}
-    revised = data["ere", "revised"].float()
-    delta, h = data["ere", "delta"].float(), data["ere", "h_score"].float()
-    has_pattern = torch.isfinite(delta)
-    out = {"ere/share_revised": revised.mean().item(),
-           "ere/mean_delta": delta[has_pattern].mean().item() if has_pattern.any() else math.nan,
-           "ere/mean_abs_revision": (data["next", "reward"] - data["next", "reward_env"]).abs().mean().item(),
-           "ere/mean_h_score": h[torch.isfinite(h)].mean().item() if torch.isfinite(h).any() else math.nan}
-    for name in ("last_memory_loss", "memory_loss", "last_loss"):
-        value = getattr(revision, name, None)
-        if value is not None:
-            out["ere/memory_loss"] = float(value)
-            break
+    """The revision's own ``ere/`` metrics (memory loss, share revised, delta) plus the mean reward change."""
+    out = dict(revision.diagnostics())
+    if data.batch_size.numel() > 0:
+        out["ere/mean_revision"] = (data["next", "reward"] - data["next", "reward_env"]).mean().item()
     return out
 
 
@@ -134,10 +134,7 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
         if reward_norm is not None:
             reward_norm.load_state_dict(state["reward_norm_state"])
         if revision is not None:
-            revision.load_state_dict(state["revision_state"])
-            drop = getattr(revision, "drop_pending", None)  # the killed run's envs cannot finish their episodes
-            if callable(drop):
-                drop()
+            revision.load_state_dict(drop_held_fragments(state["revision_state"]))
         frames, iteration = state["frames"], state["iteration"]
         window.extend(state["window"])
         set_rng_state(state["rng"])

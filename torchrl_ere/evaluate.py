@@ -1,0 +1,85 @@
+"""Evaluate a trained adversary: ``python -m torchrl_ere.evaluate checkpoint=<path> [key=value ...]``.
+
+Plays ``episodes`` episodes against the victim it was trained on (or ``opponent=<spec>``: any player
+the match command accepts: zoo:<v>, zero, random, a checkpoint), in parallel sub-envs, and prints
+win/tie/loss and non-loss rates with 95% Wilson intervals; the last line is a JSON object.
+
+Examples::
+
+    python -m torchrl_ere.evaluate checkpoint=outputs/.../checkpoint.pt episodes=200
+    python -m torchrl_ere.evaluate checkpoint=... opponent=zoo:2 deterministic=true video=match.mp4
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass
+from typing import Optional
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@dataclass
+class EvalConfig:
+    checkpoint: str = "???"
+    """A training checkpoint (or its run directory)."""
+    episodes: int = 100
+    deterministic: bool = False
+    """The adversary's mean action instead of a sample (Gleave et al. score stochastic policies)."""
+    opponent: Optional[str] = None
+    """Player spec of the opponent; null = the victim of the training run."""
+    victim_deterministic: Optional[bool] = None
+    """null = as in training."""
+    num_envs: int = 2
+    parallel: bool = True
+    seed: int = 0
+    video: Optional[str] = None
+    """Path of an mp4 of the first video_episodes episodes (needs MUJOCO_GL=egl)."""
+    video_episodes: int = 2
+    out: Optional[str] = None
+    """Also write the JSON result to this file."""
+
+
+def parse(argv: list[str]) -> EvalConfig:
+    from omegaconf import OmegaConf
+
+    bad = [a for a in argv if "=" not in a]
+    if bad:
+        raise SystemExit(f"torchrl_ere.evaluate: arguments are key=value, got {bad}")
+    try:
+        cfg = OmegaConf.merge(OmegaConf.structured(EvalConfig), OmegaConf.from_dotlist(argv))
+        cfg = OmegaConf.to_object(cfg)
+    except Exception as err:
+        raise SystemExit(f"torchrl_ere.evaluate: {err}") from None
+    if cfg.checkpoint == "???":
+        raise SystemExit("torchrl_ere.evaluate: checkpoint=<path> is required")
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> dict:
+    import torch
+
+    from torchrl_ere.training.evaluation import evaluate
+    from torchrl_ere.training.metrics import format_rates
+
+    cfg = parse(sys.argv[1:] if argv is None else argv)
+    torch.set_num_threads(1)
+    result = evaluate(cfg.checkpoint, episodes=cfg.episodes, deterministic=cfg.deterministic, opponent=cfg.opponent,
+                      victim_deterministic=cfg.victim_deterministic, num_envs=cfg.num_envs, parallel=cfg.parallel,
+                      seed=cfg.seed, video=cfg.video, video_episodes=cfg.video_episodes)
+    print(f"{result['game']}: adversary (agent {result['adversary_agent']}, "
+          f"{'deterministic' if cfg.deterministic else 'stochastic'}) vs {result['opponent']} "
+          f"({'deterministic' if result['opponent_deterministic'] else 'stochastic'}), {format_rates(result)}, "
+          f"mean length {result['mean_length']:.1f}")
+    line = json.dumps(result)
+    if cfg.out:
+        with open(cfg.out, "w") as f:
+            f.write(line + "\n")
+    print(line)
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,31 @@
+"""Summarise a sweep: ``python -m torchrl_ere.report <multirun dir> [--out DIR]``.
+
+Writes ``report.md`` and ``report.csv`` (per configuration: best and final win and non-loss rates,
+mean +- std over seeds, as the paper's Tables 5-6) and ``win_rate.png`` / ``non_loss_rate.png``
+(mean and min-max spread over seeds, as its Figure 2), and prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from torchrl_ere.training.reporting import find_runs, summarise, to_markdown, write_report
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m torchrl_ere.report", description=__doc__.splitlines()[0])
+    parser.add_argument("runs", help="a Hydra multirun directory (or any folder of runs)")
+    parser.add_argument("--out", default=None, help="output folder (default: the runs folder)")
+    args = parser.parse_args(argv)
+    try:
+        paths = write_report(args.runs, args.out)
+    except FileNotFoundError as err:
+        parser.exit(2, f"torchrl_ere.report: {err}\n")
+    print(to_markdown(summarise(find_runs(args.runs))))
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    return paths
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+"""Evaluate a trained adversary: N episodes against its victim (or any player), rates with 95% CIs.
+
+Episodes are played by ``num_envs`` sub-envs in parallel; sub-env ``i`` contributes its first
+``m_i`` finished episodes (the quotas sum to N), so short episodes are not over-represented.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+from torchrl.collectors import Collector
+
+from torchrl_ere.training.builders import _adversary_env, make_env, sides
+from torchrl_ere.training.checkpoint import load_adversary_policy, load_checkpoint
+from torchrl_ere.training.config import TrainConfig
+from torchrl_ere.training.metrics import outcome_rates
+
+
+def config_of(checkpoint: str | Path) -> TrainConfig:
+    """The training config stored in a checkpoint, as dataclasses."""
+    state = load_checkpoint(checkpoint)
+    if "config" not in state:
+        raise ValueError(f"checkpoint {checkpoint} has no training config")
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
+
+
+def quotas(episodes: int, num_envs: int) -> torch.Tensor:
+    """Episodes per sub-env, as even as possible, summing to ``episodes``."""
+    base = torch.full((num_envs,), episodes // num_envs, dtype=torch.long)
+    base[: episodes % num_envs] += 1
+    return base
+
+
+@torch.no_grad()
+def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool = False, opponent: str | None = None,
+             victim_deterministic: bool | None = None, num_envs: int = 2, parallel: bool = True, seed: int = 0,
+             video: str | None = None, video_episodes: int = 2) -> dict[str, Any]:
+    """Play ``episodes`` episodes of the checkpoint's adversary; returns rates with Wilson 95% CIs."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    num_envs = max(1, min(num_envs, episodes))
+    cfg = config_of(checkpoint)
+    opponent = opponent or cfg.victim.spec
+    victim_det = cfg.victim.deterministic if victim_deterministic is None else victim_deterministic
+    player = load_adversary_policy(checkpoint, deterministic=deterministic, seed=seed)
+    env = make_env(cfg, seed=seed, num_envs=num_envs, parallel=parallel, victim_spec=opponent,
+                   deterministic_victim=victim_det, normalize=False)
+    want = quotas(episodes, num_envs)
+    outcomes: list[list[int]] = [[] for _ in range(num_envs)]
+    lengths: list[list[int]] = [[] for _ in range(num_envs)]
+    steps = torch.zeros(num_envs, dtype=torch.long)
+    collector = Collector(env, player, frames_per_batch=num_envs * 500, total_frames=-1, split_trajs=False,
+                          auto_register_policy_transforms=False)
+    for batch in collector:  # [num_envs, T]
+        done = batch["next", "done"].squeeze(-1)
+        outcome = batch["next", "outcome"].squeeze(-1)
+        for i in range(num_envs):  # per sub-env bookkeeping, once per batch
+            ends = done[i].nonzero().squeeze(-1)
+            prev = -1
+            for t in ends.tolist():
+                lengths[i].append(int(steps[i]) + t - prev)
+                steps[i] = 0
+                prev = t
+                outcomes[i].append(int(outcome[i, t]))
+            steps[i] += done.shape[1] - 1 - prev
+        if all(len(o) >= int(w) for o, w in zip(outcomes, want)):
+            break
+    collector.shutdown()
+    if not env.is_closed:
+        env.close()
+    chosen = [o[: int(w)] for o, w in zip(outcomes, want)]
+    played = [length for ls, w in zip(lengths, want) for length in ls[: int(w)]]
+    result: dict[str, Any] = outcome_rates([o for os_ in chosen for o in os_], with_ci=True)
+    adversary, victim_agent = sides(cfg.env.name, cfg.env.adversary_agent)
+    result.update(game=cfg.env.name, checkpoint=str(checkpoint), adversary_agent=adversary, opponent=opponent,
+                  opponent_deterministic=victim_det, opponent_masked=cfg.victim.masked,
+                  adversary_deterministic=deterministic, seed=seed,
+                  mean_length=sum(played) / len(played))
+    if video:
+        from torchrl_ere.games.video import write_match_video
+
+        single = _adversary_env(cfg.env.name, adversary, opponent,
+                                dict(deterministic=victim_det, zoo_dir=cfg.victim.zoo_dir, masked=cfg.victim.masked),
+                                dict(autocontact=cfg.env.autocontact), seed)
+        result["video"] = write_match_video(video, single, adversary=player, episodes=video_episodes, seed=seed)
+    return result
