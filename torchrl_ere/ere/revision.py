@@ -228,15 +228,17 @@ class EpisodicRewardRevision(Transform):
 
     def _split(self, td: TensorDictBase) -> TensorDictBase:
         """Join held fragments with the batch; return finished episodes, keep the rest held."""
+        held = self._held
         flat = td.reshape(-1)
-        n = flat.shape[0]
-        pos = torch.arange(n)
+        if held is not None and held.device != flat.device:
+            held = held.to(flat.device)
+        n, device = flat.shape[0], flat.device
+        pos = torch.arange(n, device=device)
         if td.batch_dims >= 2:  # [..., T]: finishing order by time step, then sub-env index
             horizon = td.shape[-1]
             order = (pos % horizon) * (n // horizon) + pos // horizon
         else:
             order = pos
-        held = self._held
         if held is not None and held.shape[0] > 0:
             held_keys = set(held.keys(True, True))
             new_keys = set(flat.keys(True, True))
@@ -245,8 +247,8 @@ class EpisodicRewardRevision(Transform):
                     f"batch keys differ from the held fragments' keys: missing {sorted(map(str, held_keys - new_keys))}, "
                     f"new {sorted(map(str, new_keys - held_keys))}"
                 )
-            flat = torch.cat([held, flat.to(held.device)])
-            order = torch.cat([torch.full((held.shape[0],), -1, dtype=torch.long), order])
+            flat = torch.cat([held, flat])
+            order = torch.cat([torch.full((held.shape[0],), -1, dtype=torch.long, device=device), order])
         traj = flat.get(self.traj_key).reshape(-1)
         done = flat.get(self.done_key).reshape(-1).to(torch.bool)
         perm = torch.argsort(traj, stable=True)  # runs of one trajectory, in time order
@@ -261,7 +263,7 @@ class EpisodicRewardRevision(Transform):
         step_finished = finished[segment]
         rank = torch.full_like(seg_end, -1)
         finish_order = torch.argsort(order[perm[seg_end[finished]]])
-        rank[finished.nonzero().squeeze(-1)[finish_order]] = torch.arange(finish_order.numel())
+        rank[finished.nonzero().squeeze(-1)[finish_order]] = torch.arange(finish_order.numel(), device=device)
         keep = step_finished.nonzero().squeeze(-1)
         keep = keep[torch.argsort(rank[segment[keep]], stable=True)]
         rest = perm[~step_finished]
@@ -272,7 +274,7 @@ class EpisodicRewardRevision(Transform):
     def _revise(self, td: TensorDictBase) -> TensorDictBase:
         self._check(td)
         episodes = self._split(td)
-        n = episodes.shape[0]
+        n, device = episodes.shape[0], episodes.device
         held_steps = 0 if self._held is None else self._held.shape[0]
         reward_env = episodes.get(self.reward_key)
         if n == 0:
@@ -288,20 +290,20 @@ class EpisodicRewardRevision(Transform):
             episodes.get(self.observation_key), episodes.get(self.next_observation_key), end, self.k, pad=self.pad
         )
         layout, step = idx.layout, idx.step
-        returns = torch.zeros(layout.length.shape[0], dtype=torch.float64)
+        returns = torch.zeros(layout.length.shape[0], dtype=torch.float64, device=device)
         returns.index_add_(0, layout.episode, reward_env.reshape(-1).to(torch.float64))
         outcome = episodes.get(self.outcome_key).reshape(-1)[layout.end].long()
 
         patterns = idx.patterns()
         targets = returns[layout.episode[step]]
         loss = self._fit(idx.states, patterns, targets) if self.fit_steps and step.numel() else float("nan")
-        h = self._predict(patterns)
+        h = self._predict(patterns).to(device)
         group_mean = self.group(returns)
         delta = h.to(torch.float64) - group_mean[layout.episode[step]]
 
-        h_step = torch.zeros(n, dtype=torch.float64)
-        delta_step = torch.zeros(n, dtype=torch.float64)
-        has_pattern = torch.zeros(n, dtype=torch.bool)
+        h_step = torch.zeros(n, dtype=torch.float64, device=device)
+        delta_step = torch.zeros(n, dtype=torch.float64, device=device)
+        has_pattern = torch.zeros(n, dtype=torch.bool, device=device)
         h_step[step], delta_step[step], has_pattern[step] = h.to(torch.float64), delta, True
         revised, mask = conditional_revision(
             reward_env.reshape(-1), h_step, delta_step, outcome[layout.episode], has_pattern,
@@ -343,7 +345,7 @@ class EpisodicRewardRevision(Transform):
         size = p if self.fit_batch_size is None else min(self.fit_batch_size, p)
         repeats = math.ceil(self.fit_steps * size / p)
         draws = torch.rand(repeats, p, generator=self._generator).argsort(dim=1).reshape(-1)
-        draws = draws[: self.fit_steps * size].reshape(self.fit_steps, size)
+        draws = draws[: self.fit_steps * size].reshape(self.fit_steps, size).to(device)
         patterns, targets = patterns.to(device), targets.to(device, torch.float32)
         with torch.enable_grad():
             for batch in draws:
@@ -357,7 +359,7 @@ class EpisodicRewardRevision(Transform):
     def _predict(self, patterns: Tensor) -> Tensor:
         if patterns.shape[0] == 0:
             return patterns.new_zeros(0)
-        return self._scores(patterns.to(self._device())).cpu()
+        return self._scores(patterns.to(self._device()))
 
     def _scores(self, patterns: Tensor) -> Tensor:
         h = self.memory(patterns)

@@ -1,0 +1,113 @@
+"""EpisodicMemory: architecture, normalisers in the state_dict, TensorDictModule use, and that it learns."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """LSTM fits on a shared 2-core box: intra-op threads only contend."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_architecture_is_table_4():
+    memory = EpisodicMemory(obs_dim=380)
+    assert isinstance(memory.lstm, nn.LSTM)
+    assert (memory.lstm.input_size, memory.lstm.hidden_size, memory.lstm.num_layers) == (380, 256, 1)
+    first, act, last = memory.head
+    assert (first.in_features, first.out_features) == (256, 512) and isinstance(act, nn.Tanh)
+    assert (last.in_features, last.out_features) == (512, 1)
+    assert memory(torch.randn(7, 3, 380)).shape == (7,)
+
+
+def test_output_is_the_mlp_on_the_last_hidden_state():
+    memory = EpisodicMemory(obs_dim=5, hidden=8, mlp=16, target_norm=False)
+    patterns = torch.randn(4, 3, 5)
+    _, (h, _) = memory.lstm(patterns)  # no statistics yet: inputs pass unstandardised
+    torch.testing.assert_close(memory(patterns), memory.head(h[-1]).squeeze(-1))
+
+
+def test_random_projection_encoder():
+    memory = EpisodicMemory(obs_dim=380, encoder="random_projection", proj_dim=64, seed=3)
+    assert memory.lstm.input_size == 64 and memory.projection.shape == (380, 64)
+    again = EpisodicMemory(obs_dim=380, encoder="random_projection", proj_dim=64, seed=3)
+    assert torch.equal(memory.projection, again.projection)
+    assert "projection" in memory.state_dict()
+    assert memory(torch.randn(2, 3, 380)).shape == (2,)
+
+
+def test_running_statistics_are_buffers_and_exact():
+    memory = EpisodicMemory(obs_dim=3, hidden=8, mlp=8)
+    a, b = torch.randn(50, 3) * 4 + 2, torch.randn(30, 3) - 1
+    memory.update_stats(a, torch.arange(5.0))
+    memory.update_stats(b, torch.arange(5.0, 12.0))
+    both = torch.cat([a, b]).double()
+    state = memory.state_dict()
+    for key in ("obs_stats.count", "obs_stats.mean", "obs_stats.m2", "target_stats.mean"):
+        assert key in state
+    torch.testing.assert_close(memory.obs_stats.mean, both.mean(0))
+    torch.testing.assert_close(memory.obs_stats.std(0.0), both.std(0, unbiased=False))
+    torch.testing.assert_close(memory.target_stats.mean, torch.tensor(5.5, dtype=torch.float64))
+    x = torch.randn(2, 3, 3)
+    expected = ((x - both.mean(0).float()) / both.std(0, unbiased=False).float()).clamp(-10, 10)
+    torch.testing.assert_close(memory.standardise(x), expected)
+    restored = EpisodicMemory(obs_dim=3, hidden=8, mlp=8)
+    restored.load_state_dict(state)
+    torch.testing.assert_close(restored(x), memory(x))
+
+
+def test_as_tensordict_module():
+    memory = EpisodicMemory(obs_dim=4, hidden=8, mlp=8)
+    td = TensorDict(pattern=torch.randn(6, 3, 4), batch_size=[6])
+    out = memory.as_tensordict_module("pattern")(td)
+    torch.testing.assert_close(out["ere", "h_score"], memory(td["pattern"]))
+
+
+def test_bad_arguments_and_shapes():
+    with pytest.raises(ValueError, match="unknown encoder"):
+        EpisodicMemory(4, encoder="pca")
+    with pytest.raises(ValueError, match="obs_dim must be a positive integer"):
+        EpisodicMemory(0)
+    with pytest.raises(ValueError, match=r"patterns \[N, k, 4\]"):
+        EpisodicMemory(4, hidden=8, mlp=8)(torch.zeros(3, 5))
+    with pytest.raises(ValueError, match=r"patterns \[N, k, 4\]"):
+        EpisodicMemory(4, hidden=8, mlp=8)(torch.zeros(3, 2, 5))
+
+
+def _episode(states, reward, outcome, traj):
+    """A 6-step episode over the given 7 states (the last one is the final next-observation)."""
+    states = torch.stack(states)
+    last = torch.arange(6).eq(5).unsqueeze(-1)
+    return TensorDict({
+        "observation": states[:-1],
+        "collector": {"traj_ids": torch.full((6,), traj)},
+        "next": {"observation": states[1:], "reward": torch.where(last, reward, 0.0),
+                 "done": last, "outcome": torch.where(last, outcome, 0)},
+    }, batch_size=[6])
+
+
+def test_memory_learns_average_returns_of_patterns():
+    # Winning episodes: (c, c, c) then a's (R = 2); losing ones: (c, c, c) then b's (R = -1).
+    # The historical score of (a, a, a) is 2, of (b, b, b) -1, and of (c, c, c), in both, 0.5.
+    torch.manual_seed(0)
+    a, b, c = torch.eye(3)
+    win = [c, c, c, a, a, a, a]
+    loss = [c, c, c, b, b, b, b]
+    memory = EpisodicMemory(obs_dim=3)
+    revision = EpisodicRewardRevision(memory, k=3, fit_steps=15, fit_batch_size=None)
+    for i in range(20):
+        batch = torch.cat([_episode(win, 2.0, 1, 4 * i), _episode(loss, -1.0, -1, 4 * i + 1),
+                           _episode(win, 2.0, 1, 4 * i + 2), _episode(loss, -1.0, -1, 4 * i + 3)])
+        revision(batch)
+    with torch.no_grad():
+        h = memory(torch.stack([torch.stack([a, a, a]), torch.stack([b, b, b]), torch.stack([c, c, c])]))
+    torch.testing.assert_close(h, torch.tensor([2.0, -1.0, 0.5]), rtol=0, atol=0.01)
+    # the optimum leaves only (c, c, c)'s spread: (1.5 ** 2) for 1 pattern in 5
+    assert revision.diagnostics()["ere/memory_loss"] == pytest.approx(0.45, abs=0.005)
