@@ -76,11 +76,11 @@ def test_checkpoint_spec_uses_the_training_loader(tmp_path, monkeypatch):
     loaded = ZeroPlayer(8)
     loaded.policy_config = {"game": "SumoAnts", "agent": 1, "obs_dim": 137, "action_dim": 8}
     fake = types.ModuleType("torchrl_ere.training")
-    fake.load_adversary_policy = lambda path: loaded if path == str(ckpt) else None
+    fake.load_adversary_policy = lambda path, deterministic, seed: loaded if (path, seed) == (str(ckpt), 5) else None
     monkeypatch.setitem(sys.modules, "torchrl_ere.training", fake)
-    assert make_player(str(ckpt), _info(), 1) is loaded
+    assert make_player(str(ckpt), _info(), 1, seed=5) is loaded
     with pytest.raises(ValueError, match="trained with agent=1, cannot play SumoAnts agent0"):
-        make_player(str(ckpt), _info(), 0)
+        make_player(str(ckpt), _info(), 0, seed=5)
 
 
 def test_mask_indices_cover_the_opponent_blocks():

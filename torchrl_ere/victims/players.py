@@ -139,13 +139,13 @@ def _zoo(info: GameInfo, agent: int, *, version: str, deterministic: bool = True
     return policy.requires_grad_(False).eval()
 
 
-def _checkpoint(path: str, info: GameInfo, agent: int) -> TensorDictModuleBase:
+def _checkpoint(path: str, info: GameInfo, agent: int, deterministic: bool, seed: int | None) -> TensorDictModuleBase:
     try:
         from torchrl_ere.training import load_adversary_policy
     except ImportError as e:
         raise ImportError(f"player spec {path!r} is a checkpoint, but torchrl_ere.training."
                           f"load_adversary_policy is unavailable: {e}") from e
-    policy = load_adversary_policy(path)
+    policy = load_adversary_policy(path, deterministic=deterministic, seed=seed)
     config = getattr(policy, "policy_config", None) or {}
     for key, want in (("game", info.name), ("agent", agent), ("obs_dim", info.obs_dims[agent]),
                       ("action_dim", info.action_dims[agent])):
@@ -177,7 +177,7 @@ def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool =
         player = PLAYER_KINDS[kind](info, agent, version=arg, deterministic=deterministic, zoo_dir=zoo_dir,
                                     seed=seed)
     elif Path(spec).is_file():
-        player = _checkpoint(spec, info, agent)
+        player = _checkpoint(spec, info, agent, deterministic, seed)
     else:
         raise ValueError(
             f"unknown player spec {spec!r}: expected one of "
