@@ -155,18 +155,18 @@ class _CompetitiveEnv(EnvBase):
 
     # -- conversions -------------------------------------------------------------------------------
     def _obs(self, obs: np.ndarray, agent: int) -> torch.Tensor:
-        out = torch.from_numpy(np.asarray(obs, dtype=np.float32))
-        if out.shape != (self.game.obs_dims[agent],):
+        obs = np.array(obs, dtype=np.float32)  # a copy: the game may reuse its buffers
+        if obs.shape != (self.game.obs_dims[agent],):
             raise RuntimeError(
-                f"{self.game.name} returned an observation of shape {tuple(out.shape)} for agent {agent}, "
+                f"{self.game.name} returned an observation of shape {obs.shape} for agent {agent}, "
                 f"expected ({self.game.obs_dims[agent]},)"
             )
-        if not torch.isfinite(out).all():
+        if not np.isfinite(obs).all():
             raise RuntimeError(
                 f"{self.game.name} returned a non-finite observation for agent {agent} "
-                f"(physics diverged?): {out}"
+                f"(physics diverged?): {obs}"
             )
-        return out
+        return torch.from_numpy(obs)
 
     def _action(self, action, agent: int, who: str) -> np.ndarray:
         """A validated, clipped float64 action for ``agent``; fails loudly on bad shapes and NaNs."""
@@ -421,6 +421,9 @@ class AdversaryEnv(_CompetitiveEnv):
 
     def _act_victim(self, obs: torch.Tensor, is_init: bool) -> np.ndarray:
         """Calls the victim on its observation, carrying its state; returns its clipped action."""
+        if type(self.victim) is CallableVictim:  # stateless: skip the TensorDict round trip
+            with torch.no_grad():
+                return self._action(self.victim.fn(obs), self.victim_agent, "victim")
         td = self._victim_state
         td.set("observation", obs)
         td.set("is_init", torch.tensor([is_init]))
