@@ -114,6 +114,7 @@ class _CompetitiveEnv(EnvBase):
         self.reward_mode = reward
         self.anneal_frames = None if anneal_frames is None else int(anneal_frames)
         self.frames = 0
+        self._needs_reset = True
         self._seed_rng: np.random.Generator | None = None
         self._low = [np.asarray(x, dtype=np.float64) for x in self.game.action_low]
         self._high = [np.asarray(x, dtype=np.float64) for x in self.game.action_high]
@@ -207,15 +208,20 @@ class _CompetitiveEnv(EnvBase):
         return 1 if winner == agent else -1
 
     def _game_step(self, actions: list[np.ndarray]):
+        if self._needs_reset:
+            raise RuntimeError(f"{type(self).__name__}.step() called before reset() or after the episode ended")
         res = self.game.step(actions)
         done = bool(res.terminated) or bool(res.truncated)
+        self._needs_reset = done
         rewards = self.training_reward(res.reward_remaining, res.reward_move)
         self.frames += 1
         return res, done, rewards
 
     def _game_reset(self) -> list[np.ndarray]:
         seed = None if self._seed_rng is None else int(self._seed_rng.integers(2**31 - 1))
-        return self.game.reset(seed=seed)
+        obs = self.game.reset(seed=seed)
+        self._needs_reset = False
+        return obs
 
     def _set_seed(self, seed: int | None) -> None:
         """Seeds the sequence of reset seeds handed to the game (``None``: the game's own RNG)."""
@@ -260,7 +266,6 @@ class TwoPlayerEnv(_CompetitiveEnv):
 
     def __init__(self, game: GameLike, **kwargs):
         super().__init__(game, **kwargs)
-        g0, g1 = self.groups
         self.full_observation_spec = Composite(
             {
                 group: Composite(
@@ -280,7 +285,7 @@ class TwoPlayerEnv(_CompetitiveEnv):
             device=self.device,
         )
         self.full_reward_spec = Composite(
-            {g: Composite(reward=self._scalar_spec(), device=self.device) for g in (g0, g1)},
+            {g: Composite(reward=self._scalar_spec(), device=self.device) for g in self.groups},
             device=self.device,
         )
         self._set_done_spec()
@@ -467,8 +472,6 @@ class AdversaryEnv(_CompetitiveEnv):
         return self._td(data)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self._victim_action is None:
-            raise RuntimeError("AdversaryEnv.step() called before reset() or after the episode ended")
         adv, vic = self.adversary_agent, self.victim_agent
         actions = [None, None]
         actions[adv] = self._action(tensordict.get("action"), adv, "adversary")
