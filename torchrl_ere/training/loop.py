@@ -137,6 +137,7 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
             revision.load_state_dict(drop_held_fragments(state["revision_state"]))
         frames, iteration = state["frames"], state["iteration"]
         window.extend(state["window"])
+        print(f"[torchrl_ere] resuming from {ckpt_path} at {frames} frames (iteration {iteration})")
         set_rng_state(state["rng"])
         env.set_seed(cfg.seed + frames)
     ckpt_path = run_dir / CHECKPOINT
@@ -171,7 +172,7 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
                           storing_device=device, split_trajs=False, auto_register_policy_transforms=False)
     bar = tqdm(total=total_frames, initial=frames, unit="frames", disable=not cfg.experiment.progress_bar,
                dynamic_ncols=True)
-    stopped_after = 0
+    stopped_after, stopped = 0, False
     t_collect = time.perf_counter()
     for batch in collector:
         t0 = time.perf_counter()
@@ -221,14 +222,17 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
         stopped_after += 1
         if cfg.experiment.stop_after is not None and stopped_after >= cfg.experiment.stop_after and frames < total_frames:
             checkpoint()
-            print(f"[torchrl_ere] stopped after {stopped_after} iterations (experiment.stop_after) at {frames} frames; "
-                  f"continue with resume=true")
+            stopped = True
             break
         t_collect = time.perf_counter()
     bar.close()
     collector.shutdown()
     if not env.is_closed:
         env.close()
-    final = {**outcome_rates(window, with_ci=True), "frames": frames, "iterations": iteration}
-    print(f"[torchrl_ere] final rates over the last {format_rates(final)}  ({frames} frames)")
+    final = {**outcome_rates(window, with_ci=True), "frames": frames, "iterations": iteration, "stopped": stopped}
+    if stopped:
+        print(f"[torchrl_ere] stopped after {stopped_after} iterations (experiment.stop_after) at {frames} of "
+              f"{total_frames} frames; continue with resume=true. Rates so far over the last {format_rates(final)}")
+    else:
+        print(f"[torchrl_ere] final rates over the last {format_rates(final)}  ({frames} frames)")
     return final

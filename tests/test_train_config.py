@@ -1,0 +1,236 @@
+"""Training area, no physics: config schemas and YAMLs, normalisers, rates, checkpoints, players."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+
+from torchrl_ere.training.checkpoint import load_adversary_policy, load_checkpoint, save_checkpoint
+from torchrl_ere.training.config import GROUPS, TrainConfig, register_configs, to_train_config
+from torchrl_ere.training.metrics import outcome_rates, wilson_interval
+from torchrl_ere.training.networks import GaussianPolicyNet
+from torchrl_ere.training.normalization import ReturnNormalizer, RunningMeanStd
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+
+
+def composed(*overrides: str):
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+@pytest.fixture
+def fake_zoo(tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCHRL_ERE_ZOO", str(tmp_path))
+    return tmp_path
+
+
+# --------------------------------------------------------------------------- configs
+def test_defaults_are_the_main_job_and_the_papers_hyperparameters(fake_zoo):
+    cfg = to_train_config(composed())
+    assert (cfg.env.name, cfg.env.adversary_agent, cfg.env.reward) == ("SumoAnts", 1, "sparse")
+    assert (cfg.victim.spec, cfg.method.mode, cfg.method.k, cfg.method.n, cfg.method.eps) == ("zoo:1", "two_case", 3, 100, 0.1)
+    p = cfg.ppo
+    assert (p.lr, p.epochs, p.num_minibatches, p.entropy_coeff, p.gamma, p.gae_lambda) == (3e-4, 4, 4, 0.0, 0.99, 0.95)
+    assert (p.clip_epsilon, p.critic_coeff, p.max_grad_norm, p.hidden, p.clip_obs, p.clip_reward) == (0.2, 0.5, 0.5, [64, 64], 10.0, 10.0)
+    assert cfg.experiment.progress_bar and cfg.logger.backend == "csv" and cfg.device == "cpu"
+    # The YAML defaults and the dataclass defaults agree (the Python API works without YAML); the YAML
+    # names the adversary side explicitly where the dataclass leaves it to the game (also agent 1).
+    cfg.env.adversary_agent = None
+    assert OmegaConf.to_container(OmegaConf.structured(cfg)) == OmegaConf.to_container(OmegaConf.structured(TrainConfig()))
+
+
+def test_paper_preset_is_gleave_et_al_scale(fake_zoo):
+    e = to_train_config(composed("experiment=paper")).experiment
+    assert (e.total_frames, e.num_envs, e.frames_per_env, e.num_envs * e.frames_per_env) == (20_000_000, 8, 2048, 16_384)
+
+
+@pytest.mark.parametrize("group", sorted(set(GROUPS) - {"experiment"}) + ["experiment"])
+def test_every_option_of_every_group_composes_and_validates(group, fake_zoo):
+    options = sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+    assert options, f"conf/{group} is empty"
+    for option in options:
+        cfg = to_train_config(composed(f"{group}={option}"))
+        assert isinstance(cfg, TrainConfig)
+
+
+def test_method_configs_map_to_modes(fake_zoo):
+    modes = {m: to_train_config(composed(f"method={m}")).method for m in ("ppo", "ere", "ere_all_case",
+                                                                          "ere_historical_score", "ere_state")}
+    assert [modes[m].mode for m in modes] == ["none", "two_case", "all_case", "historical_score", "two_case"]
+    assert modes["ere_state"].k == 1
+
+
+@pytest.mark.parametrize("override, message", [
+    ("method.k=0", "method.k must be >= 1"),
+    ("method.eps=-0.1", "method.eps must be >= 0"),
+    ("method.n=0", "method.n must be >= 1"),
+    ("method.mode=three_case", "unknown mode 'three_case'"),
+    ("env.name=Pong", "unknown game 'Pong'"),
+    ("env.reward=shaped", "unknown reward 'shaped'"),
+    ("ppo.gamma=1.5", "ppo.gamma must be in [0, 1]"),
+    ("experiment.total_frames=10", "smaller than one batch"),
+    ("device=tpu", "device must be cpu"),
+    ("victim.spec=zoo:x", "bad zoo version"),
+])
+def test_invalid_values_fail_with_a_clear_message(override, message, fake_zoo):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        to_train_config(composed(override))
+
+
+def test_missing_zoo_directory_fails_naming_the_variable(monkeypatch, tmp_path):
+    monkeypatch.delenv("TORCHRL_ERE_ZOO", raising=False)
+    with pytest.raises(FileNotFoundError, match="TORCHRL_ERE_ZOO"):
+        to_train_config(composed())
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        to_train_config(composed(f"victim.zoo_dir={tmp_path / 'nowhere'}"))
+    assert to_train_config(composed("victim=zero")).victim.spec == "zero"  # no zoo needed
+
+
+def test_type_errors_and_unknown_keys_fail_at_composition(fake_zoo):
+    with pytest.raises(Exception, match="method.k"):
+        composed("method.k=three")
+    with pytest.raises(Exception, match="lrr"):
+        composed("ppo.lrr=0.1")
+    with pytest.raises(Exception, match="Pong"):
+        composed("env=Pong")
+
+
+def test_train_command_rejects_a_bad_override_before_building_anything(fake_zoo, tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    res = subprocess.run([sys.executable, "-m", "torchrl_ere.train", "method.k=0", f"hydra.run.dir={tmp_path}"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr[-2000:]
+    assert "invalid config: method.k must be >= 1" in res.stderr
+    assert not (tmp_path / "metrics.jsonl").exists()
+
+
+# --------------------------------------------------------------------------- normalisers
+def test_running_mean_std_matches_numpy_over_several_updates():
+    x = np.random.default_rng(0).normal(3.0, 2.0, size=(500, 4))
+    rms = RunningMeanStd((4,))
+    for chunk in np.array_split(x, 7):
+        rms.update(torch.as_tensor(chunk))
+    # SB3's VecNormalize starts with count 1e-4 at mean 0, var 1: the same tiny prior here.
+    assert np.allclose(rms.mean.numpy(), x.mean(0), atol=1e-5)
+    assert np.allclose(rms.var.numpy(), x.var(0), atol=1e-4)
+    assert rms.count.item() == pytest.approx(500 + 1e-4)
+
+
+def _reference_returns(r, d, gamma, carry):
+    out, carry = np.zeros_like(r), carry.copy()
+    for b in range(r.shape[0]):
+        for t in range(r.shape[1]):
+            carry[b] = carry[b] * gamma + r[b, t]
+            out[b, t] = carry[b]
+            if d[b, t]:
+                carry[b] = 0.0
+    return out, carry
+
+
+def test_return_normalizer_equals_vecnormalize_recurrence_across_batches():
+    rng = np.random.default_rng(1)
+    norm, carry = ReturnNormalizer(gamma=0.9), np.zeros(3)
+    seen = []
+    for _ in range(3):
+        r, d = rng.normal(size=(3, 11)), rng.random((3, 11)) < 0.25
+        got = norm.discounted_returns(torch.as_tensor(r), torch.as_tensor(d)).numpy()
+        want, carry = _reference_returns(r, d, 0.9, carry)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+        seen.append(want.reshape(-1))
+    # forward() also updates the running variance and scales by it, clipped at 10.
+    norm2 = ReturnNormalizer(gamma=0.9, clip=10.0)
+    r = torch.tensor([[1.0, 0.0, 5.0, -2.0]])
+    d = torch.tensor([[False, True, False, True]])
+    scaled = norm2(r, d)
+    rms = RunningMeanStd(())
+    rms.update(torch.tensor([1.0, 0.9, 5.0, 2.5], dtype=torch.float64))  # G_t by hand, reset after each done
+    want = np.clip(r.numpy() / np.sqrt(rms.var.item() + 1e-8), -10, 10)
+    np.testing.assert_allclose(scaled.numpy(), want, rtol=1e-6)
+    assert norm2.rms.count.item() == pytest.approx(4 + 1e-4)
+
+
+def test_return_normalizer_state_round_trip_keeps_the_carry():
+    norm = ReturnNormalizer(gamma=0.99)
+    norm(torch.ones(2, 5), torch.zeros(2, 5, dtype=torch.bool))
+    fresh = ReturnNormalizer(gamma=0.99)
+    fresh.load_state_dict(norm.state_dict())
+    assert torch.equal(fresh.carry, norm.carry) and fresh.rms.count == norm.rms.count
+
+
+# --------------------------------------------------------------------------- rates
+def test_outcome_rates_and_wilson_interval_exact():
+    rates = outcome_rates([1, 1, 1, 0, -1, -1, 1, 0], with_ci=True)
+    assert (rates["win_rate"], rates["tie_rate"], rates["loss_rate"], rates["non_loss_rate"]) == (0.5, 0.25, 0.25, 0.75)
+    lo, hi = wilson_interval(4, 8)
+    z = 1.959963984540054
+    centre, half = (0.5 + z * z / 16) / (1 + z * z / 8), z * math.sqrt(0.25 / 8 + z * z / 256) / (1 + z * z / 8)
+    assert (lo, hi) == pytest.approx((centre - half, centre + half), abs=1e-12)
+    assert (rates["win_ci_low"], rates["win_ci_high"]) == (lo, hi)
+    assert wilson_interval(0, 10)[0] == pytest.approx(0.0, abs=1e-15)
+    assert wilson_interval(10, 10)[1] == pytest.approx(1.0, abs=1e-15)
+    with pytest.raises(ValueError, match="outcomes must be in"):
+        outcome_rates([2])
+
+
+# --------------------------------------------------------------------------- checkpoints and players
+def _checkpoint(tmp_path, obs_dim=5, action_dim=2):
+    policy = GaussianPolicyNet(obs_dim, action_dim, [8, 8])
+    rms = RunningMeanStd((obs_dim,))
+    rms.update(torch.randn(100, obs_dim) * 3 + 1)
+    path = save_checkpoint(tmp_path / "checkpoint.pt", {
+        "policy_state_dict": policy.state_dict(),
+        "policy_config": {"obs_dim": obs_dim, "action_dim": action_dim, "hidden": [8, 8], "game": "SumoAnts", "agent": 1},
+        "obs_norm_state": {"rms": rms.state_dict(), "clip": 10.0, "eps": 1e-8, "enabled": True}})
+    return path, policy, rms
+
+
+def test_checkpoint_is_written_atomically_and_loaded_back(tmp_path):
+    path, policy, _ = _checkpoint(tmp_path)
+    assert path.is_file() and not path.with_name(path.name + ".tmp").exists()
+    state = load_checkpoint(tmp_path)  # a run directory works too
+    assert torch.equal(state["policy_state_dict"]["log_std"], policy.log_std.detach())
+
+
+def test_bad_checkpoints_fail_clearly(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt"):
+        load_checkpoint(tmp_path / "junk.pt")
+    torch.save({"something": 1}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="not a torchrl_ere adversary checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="lacks"):
+        save_checkpoint(tmp_path / "x.pt", {"policy_state_dict": {}})
+
+
+def test_adversary_player_follows_the_victim_protocol(tmp_path):
+    path, policy, rms = _checkpoint(tmp_path)
+    player = load_adversary_policy(path)
+    obs = torch.randn(3, 5) * 4
+    td = player(TensorDict(observation=obs, is_init=torch.ones(3, 1, dtype=torch.bool), batch_size=[3]))
+    with torch.no_grad():
+        want = policy(((obs.double() - rms.mean) / torch.sqrt(rms.var + 1e-8)).clamp(-10, 10).float())[0]
+    torch.testing.assert_close(td["action"], want)
+    assert player.policy_config["game"] == "SumoAnts"
+    single = player(TensorDict(observation=obs[0], is_init=torch.ones(1, dtype=torch.bool)))
+    torch.testing.assert_close(single["action"], want[0])
+    stochastic = load_adversary_policy(path, deterministic=False, seed=3)
+    a1 = stochastic(TensorDict(observation=obs, batch_size=[3]))["action"]
+    a2 = load_adversary_policy(path, deterministic=False, seed=3)(TensorDict(observation=obs, batch_size=[3]))["action"]
+    assert torch.equal(a1, a2) and not torch.allclose(a1, want)
+    with pytest.raises(ValueError, match="expects 5"):
+        player(TensorDict(observation=torch.zeros(7), batch_size=[]))
