@@ -1,0 +1,23 @@
+"""The four gym_compete games on MuJoCo 4 (numpy core), and their TorchRL / Gymnasium envs.
+
+Examples:
+    >>> game = make_game("SumoAnts")
+    >>> obs = game.reset(seed=0)
+    >>> [o.shape for o in obs], game.roles
+    ([(137,), (137,)], ('agent0', 'agent1'))
+"""
+
+from torchrl_ere.games.base import CompetitiveGame, StepResult
+from torchrl_ere.games.sumo import SumoAnts, SumoHumans
+
+GAMES: dict[str, type[CompetitiveGame]] = {cls.name: cls for cls in (SumoAnts, SumoHumans)}
+
+
+def make_game(name: str, **kwargs) -> CompetitiveGame:
+    """Build the game called ``name`` (a key of :data:`GAMES`) with constructor ``kwargs``."""
+    if name not in GAMES:
+        raise ValueError(f"unknown game {name!r}; valid names: {sorted(GAMES)}")
+    return GAMES[name](**kwargs)
+
+
+__all__ = ["GAMES", "CompetitiveGame", "StepResult", "SumoAnts", "SumoHumans", "make_game"]
