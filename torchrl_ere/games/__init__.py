@@ -8,9 +8,13 @@ Examples:
 """
 
 from torchrl_ere.games.base import CompetitiveGame, StepResult
+from torchrl_ere.games.kick_and_defend import KickAndDefend
 from torchrl_ere.games.sumo import SumoAnts, SumoHumans
+from torchrl_ere.games.you_shall_not_pass import YouShallNotPassHumans
 
-GAMES: dict[str, type[CompetitiveGame]] = {cls.name: cls for cls in (SumoAnts, SumoHumans)}
+GAMES: dict[str, type[CompetitiveGame]] = {
+    cls.name: cls for cls in (SumoAnts, SumoHumans, YouShallNotPassHumans, KickAndDefend)
+}
 
 
 def make_game(name: str, **kwargs) -> CompetitiveGame:
@@ -20,4 +24,5 @@ def make_game(name: str, **kwargs) -> CompetitiveGame:
     return GAMES[name](**kwargs)
 
 
-__all__ = ["GAMES", "CompetitiveGame", "StepResult", "SumoAnts", "SumoHumans", "make_game"]
+__all__ = ["GAMES", "CompetitiveGame", "KickAndDefend", "StepResult", "SumoAnts", "SumoHumans",
+           "YouShallNotPassHumans", "make_game"]

@@ -269,16 +269,16 @@ class CompetitiveGame(abc.ABC):
         cfrc = self._views[agent]["cfrc_ext"]
         return min(0.5e-6 * float(np.dot(cfrc, cfrc)), 10.0)
 
-    def _touching_geoms(self) -> np.ndarray:
-        """Owners (agent index, -1 for the world and other bodies) of penetrating contacts, shape (n, 2)."""
+    def _penetrating_pairs(self) -> np.ndarray:
+        """Geom id pairs, shape (n, 2), of the contacts with penetration (dist < 0)."""
         d = self.data
         if d.ncon == 0:
-            return np.empty((0, 2), dtype=np.int64)
+            return np.empty((0, 2), dtype=np.int32)
         contact = d.contact
-        return self._geom_owner[contact.geom[contact.dist < 0]]
+        return contact.geom[contact.dist < 0]
 
     def _agents_touching(self) -> bool:
-        owners = self._touching_geoms()
+        owners = self._geom_owner[self._penetrating_pairs()]
         return bool(np.any(((owners[:, 0] == 0) & (owners[:, 1] == 1)) | ((owners[:, 0] == 1) & (owners[:, 1] == 0))))
 
 

@@ -1,0 +1,82 @@
+"""YouShallNotPassHumans: the walker (agent1) runs for the line x = -4, the blocker (agent0) stops it.
+
+Touchdown (walker's centre of mass past x = -4): walker +1000 and the win, blocker -1000. The walker
+falling (torso z <= 0.3) ends the episode: walker -1000, blocker the win and +1000 if it still
+stands. At time up the walker gets -1000 and the blocker wins with 0. No ties.
+
+``reward_move`` is gym_compete's ``info["reward_move"]`` (what dense shaping in the papers reads):
+for the blocker it includes ``+|walker_x - goal|`` unless the walker touched down.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from torchrl_ere.games.base import CompetitiveGame
+from torchrl_ere.games.scene import AgentPlacement, build_scene
+
+BLOCKER, WALKER = 0, 1
+
+
+class YouShallNotPassHumans(CompetitiveGame):
+    """Blocker (agent0) against walker (agent1) on a flat field; observations 380, actions 17."""
+
+    name = "YouShallNotPassHumans"
+    roles = ("blocker", "walker")
+    default_adversary = BLOCKER
+    goal_x = -4.0
+    fallen_z = 0.3
+    camera = {"lookat": (-1.0, 0.0, 0.8), "distance": 9.0, "azimuth": 90.0, "elevation": -20.0}
+
+    def _build_scene(self) -> mujoco.MjSpec:
+        return build_scene("field", (AgentPlacement("humanoid", (-1.0, 0.0, 1.4), 0.0),
+                                     AgentPlacement("humanoid", (1.0, 0.0, 1.4), 180.0)))
+
+    def _layout(self, agent: int) -> list[tuple[str, int]]:
+        a = self.agents[agent]
+        nv, nb = a.qvel.stop - a.qvel.start, a.bodies.stop - a.bodies.start
+        other = self.agents[1 - agent]
+        return [("qpos", a.qpos.stop - a.qpos.start), ("qvel", nv), ("cinert", 10 * nb), ("cvel", 6 * nb),
+                ("qfrc_actuator", nv), ("cfrc_ext", 6 * nb), ("other_qpos", other.qpos.stop - other.qpos.start)]
+
+    def _observe(self, agent: int) -> list[np.ndarray]:
+        own = self._views[agent]
+        return [own["qpos"], own["qvel"], own["cinert"], own["cvel"], own["qfrc_actuator"],
+                self._clipped_cfrc_ext(agent), self._views[1 - agent]["qpos"]]
+
+    def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        pass  # no randomisation beyond the reset noise
+
+    def _before_step(self) -> None:
+        self._walker_com_x = float(self._views[WALKER]["torso_com"][0])
+
+    def _judge(self, actions: list[np.ndarray]):
+        walker, blocker = self._views[WALKER], self._views[BLOCKER]
+        walker_x, walker_z, blocker_z = walker["qpos"][0], walker["qpos"][2], blocker["qpos"][2]
+        com_x = float(walker["torso_com"][0])
+        touchdown = com_x < self.goal_x
+        walker_fallen = walker_z <= self.fallen_z
+
+        forward = -0.25 * (com_x - self._walker_com_x) / self.model.opt.timestep  # toward -x
+        move = np.zeros(2)
+        move[WALKER] = (forward - self._control_cost(actions[WALKER]) - self._contact_cost(WALKER)
+                        + (5.0 if walker_z >= 1.0 else -5.0) - abs(walker_x - self.goal_x))
+        move[BLOCKER] = (-self._control_cost(actions[BLOCKER]) - self._contact_cost(BLOCKER)
+                         + (5.0 if blocker_z >= 1.0 else -5.0))
+
+        remaining = np.zeros(2)
+        winner = -1
+        if touchdown:
+            remaining[WALKER], remaining[BLOCKER] = self.GOAL_REWARD, -self.GOAL_REWARD
+            winner = WALKER
+        else:
+            move[BLOCKER] += abs(walker_x - self.goal_x)
+            if walker_fallen or self.time_up:
+                remaining[WALKER] = -self.GOAL_REWARD
+                winner = BLOCKER
+                if walker_fallen and blocker_z > self.fallen_z:
+                    remaining[BLOCKER] = self.GOAL_REWARD
+        info = {"touchdown": bool(touchdown), "walker_fallen": bool(walker_fallen),
+                "blocker_standing": bool(blocker_z > self.fallen_z)}
+        return remaining, move, bool(touchdown or walker_fallen), winner, info
