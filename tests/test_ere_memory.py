@@ -63,6 +63,17 @@ def test_running_statistics_are_buffers_and_exact():
     torch.testing.assert_close(restored(x), memory(x))
 
 
+@pytest.mark.parametrize("encoder", ["identity", "random_projection"])
+def test_score_indexed_equals_forward_on_gathered_patterns(encoder):
+    memory = EpisodicMemory(obs_dim=6, hidden=16, mlp=8, encoder=encoder, proj_dim=4)
+    states = torch.randn(20, 6)
+    memory.update_stats(states * 3 + 1, torch.randn(10) * 50)
+    index = torch.randint(0, 20, (15, 3))
+    torch.testing.assert_close(memory.score_indexed(states, index), memory(states[index]))
+    with pytest.raises(ValueError, match="score_indexed expects"):
+        memory.score_indexed(states[:, :5], index)
+
+
 def test_as_tensordict_module():
     memory = EpisodicMemory(obs_dim=4, hidden=8, mlp=8)
     td = TensorDict(pattern=torch.randn(6, 3, 4), batch_size=[6])

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from tensordict.nn import TensorDictModule
-from torch import Tensor, nn
-
 from tensordict.utils import NestedKey
+from torch import Tensor, nn
 
 ENCODERS = ("identity", "random_projection")
 
@@ -50,7 +50,7 @@ class EpisodicMemory(nn.Module):
     Two running normalisers live in the module's buffers (and so in its ``state_dict``), updated by
     :meth:`update_stats` - the revision calls it with each batch of finished episodes before fitting:
 
-    * inputs: states are standardised per dimension, ``clip(x - mean) / std`` (clipped to +-``clip``);
+    * inputs: states are standardised per dimension, ``(x - mean) / std`` clipped to +-``clip``;
     * targets (``target_norm=True``): the head predicts a standardised return and the module outputs
       ``mean_R + std_R * head``. Game returns reach +-1000 (sparse win/loss rewards), a scale a few
       Adam steps at lr 1e-3 cannot reach from a freshly initialised head; this rescaling gives
@@ -127,11 +127,38 @@ class EpisodicMemory(nn.Module):
             raise ValueError(
                 f"EpisodicMemory expects patterns [N, k, {self.obs_dim}], got {tuple(patterns.shape)}"
             )
-        x = self.standardise(patterns)
-        if self.encoder == "random_projection":
-            x = x @ self.projection.to(x.dtype)
-        _, (h, _) = self.lstm(x)
-        score = self.head(h[-1]).squeeze(-1)
+        _, (h, _) = self.lstm(self._encode(patterns))
+        return self._score(h[-1])
+
+    def score_indexed(self, states: Tensor, index: Tensor) -> Tensor:
+        """``self(states[index])`` for patterns given as rows ``index [P, k]`` of a state table.
+
+        Same LSTM, unrolled over the k positions so that each state's input projection (the
+        costly ``D x 4*hidden`` product) is computed once rather than once per pattern holding it.
+        """
+        if states.ndim != 2 or states.shape[-1] != self.obs_dim or index.ndim != 2:
+            raise ValueError(
+                f"score_indexed expects states [S, {self.obs_dim}] and index [P, k], got "
+                f"{tuple(states.shape)} and {tuple(index.shape)}"
+            )
+        lstm = self.lstm
+        gates_x = F.linear(self._encode(states), lstm.weight_ih_l0, lstm.bias_ih_l0 + lstm.bias_hh_l0)
+        h = c = None
+        for j in range(index.shape[1]):  # k positions, not steps or patterns
+            gates = gates_x[index[:, j]]
+            if h is not None:
+                gates = gates + F.linear(h, lstm.weight_hh_l0)
+            i, f, g, o = gates.chunk(4, dim=-1)  # PyTorch's gate order
+            c = i.sigmoid() * g.tanh() if c is None else f.sigmoid() * c + i.sigmoid() * g.tanh()
+            h = o.sigmoid() * c.tanh()
+        return self._score(h)
+
+    def _encode(self, x: Tensor) -> Tensor:
+        x = self.standardise(x)
+        return x @ self.projection.to(x.dtype) if self.encoder == "random_projection" else x
+
+    def _score(self, hidden: Tensor) -> Tensor:
+        score = self.head(hidden).squeeze(-1)
         if self.target_norm and self.target_stats.count.item() > 0:
             score = score * self.target_stats.std(1e-3).to(score.dtype) + self.target_stats.mean.to(score.dtype)
         return score

@@ -52,8 +52,9 @@ class EpisodicRewardRevision(Transform):
 
     Args:
         memory: any ``nn.Module`` mapping patterns ``[P, k, D]`` to scores ``[P]``, typically
-            :class:`~torchrl_ere.ere.EpisodicMemory`. If it has ``update_stats(states, targets)``,
-            that is called before each fit.
+            :class:`~torchrl_ere.ere.EpisodicMemory`. Optional hooks: ``update_stats(states,
+            targets)`` is called before each fit, ``score_indexed(states, index)`` (patterns as rows
+            of a state table) replaces ``memory(states[index])`` for predictions.
         k: pattern length (>= 1).
         group_size: n, episodes per group (>= 1).
         eps: revision coefficient epsilon (>= 0).
@@ -294,10 +295,9 @@ class EpisodicRewardRevision(Transform):
         returns.index_add_(0, layout.episode, reward_env.reshape(-1).to(torch.float64))
         outcome = episodes.get(self.outcome_key).reshape(-1)[layout.end].long()
 
-        patterns = idx.patterns()
         targets = returns[layout.episode[step]]
-        loss = self._fit(idx.states, patterns, targets) if self.fit_steps and step.numel() else float("nan")
-        h = self._predict(patterns).to(device)
+        loss = self._fit(idx.states, idx.index, targets) if self.fit_steps and step.numel() else float("nan")
+        h = self._predict(idx.states, idx.index).to(device)
         group_mean = self.group(returns)
         delta = h.to(torch.float64) - group_mean[layout.episode[step]]
 
@@ -335,35 +335,44 @@ class EpisodicRewardRevision(Transform):
         param = next(self.memory.parameters(), None)
         return param.device if param is not None else torch.device("cpu")
 
-    def _fit(self, states: Tensor, patterns: Tensor, targets: Tensor) -> float:
+    def _fit(self, states: Tensor, index: Tensor, targets: Tensor) -> float:
         """``fit_steps`` Adam steps of MSE(M(p), R_e) on minibatches drawn without replacement."""
         device = self._device()
+        states, index, targets = states.to(device), index.to(device), targets.to(device, torch.float32)
         update_stats = getattr(self.memory, "update_stats", None)
         if callable(update_stats):
-            update_stats(states.to(device), targets.to(device))
-        p = patterns.shape[0]
+            update_stats(states, targets)
+        p = index.shape[0]
         size = p if self.fit_batch_size is None else min(self.fit_batch_size, p)
         repeats = math.ceil(self.fit_steps * size / p)
         draws = torch.rand(repeats, p, generator=self._generator).argsort(dim=1).reshape(-1)
         draws = draws[: self.fit_steps * size].reshape(self.fit_steps, size).to(device)
-        patterns, targets = patterns.to(device), targets.to(device, torch.float32)
         with torch.enable_grad():
             for batch in draws:
-                loss = F.mse_loss(self._scores(patterns[batch]), targets[batch])
+                loss = F.mse_loss(self._scores(states[index[batch]]), targets[batch])
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 self.optimizer.step()
         return loss.item()
 
     @torch.no_grad()
-    def _predict(self, patterns: Tensor) -> Tensor:
-        if patterns.shape[0] == 0:
-            return patterns.new_zeros(0)
-        return self._scores(patterns.to(self._device()))
+    def _predict(self, states: Tensor, index: Tensor) -> Tensor:
+        """h = M(p) for every pattern; uses the memory's ``score_indexed`` when it has one."""
+        if index.shape[0] == 0:
+            return states.new_zeros(0)
+        device = self._device()
+        states, index = states.to(device), index.to(device)
+        score_indexed = getattr(self.memory, "score_indexed", None)
+        if callable(score_indexed):
+            return self._checked(score_indexed(states, index), index.shape[0])
+        return self._scores(states[index])
 
     def _scores(self, patterns: Tensor) -> Tensor:
-        h = self.memory(patterns)
-        if h.shape not in ((patterns.shape[0],), (patterns.shape[0], 1)):
+        return self._checked(self.memory(patterns), patterns.shape[0])
+
+    @staticmethod
+    def _checked(h: Tensor, n: int) -> Tensor:
+        if h.shape not in ((n,), (n, 1)):
             raise ValueError(f"memory must map patterns [P, k, D] to scores [P], got shape {tuple(h.shape)}")
         h = h.reshape(-1)
         if not torch.isfinite(h).all():

@@ -1,0 +1,157 @@
+"""ERE benchmark: batched memory update vs a literal Algorithm 3, and the whole revision step.
+
+1. Patterns per second of the memory update on the same patterns: the batched update
+   (``EpisodicRewardRevision._fit``, minibatch Adam steps, one epoch over all patterns) versus a
+   literal Algorithm 3 (one forward, one backward and one Adam step per pattern). The literal loop
+   is timed on a subset of the patterns and its per-pattern time extrapolated, as reported.
+2. Wall time of one whole revision step (``revision(batch)``: split, patterns, fit with the default
+   fit_steps / fit_batch_size, predict, group means, revise) on a 16,384-step ``[8, 2048]`` batch
+   of 500-step episodes with 380-dim observations, in steady state (held fragments from the
+   previous batch completed by this one); median of several batches.
+
+Run: ``python benchmarks/bench_ere.py`` (``--help`` for sizes). Writes benchmarks/results/bench_ere.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision, pattern_index
+
+
+def stream_batch(index: int, envs: int, horizon: int, episode_len: int, obs_dim: int, gen: torch.Generator):
+    """Batch ``index`` of a stream from ``envs`` sub-envs, each running fixed-length episodes, out of phase."""
+    t = index * horizon + torch.arange(horizon)
+    offset = (torch.arange(envs) * episode_len // envs).unsqueeze(-1)
+    clock = t.unsqueeze(0) + offset  # [envs, horizon]
+    done = (clock % episode_len == episode_len - 1).unsqueeze(-1)
+    outcome = torch.randint(-1, 2, (envs, horizon, 1), generator=gen) * done
+    reward = 0.1 * torch.randn(envs, horizon, 1, generator=gen) + 1000.0 * outcome
+    return TensorDict({
+        "observation": torch.randn(envs, horizon, obs_dim, generator=gen),
+        "action": torch.randn(envs, horizon, 8, generator=gen),
+        "collector": {"traj_ids": torch.arange(envs).unsqueeze(-1) * 10**6 + clock // episode_len},
+        "next": {"observation": torch.randn(envs, horizon, obs_dim, generator=gen), "reward": reward,
+                 "done": done, "terminated": done, "outcome": outcome.long()},
+    }, batch_size=[envs, horizon])
+
+
+def literal_algorithm_3(memory, optimizer, patterns, targets) -> float:
+    """Appendix A.4, Algorithm 3 as written: for p in P: h = M(p); MSE(h, R).backward(); step."""
+    start = time.perf_counter()
+    for p, r in zip(patterns, targets):
+        loss = F.mse_loss(memory(p.unsqueeze(0)), r.reshape(1))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    parser.add_argument("--obs-dim", type=int, default=380)
+    parser.add_argument("--episode-len", type=int, default=500)
+    parser.add_argument("--envs", type=int, default=8)
+    parser.add_argument("--horizon", type=int, default=2048, help="steps per sub-env per batch")
+    parser.add_argument("--k", type=int, default=3)
+    parser.add_argument("--literal-subset", type=int, default=300, help="patterns timed in the literal loop")
+    parser.add_argument("--repeats", type=int, default=5, help="timed revision steps (median reported)")
+    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_ere.json"))
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    gen = torch.Generator().manual_seed(0)
+    machine = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+               "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+               "python": platform.python_version(), "torch": torch.__version__}
+    command = "python " + " ".join([sys.argv[0], *sys.argv[1:]])
+    steps = args.envs * args.horizon
+    print(f"command: {command}\nmachine: {machine}")
+
+    # ---- 1. memory update: batched vs literal Algorithm 3, on the same patterns
+    torch.manual_seed(0)
+    revision = EpisodicRewardRevision(EpisodicMemory(args.obs_dim), k=args.k)
+    revision._split(stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
+    episodes = revision._split(stream_batch(1, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
+    revision._held = None  # the finished 500-step episodes of one steady-state batch, flat
+    end = episodes["next", "done"].reshape(-1)
+    idx = pattern_index(episodes["observation"], episodes["next", "observation"], end, args.k)
+    returns = torch.zeros(idx.layout.length.numel(), dtype=torch.float64)
+    returns.index_add_(0, idx.layout.episode, episodes["next", "reward"].reshape(-1).double())
+    patterns, targets = idx.patterns(), returns[idx.layout.episode[idx.step]]
+    n_patterns = patterns.shape[0]  # the literal loop gets them materialised, [P, k, D]
+    size = revision.fit_batch_size
+    revision.fit_steps = 2
+    revision._fit(idx.states, idx.index, targets)  # warm-up
+    revision.fit_steps = -(-n_patterns // size)  # one epoch over all patterns
+    start = time.perf_counter()
+    revision._fit(idx.states, idx.index, targets)
+    batched_s = time.perf_counter() - start
+    batched_rate = revision.fit_steps * size / batched_s
+
+    memory = EpisodicMemory(args.obs_dim)
+    memory.update_stats(idx.states, targets)
+    optimizer = torch.optim.Adam(memory.parameters(), lr=1e-3)
+    subset = torch.randperm(n_patterns, generator=gen)[: args.literal_subset]
+    literal_algorithm_3(memory, optimizer, patterns[subset[:20]], targets[subset[:20]].float())  # warm-up
+    literal_s = literal_algorithm_3(memory, optimizer, patterns[subset], targets[subset].float())
+    literal_rate = subset.numel() / literal_s
+    memory_update = {
+        "patterns": n_patterns,
+        "batched": {"minibatch": size, "adam_steps": revision.fit_steps, "seconds": batched_s,
+                    "patterns_per_s": batched_rate},
+        "literal_algorithm_3": {"timed_patterns": subset.numel(), "seconds_timed": literal_s,
+                                "patterns_per_s": literal_rate,
+                                "extrapolated_seconds_all_patterns": n_patterns / literal_rate},
+        "speedup": batched_rate / literal_rate,
+    }
+    print(f"memory update on {n_patterns} patterns ({args.k} x {args.obs_dim}):")
+    print(f"  batched  (minibatch {size}, {revision.fit_steps} Adam steps = 1 epoch): {batched_s:.2f} s, "
+          f"{batched_rate:,.0f} patterns/s")
+    print(f"  literal Algorithm 3 (1 forward+backward+step per pattern), {subset.numel()} patterns timed: "
+          f"{literal_rate:,.0f} patterns/s, extrapolated {n_patterns / literal_rate:.1f} s for all")
+    print(f"  speedup: {batched_rate / literal_rate:.1f}x")
+
+    # ---- 2. whole revision step, steady state, default settings
+    results = {}
+    for encoder in ("identity", "random_projection"):
+        torch.manual_seed(0)
+        revision = EpisodicRewardRevision(EpisodicMemory(args.obs_dim, encoder=encoder), k=args.k)
+        revision(stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))  # warm-up
+        times, finished = [], []
+        for i in range(1, args.repeats + 1):
+            batch = stream_batch(i, args.envs, args.horizon, args.episode_len, args.obs_dim, gen)
+            start = time.perf_counter()
+            out = revision(batch)
+            times.append(time.perf_counter() - start)
+            finished.append(int(out["next", "done"].sum()))
+        results[encoder] = {"median_s": statistics.median(times), "times_s": times,
+                            "finished_episodes": finished, "steps_out": out.shape[0],
+                            "fit_steps": revision.fit_steps, "fit_batch_size": revision.fit_batch_size,
+                            "held_steps": revision.held_steps}
+        print(f"revision step, {steps} steps [{args.envs}, {args.horizon}], {args.episode_len}-step episodes, "
+              f"encoder={encoder}: median {statistics.median(times):.2f} s over {args.repeats} "
+              f"(~{statistics.median(finished)} episodes finished per batch)")
+
+    report = {"command": command, "machine": machine, "obs_dim": args.obs_dim, "k": args.k,
+              "batch_steps": steps, "episode_len": args.episode_len, "memory_update": memory_update,
+              "revision_step": results}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
