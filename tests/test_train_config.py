@@ -146,14 +146,14 @@ def test_return_normalizer_equals_vecnormalize_recurrence_across_batches():
     seen = []
     for _ in range(3):
         r, d = rng.normal(size=(3, 11)), rng.random((3, 11)) < 0.25
-        got = norm.discounted_returns(torch.as_tensor(r), torch.as_tensor(d)).numpy()
+        got = norm.discounted_returns(torch.as_tensor(r)[..., None], torch.as_tensor(d)[..., None]).numpy()[..., 0]
         want, carry = _reference_returns(r, d, 0.9, carry)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
         seen.append(want.reshape(-1))
     # forward() also updates the running variance and scales by it, clipped at 10.
     norm2 = ReturnNormalizer(gamma=0.9, clip=10.0)
-    r = torch.tensor([[1.0, 0.0, 5.0, -2.0]])
-    d = torch.tensor([[False, True, False, True]])
+    r = torch.tensor([1.0, 0.0, 5.0, -2.0])[:, None]  # [N, 1]: concatenated episodes
+    d = torch.tensor([False, True, False, True])[:, None]
     scaled = norm2(r, d)
     rms = RunningMeanStd(())
     rms.update(torch.tensor([1.0, 0.9, 5.0, 2.5], dtype=torch.float64))  # G_t by hand, reset after each done
@@ -164,7 +164,10 @@ def test_return_normalizer_equals_vecnormalize_recurrence_across_batches():
 
 def test_return_normalizer_state_round_trip_keeps_the_carry():
     norm = ReturnNormalizer(gamma=0.99)
-    norm(torch.ones(2, 5), torch.zeros(2, 5, dtype=torch.bool))
+    norm(torch.ones(2, 5, 1), torch.zeros(2, 5, 1, dtype=torch.bool))
+    assert norm.carry.shape == (2,)
+    with pytest.raises(ValueError, match=r"\[\*B, T, 1\]"):
+        norm(torch.ones(2, 5), torch.zeros(2, 5, dtype=torch.bool))
     fresh = ReturnNormalizer(gamma=0.99)
     fresh.load_state_dict(norm.state_dict())
     assert torch.equal(fresh.carry, norm.carry) and fresh.rms.count == norm.rms.count

@@ -85,8 +85,9 @@ class ObservationNormalizer(Transform):
 class ReturnNormalizer(nn.Module):
     """VecNormalize's reward scaling: ``r / sqrt(Var[G] + eps)`` clipped, G_t = gamma G_{t-1} + r_t.
 
-    Works on batches whose last dim is time (``[B, T]`` from a collector, or ``[N]`` of concatenated
-    finished episodes): each row carries its running return into the next batch, reset at ``done``.
+    ``reward`` and ``done`` are shaped as TorchRL stores them, ``[*B, T, 1]`` with time the last batch
+    dim (``[B, T, 1]`` from a collector, ``[N, 1]`` for concatenated finished episodes): each row carries
+    its running return into the next batch, reset at ``done``.
     """
 
     def __init__(self, gamma: float, clip: float = 10.0, eps: float = 1e-8):
@@ -97,7 +98,10 @@ class ReturnNormalizer(nn.Module):
 
     def discounted_returns(self, reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
         """Forward discounted sums G_t per row, restarting after each done, vectorised over time."""
-        rows = reward.reshape(-1, reward.shape[-1]).to(torch.float64)
+        if reward.ndim < 2 or reward.shape[-1] != 1 or done.shape != reward.shape:
+            raise ValueError(f"ReturnNormalizer expects reward and done of shape [*B, T, 1], got "
+                             f"{tuple(reward.shape)} and {tuple(done.shape)}")
+        rows = reward.reshape(-1, reward.shape[-2]).to(torch.float64)
         ends = done.reshape(rows.shape).bool()
         n_rows, T = rows.shape
         carry = self.carry if self.carry.shape == (n_rows,) else torch.zeros(n_rows, dtype=torch.float64)
