@@ -152,15 +152,12 @@ class CompetitiveGame(abc.ABC):
         """Start an episode; ``seed`` reseeds the game's generator first."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
+        m = self.model
+        mujoco.mj_resetData(m, self.data)
         qpos = m.qpos0 + self._rng.uniform(-0.1, 0.1, size=m.nq)
         qvel = 0.1 * self._rng.standard_normal(m.nv)
         self._place(qpos, qvel)
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
-        mujoco.mj_forward(m, d)
-        mujoco.mj_rnePostConstraint(m, d)
+        self.set_state(qpos, qvel)
         self.elapsed = 0
         self._done = False
         return self._observations()
@@ -194,6 +191,24 @@ class CompetitiveGame(abc.ABC):
         self._done = ended or truncated
         return StepResult(self._observations(), reward_remaining, reward_move, bool(ended), bool(truncated),
                           int(winner), info)
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Overwrite positions and velocities mid-episode (tests, scripted starts) and recompute."""
+        m, d = self.model, self.data
+        qpos, qvel = np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64)
+        if qpos.shape != (m.nq,) or qvel.shape != (m.nv,):
+            raise ValueError(f"{self.name}: set_state needs qpos ({m.nq},) and qvel ({m.nv},), "
+                             f"got {qpos.shape} and {qvel.shape}")
+        if not (np.isfinite(qpos).all() and np.isfinite(qvel).all()):
+            raise ValueError(f"{self.name}: set_state got non-finite values")
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        mujoco.mj_forward(m, d)
+        mujoco.mj_rnePostConstraint(m, d)
+
+    def observe(self) -> list[np.ndarray]:
+        """Both agents' observations of the current state (as ``reset``/``step`` return them)."""
+        return self._observations()
 
     @property
     def time_up(self) -> bool:

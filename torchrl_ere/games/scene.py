@@ -143,7 +143,7 @@ def _agent_spec(placement: AgentPlacement, index: int, parent: mujoco.MjSpec) ->
     torso.pos = [0, 0, 0]
     if placement.wind:
         torso.add_geom(name="wind", type=_G.mjGEOM_CAPSULE, fromto=[0, 0, 0, 0.001, 0, 0], size=[0.05, 0, 0],
-                       contype=0, conaffinity=0, mass=0, rgba=[0.3, 0.3, 0.8, 0.9])
+                       contype=0, conaffinity=0, condim=3, margin=0, mass=0, rgba=[0.3, 0.3, 0.8, 0.9])
     return child
 
 
