@@ -83,9 +83,9 @@ def main() -> None:
     # ---- 1. memory update: batched vs literal Algorithm 3, on the same patterns
     torch.manual_seed(0)
     revision = EpisodicRewardRevision(EpisodicMemory(args.obs_dim), k=args.k)
-    revision._split(stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
-    episodes = revision._split(stream_batch(1, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
-    revision._held = None  # the finished 500-step episodes of one steady-state batch, flat
+    _, revision._held = revision._split(stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
+    episodes, _ = revision._split(stream_batch(1, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
+    revision._held = None  # episodes: the finished 500-step episodes of one steady-state batch, flat
     end = episodes["next", "done"].reshape(-1)
     idx = pattern_index(episodes["observation"], episodes["next", "observation"], end, args.k)
     returns = torch.zeros(idx.layout.length.numel(), dtype=torch.float64)

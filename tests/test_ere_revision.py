@@ -86,7 +86,8 @@ def test_hand_computed_revised_rewards(mode):
     revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, mode=mode, fit_steps=0)
     out = revision(four_episodes())
     expected, mask = HAND[mode]
-    torch.testing.assert_close(out["next", "reward"].squeeze(-1), torch.tensor(expected, dtype=torch.float32), rtol=0, atol=1e-6)
+    expected = torch.tensor(expected, dtype=torch.float32)
+    torch.testing.assert_close(out["next", "reward"].squeeze(-1), expected, rtol=0, atol=1e-6)
     assert out["ere", "revised"].squeeze(-1).tolist() == [bool(m) for m in mask]
     assert out["next", "reward_env"].squeeze(-1).tolist() == [1, 0, 0, 2, 0, 0, -3, 1, 1, 0, 0, 0]
     h = [-1, 6, 9, 0, -6, -9, 0, 18, 0, 30, 30, 0]
@@ -172,6 +173,15 @@ def test_batched_env_batch_with_different_lengths_equals_whole():
     out = torch.cat(outs)
     assert (out == reference).all()
     assert revision.held_steps == 6 + 4 == 3 * horizon - out.shape[0]
+
+
+def test_padded_split_trajs_layout_is_refused():
+    from torchrl.collectors.utils import split_trajectories
+
+    batch, _, _ = _stream_episodes(2, [[3, 5, 2, 9], [7, 1, 4, 6]], horizon=16)
+    padded = split_trajectories(batch.clone(), prefix="collector")
+    with pytest.raises(ValueError, match="padded batch"):
+        EpisodicRewardRevision(SumScore(), fit_steps=0)(padded)
 
 
 def reference_revision(stream, n_envs, horizon, k, group_size, eps, mode, scorer):
@@ -319,5 +329,6 @@ def test_bad_inputs():
         revision(good[0])
     wrong = EpisodicRewardRevision(nn.Linear(1, 2), fit_steps=0)
     with pytest.raises(ValueError, match="memory must map patterns"):
-        wrong(good)
+        wrong(good[:5])  # one finished episode and an unfinished fragment
+    assert wrong.held_steps == 0 and wrong.group.episodes.item() == 0  # a failed call changes nothing
     assert revision.held_steps == 0  # failed calls held nothing back

@@ -63,7 +63,9 @@ class EpisodicRewardRevision(Transform):
     Keyword Args:
         reward_key, outcome_key, done_key, traj_key: where to read the env reward ([..., 1]),
             the outcome (+1 win, -1 loss, 0 tie, read at each episode's last step), the done flag and
-            the trajectory id.
+            the trajectory id. A batch carrying ``mask_key`` (padded ``split_trajs=True`` /
+            ``traj_format="padded"`` layouts) is refused: padding loses the time order that
+            the finishing order, hence the group means, depend on.
         observation_key: state s_t; the episode's final state s_T is read from
             ``next_observation_key`` (default ``("next", *observation_key)``) at its last step.
         fit_steps: Adam steps on the memory per batch of finished episodes (0: never train it;
@@ -108,6 +110,7 @@ class EpisodicRewardRevision(Transform):
         outcome_key: NestedKey = ("next", "outcome"),
         done_key: NestedKey = ("next", "done"),
         traj_key: NestedKey = ("collector", "traj_ids"),
+        mask_key: NestedKey = ("collector", "mask"),
         observation_key: NestedKey = "observation",
         next_observation_key: NestedKey | None = None,
         fit_steps: int = 8,
@@ -145,7 +148,7 @@ class EpisodicRewardRevision(Transform):
         self.reward_key, self.observation_key = reward_key, observation_key
         self.next_observation_key = unravel_key(next_observation_key)
         self.outcome_key, self.done_key = unravel_key(outcome_key), unravel_key(done_key)
-        self.traj_key = unravel_key(traj_key)
+        self.traj_key, self.mask_key = unravel_key(traj_key), unravel_key(mask_key)
         in_keys = [self.observation_key, self.next_observation_key, self.reward_key, self.outcome_key,
                    self.done_key, self.traj_key]
         super().__init__(in_keys=in_keys, out_keys=[self.reward_key, self.reward_env_key, *ERE_KEYS])
@@ -203,7 +206,13 @@ class EpisodicRewardRevision(Transform):
         keys = set(td.keys(include_nested=True, leaves_only=True))
         missing = [key for key in self.in_keys if key not in keys]
         if missing:
-            raise KeyError(f"EpisodicRewardRevision: missing key(s) {missing} in the batch (keys: {sorted(map(str, keys))})")
+            raise KeyError(f"EpisodicRewardRevision: missing key(s) {missing} in the batch "
+                           f"(keys: {sorted(map(str, keys))})")
+        if self.mask_key in keys:
+            raise ValueError(
+                f"padded batch (it has {self.mask_key}): collect with split_trajs=False (and "
+                "traj_format='cat' with trajs_per_batch); padding loses the time order of the episodes' ends"
+            )
         batch = tuple(td.batch_size)
         for key in (self.reward_key, self.outcome_key, self.done_key, self.traj_key):
             shape = tuple(td.get(key).shape)
@@ -212,7 +221,7 @@ class EpisodicRewardRevision(Transform):
         for key in (self.observation_key, self.next_observation_key):
             value = td.get(key)
             if value.ndim != td.batch_dims + 1:
-                raise ValueError(f"{key} must be one flat vector per step, {batch + ('D',)}, got {tuple(value.shape)}")
+                raise ValueError(f"{key} must be one vector per step, {batch + ('D',)}, got {tuple(value.shape)}")
             if value.is_floating_point() and not torch.isfinite(value).all():
                 raise ValueError(f"non-finite values (nan/inf) in {key}")
         if not torch.isfinite(td.get(self.reward_key)).all():
@@ -227,8 +236,8 @@ class EpisodicRewardRevision(Transform):
                 f"{sorted(set(outcome[bad].tolist()))[:5]}"
             )
 
-    def _split(self, td: TensorDictBase) -> TensorDictBase:
-        """Join held fragments with the batch; return finished episodes, keep the rest held."""
+    def _split(self, td: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase | None]:
+        """Join held fragments with the batch: (finished episodes in finishing order, steps to hold)."""
         held = self._held
         flat = td.reshape(-1)
         if held is not None and held.device != flat.device:
@@ -244,10 +253,8 @@ class EpisodicRewardRevision(Transform):
             held_keys = set(held.keys(True, True))
             new_keys = set(flat.keys(True, True))
             if held_keys != new_keys:
-                raise KeyError(
-                    f"batch keys differ from the held fragments' keys: missing {sorted(map(str, held_keys - new_keys))}, "
-                    f"new {sorted(map(str, new_keys - held_keys))}"
-                )
+                missing, new = sorted(map(str, held_keys - new_keys)), sorted(map(str, new_keys - held_keys))
+                raise KeyError(f"batch keys differ from the held fragments' keys: missing {missing}, new {new}")
             flat = torch.cat([held, flat])
             order = torch.cat([torch.full((held.shape[0],), -1, dtype=torch.long, device=device), order])
         traj = flat.get(self.traj_key).reshape(-1)
@@ -268,15 +275,14 @@ class EpisodicRewardRevision(Transform):
         keep = step_finished.nonzero().squeeze(-1)
         keep = keep[torch.argsort(rank[segment[keep]], stable=True)]
         rest = perm[~step_finished]
-        self._held = flat[rest] if rest.numel() else None
-        return flat[perm[keep]]
+        return flat[perm[keep]], (flat[rest] if rest.numel() else None)
 
     # ------------------------------------------------------------------ the method
     def _revise(self, td: TensorDictBase) -> TensorDictBase:
         self._check(td)
-        episodes = self._split(td)
+        episodes, held = self._split(td)
         n, device = episodes.shape[0], episodes.device
-        held_steps = 0 if self._held is None else self._held.shape[0]
+        held_steps = 0 if held is None else held.shape[0]
         reward_env = episodes.get(self.reward_key)
         if n == 0:
             out = episodes.clone(False)
@@ -284,6 +290,7 @@ class EpisodicRewardRevision(Transform):
             for key in ERE_KEYS:
                 out.set(key, torch.zeros_like(reward_env, dtype=torch.bool if key[-1] == "revised" else None))
             self._stats = {"ere/episodes": 0.0, "ere/held_steps": float(held_steps)}
+            self._held = held
             return out
 
         end = episodes.get(self.done_key).reshape(-1).to(torch.bool)
@@ -329,6 +336,7 @@ class EpisodicRewardRevision(Transform):
             "ere/win_frac": (outcome == 1).double().mean().item(),
             "ere/loss_frac": (outcome == -1).double().mean().item(),
         }
+        self._held = held
         return episodes
 
     def _device(self) -> torch.device:
