@@ -332,3 +332,12 @@ def test_bad_inputs():
         wrong(good[:5])  # one finished episode and an unfinished fragment
     assert wrong.held_steps == 0 and wrong.group.episodes.item() == 0  # a failed call changes nothing
     assert revision.held_steps == 0  # failed calls held nothing back
+
+
+def test_float64_observations_and_a_trainable_float32_memory():
+    data = four_episodes()
+    data["observation"] = data["observation"].double()
+    data["next", "observation"] = data["next", "observation"].double()
+    revision = EpisodicRewardRevision(EpisodicMemory(1, hidden=8, mlp=8), fit_steps=2)
+    out = revision(data)
+    assert out["ere", "h_score"].dtype == torch.float32 and torch.isfinite(out["next", "reward"]).all()

@@ -37,7 +37,8 @@ class EpisodicRewardRevision(Transform):
     time last). Steps are grouped into episodes by ``traj_key`` and ``done_key``; unfinished
     fragments are held back (in the ``state_dict``) and completed by later batches, so every
     episode is revised exactly once, whole. Episodes finish in the order of their last step's time
-    index in the batch (ties broken by sub-env index); a batch comes after the previous one.
+    index in the batch, ties broken by sub-env index (in a flat batch: their last step's position;
+    so pass a batched env's ``[B, T]`` batch as it is); a batch comes after the previous one.
 
     The output is a flat TensorDict of the finished episodes, one after another, in finishing order,
     with all input entries plus: the revised reward at ``reward_key``, the environment reward at
@@ -339,14 +340,19 @@ class EpisodicRewardRevision(Transform):
         self._held = held
         return episodes
 
-    def _device(self) -> torch.device:
+    def _to_memory(self, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
+        """States (as the memory's dtype) and index tensors on the memory's device."""
         param = next(self.memory.parameters(), None)
-        return param.device if param is not None else torch.device("cpu")
+        if param is not None:
+            device, dtype = param.device, param.dtype
+        else:
+            device, dtype = states.device, states.dtype if states.is_floating_point() else torch.float32
+        return (states.to(device, dtype), *(t.to(device) for t in tensors))
 
     def _fit(self, states: Tensor, index: Tensor, targets: Tensor) -> float:
         """``fit_steps`` Adam steps of MSE(M(p), R_e) on minibatches drawn without replacement."""
-        device = self._device()
-        states, index, targets = states.to(device), index.to(device), targets.to(device, torch.float32)
+        states, index, targets = self._to_memory(states, index, targets)
+        targets, device = targets.to(states.dtype), states.device
         update_stats = getattr(self.memory, "update_stats", None)
         if callable(update_stats):
             update_stats(states, targets)
@@ -368,8 +374,7 @@ class EpisodicRewardRevision(Transform):
         """h = M(p) for every pattern; uses the memory's ``score_indexed`` when it has one."""
         if index.shape[0] == 0:
             return states.new_zeros(0)
-        device = self._device()
-        states, index = states.to(device), index.to(device)
+        states, index = self._to_memory(states, index)
         score_indexed = getattr(self.memory, "score_indexed", None)
         if callable(score_indexed):
             return self._checked(score_indexed(states, index), index.shape[0])
