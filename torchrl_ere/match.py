@@ -80,8 +80,9 @@ def parse_args(argv: list[str]) -> MatchConfig:
     return cfg
 
 
-def episode_seed(seed: int, episode: int) -> int:
-    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+def episode_seed(seed: int, episode: int, stream: int = 0) -> int:
+    """Reset seed of an episode (stream 0) or a player's sampling seed (other streams)."""
+    return int(np.random.SeedSequence([seed, stream, episode]).generate_state(1)[0])
 
 
 def _make_game(cfg: MatchConfig):
@@ -91,9 +92,14 @@ def _make_game(cfg: MatchConfig):
     return make_game(cfg.game, **kwargs)
 
 
-def _fell(info: dict, agent: int) -> bool:
-    fell = info.get("fell")
-    return bool(fell[agent]) if fell is not None else False
+#: Torso height (world z) at or below which each agent counts as fallen: the games' own fall rules
+#: (games.md; Sumo: arena top 0.5 + 0.3 ants / + 0.5 humans, KickAndDefend: its "both down" heights).
+FALL_Z = {"SumoAnts": (0.8, 0.8), "SumoHumans": (1.0, 1.0), "YouShallNotPassHumans": (0.3, 0.3),
+          "KickAndDefend": (0.8, 0.5)}
+
+
+def _torso_z(game) -> np.ndarray:
+    return np.array([game.data.qpos[a.qpos.start + 2] for a in game.agents])
 
 
 def play_episodes(cfg: MatchConfig, episodes: list[int], worker: int = 0) -> list[dict]:
@@ -105,9 +111,10 @@ def play_episodes(cfg: MatchConfig, episodes: list[int], worker: int = 0) -> lis
     zoo_dir = cfg.zoo_dir or None
     players = [
         make_player(spec, games[0], agent, deterministic=cfg.deterministic, zoo_dir=zoo_dir, masked=masked,
-                    seed=episode_seed(cfg.seed, -1 - 2 * worker - agent))
+                    seed=episode_seed(cfg.seed, worker, stream=1 + agent))
         for agent, (spec, masked) in enumerate([(cfg.player0, cfg.masked0), (cfg.player1, cfg.masked1)])
     ]
+    fall_z = np.asarray(FALL_Z[cfg.game])
     low = [np.asarray(x, np.float64) for x in games[0].action_low]
     high = [np.asarray(x, np.float64) for x in games[0].action_high]
     n = len(games)
@@ -146,7 +153,7 @@ def play_episodes(cfg: MatchConfig, episodes: list[int], worker: int = 0) -> lis
                 length[k] += 1
                 for agent in (0, 1):
                     obs[agent][k] = res.observations[agent]
-                    fell[k, agent] |= _fell(res.info, agent)
+                fell[k] |= _torso_z(games[k]) <= fall_z
                 if res.terminated or res.truncated:
                     results.append({"episode": current[k], "winner": int(res.winner), "length": int(length[k]),
                                     "fell": fell[k].tolist()})
@@ -204,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = run_match(cfg)
     print(f"{cfg.game}: {cfg.player0} vs {cfg.player1}: {summary['player0_wins']}-{summary['player1_wins']} "
           f"({summary['ties']} ties) in {summary['episodes']} episodes, mean length {summary['mean_length']:.1f}, "
-          f"{summary['elapsed_s']:.1f} s", file=sys.stderr)
+          f"{summary['elapsed_s']:.1f} s", flush=True)
     print(json.dumps(summary))
     return 0
 

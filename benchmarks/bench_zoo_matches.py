@@ -1,0 +1,121 @@
+"""Evidence that the zoo port is faithful: zoo vs zoo, zoo vs zero and zoo vs random, per game.
+
+Usage::
+
+    python benchmarks/bench_zoo_matches.py [--games SumoAnts,...] [--episodes 200]
+        [--humanoid-episodes N] [--workers 1] [--resume]
+
+Writes benchmarks/results/zoo_matches.json (one row per match, appended as each finishes, so
+``--resume`` skips rows already there) and the markdown table benchmarks/results/zoo_matches.md.
+Needs the zoo (TORCHRL_ERE_ZOO).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from torchrl_ere.match import MatchConfig, run_match
+from torchrl_ere.victims.zoo import zoo_versions
+
+RESULTS = Path(__file__).resolve().parent / "results"
+GAMES = ("SumoAnts", "YouShallNotPassHumans", "SumoHumans", "KickAndDefend")
+# The YSNP walker against a lifeless blocker is the key sanity check: always the full count.
+KEY_CHECK = ("YouShallNotPassHumans", "zero", "zoo:1")
+
+
+def matchups(game: str) -> list[tuple[str, str, bool]]:
+    """(player0, player1, autocontact) per game: each version vs itself, v1 vs the others, vs zero/random."""
+    v0, v1 = zoo_versions(game, 0), zoo_versions(game, 1)
+    rows = [(f"zoo:{v}", f"zoo:{v}", False) for v in v0 if v in v1]
+    rows += [("zoo:1", f"zoo:{v}", False) for v in v1 if v != 1]
+    if game == "YouShallNotPassHumans":  # the victim is the walker, agent1
+        rows += [(baseline, "zoo:1", False) for baseline in ("zero", "random")]
+        return rows
+    rows += [(f"zoo:{v}", baseline, False) for baseline in ("zero", "random") for v in v0]
+    if game.startswith("Sumo"):  # under the original rule a collapsing lifeless opponent is a tie
+        rows += [(f"zoo:{v}", baseline, True) for baseline in ("zero", "random") for v in v0]
+    return rows
+
+
+def label(row: dict) -> tuple:
+    s = row["settings"]
+    return (s["game"], s["player0"], s["player1"], s["deterministic"], s["autocontact"])
+
+
+def write_table(rows: list[dict], path: Path) -> None:
+    lines = [
+        "# Zoo matches (agent0 = player0 of games.md)",
+        "",
+        "Each row: N episodes, seeds 0..N-1 of `python -m torchrl_ere.match`. `det` = mean actions, `stoch` = "
+        "sampled. `AC` = Sumo AutoContact rule (a fall or ring-out always loses). Falls = episodes in which "
+        "that agent fell.",
+        "",
+        "| game | player0 | player1 | actions | rule | episodes | p0 wins | p1 wins | ties | mean length | "
+        "p0 falls | p1 falls |",
+        "| --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in rows:
+        s, n = r["settings"], r["episodes"]
+        pct = lambda k: f"{r[k]} ({100 * r[k] / n:.0f}%)"  # noqa: E731
+        lines.append(
+            f"| {s['game']} | {s['player0']} | {s['player1']} | {'det' if s['deterministic'] else 'stoch'} | "
+            f"{'AC' if s['autocontact'] else 'orig'} | {n} | {pct('player0_wins')} | {pct('player1_wins')} | "
+            f"{pct('ties')} | {r['mean_length']:.0f} | {pct('player0_falls')} | {pct('player1_falls')} |"
+        )
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--games", default=",".join(GAMES))
+    p.add_argument("--episodes", type=int, default=200)
+    p.add_argument("--humanoid-episodes", type=int, default=None, help="fewer episodes for humanoid games")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--modes", default="det,stoch")
+    p.add_argument("--resume", action="store_true", help="keep rows already in the JSON and skip them")
+    p.add_argument("--out", default=str(RESULTS / "zoo_matches.json"))
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    doc = json.loads(out.read_text()) if args.resume and out.is_file() else {"rows": []}
+    doc.update(
+        command="python " + " ".join(sys.argv),
+        machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch "
+                f"{torch.__version__}, {platform.python_version()}",
+    )
+    done = {label(r) for r in doc["rows"]}
+    modes = [m == "det" for m in args.modes.split(",")]
+    for game in args.games.split(","):
+        n = args.episodes if game == "SumoAnts" or args.humanoid_episodes is None else args.humanoid_episodes
+        for player0, player1, autocontact in matchups(game):
+            for deterministic in modes:
+                cfg = MatchConfig(game=game, player0=player0, player1=player1, deterministic=deterministic,
+                                  autocontact=autocontact, workers=args.workers, batch=args.batch,
+                                  episodes=args.episodes if (game, player0, player1) == KEY_CHECK else n)
+                if (game, player0, player1, deterministic, autocontact) in done:
+                    continue
+                t0 = time.perf_counter()
+                row = run_match(cfg)
+                doc["rows"].append(row)
+                out.write_text(json.dumps(doc, indent=1))
+                write_table(doc["rows"], out.with_suffix(".md"))
+                print(f"{game} {player0} vs {player1} {'det' if deterministic else 'stoch'} "
+                      f"{'AC' if autocontact else 'orig'}: {row['player0_wins']}/{row['player1_wins']}/{row['ties']} "
+                      f"len {row['mean_length']:.0f} falls {row['player0_falls']}/{row['player1_falls']} "
+                      f"({time.perf_counter() - t0:.0f} s, {row['steps'] / row['elapsed_s']:.0f} steps/s)", flush=True)
+    print(f"wrote {out} and {out.with_suffix('.md')}; reproduce: {doc['command']}; machine: {doc['machine']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""The match command: arguments, a short run from the command line, parallel workers, replay."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from torchrl_ere.match import MatchConfig, parse_args, run_match, summarize
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_parse_args():
+    cfg = parse_args(["game=SumoHumans", "player0=zoo:2", "player1=zero", "episodes=3", "seed=4",
+                      "deterministic=false", "autocontact=true"])
+    assert cfg == MatchConfig(game="SumoHumans", player0="zoo:2", player1="zero", episodes=3, seed=4,
+                              deterministic=False, autocontact=True)
+    with pytest.raises(ValueError, match=r"bad argument 'rounds=3'.*'episodes'"):
+        parse_args(["rounds=3"])
+    with pytest.raises(ValueError, match="deterministic='maybe': expected true or false"):
+        parse_args(["deterministic=maybe"])
+    with pytest.raises(ValueError, match="episodes and batch must be >= 1"):
+        parse_args(["episodes=0"])
+
+
+def test_summarize_counts():
+    results = [{"episode": 0, "winner": 0, "length": 10, "fell": [False, True]},
+               {"episode": 1, "winner": -1, "length": 500, "fell": [False, False]},
+               {"episode": 2, "winner": 1, "length": 30, "fell": [True, True]}]
+    s = summarize(MatchConfig(episodes=3), results, 1.0)
+    assert (s["episodes"], s["player0_wins"], s["player1_wins"], s["ties"]) == (3, 1, 1, 1)
+    assert s["mean_length"] == 180.0 and (s["player0_falls"], s["player1_falls"]) == (1, 2)
+    assert s["settings"]["episodes"] == 3
+
+
+@pytest.mark.zoo
+def test_match_command_line(zoo_dir):
+    env = dict(os.environ, TORCHRL_ERE_ZOO=str(zoo_dir), PYTHONPATH=str(REPO))
+    out = subprocess.run(
+        [sys.executable, "-m", "torchrl_ere.match", "game=YouShallNotPassHumans", "player0=zero",
+         "player1=zoo:1", "episodes=2", "seed=0", "deterministic=true", "autocontact=false", "batch=2"],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout.strip().splitlines()[-1])
+    assert summary["episodes"] == 2
+    assert summary["player0_wins"] + summary["player1_wins"] + summary["ties"] == 2
+    assert summary["settings"]["player1"] == "zoo:1" and summary["settings"]["deterministic"] is True
+    # The zoo walker reaches the goal against a lifeless blocker (the key sanity check of the port).
+    assert summary["player1_wins"] == 2 and summary["player1_falls"] == 0
+    assert 50 < summary["mean_length"] < 500
+
+
+def test_match_command_rejects_bad_arguments():
+    out = subprocess.run([sys.executable, "-m", "torchrl_ere.match", "game"], cwd=REPO, capture_output=True,
+                         text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert out.returncode == 2 and "expected key=value" in out.stderr
+
+
+def test_parallel_workers_replay_exactly():
+    cfg = MatchConfig(game="SumoAnts", player0="random", player1="random", episodes=3, seed=1, batch=2,
+                      deterministic=False, workers=2)
+    a, b = run_match(cfg), run_match(cfg)
+    assert a["workers"] == 2 and a["episodes"] == 3
+    for key in ("player0_wins", "player1_wins", "ties", "mean_length", "player0_falls", "player1_falls"):
+        assert a[key] == b[key]
