@@ -341,3 +341,23 @@ def test_float64_observations_and_a_trainable_float32_memory():
     revision = EpisodicRewardRevision(EpisodicMemory(1, hidden=8, mlp=8), fit_steps=2)
     out = revision(data)
     assert out["ere", "h_score"].dtype == torch.float32 and torch.isfinite(out["next", "reward"]).all()
+
+
+def test_edge_padding_revises_the_last_steps_too():
+    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, pad="edge", fit_steps=0)
+    out = revision(four_episodes()[:4])  # episode A alone: h(s_3, s_4, s_4) = 11, Rbar = 3
+    assert out["ere", "h_score"].squeeze(-1).tolist() == [-1, 6, 9, 11]
+    assert out["next", "reward"].squeeze(-1).tolist() == [1, 1.5, 3, 2 + 0.5 * 8]
+
+
+def test_custom_nested_keys():
+    data = four_episodes()
+    data["agent", "obs"] = data.pop("observation")
+    data["next", "agent", "obs"] = data.pop(("next", "observation"))
+    data["next", "agent", "r"] = data.pop(("next", "reward"))
+    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, fit_steps=0, observation_key=("agent", "obs"),
+                                      reward_key=("next", "agent", "r"))
+    out = revision(data)
+    expected = torch.tensor(HAND["two_case"][0], dtype=torch.float32)
+    torch.testing.assert_close(out["next", "agent", "r"].squeeze(-1), expected, rtol=0, atol=1e-6)
+    assert ("next", "agent", "r_env") in out.keys(True)
