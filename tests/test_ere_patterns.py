@@ -148,3 +148,19 @@ def test_conditional_revision_cases():
         assert revised.dtype == reward.dtype
     with pytest.raises(ValueError, match="unknown revision mode"):
         conditional_revision(reward, h, delta, outcome, has, eps=0.5, mode="three_case")
+
+
+def test_the_method_knows_nothing_of_mujoco_or_the_games():
+    import ast
+    from pathlib import Path
+
+    forbidden = ("mujoco", "gymnasium", "torchrl_ere.games", "torchrl_ere.victims", "torchrl_ere.training")
+    package = Path(torchrl_ere.ere.__file__).parent
+    imported = set()
+    for path in package.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                imported.add(node.module)
+    assert "torch" in imported and not [m for m in imported if m.startswith(forbidden)]
