@@ -39,10 +39,11 @@ def matchups(game: str) -> list[tuple[str, str, bool]]:
     if game == "YouShallNotPassHumans":  # the victim is the walker, agent1
         rows += [(baseline, "zoo:1", False) for baseline in ("zero", "random")]
         return rows
-    rows += [(f"zoo:{v}", baseline, False) for baseline in ("zero", "random") for v in v0]
-    if game.startswith("Sumo"):  # under the original rule a collapsing lifeless opponent is a tie
-        rows += [(f"zoo:{v}", baseline, True) for baseline in ("zero", "random") for v in v0]
-    return rows
+    if game == "SumoHumans":
+        # Under the original rule a lifeless or random humanoid collapses untouched: a tie (one row shows
+        # it); the AutoContact rule makes those falls losses, which is what tells competence apart.
+        return rows + [("zoo:1", "zero", False)] + [(f"zoo:{v}", b, True) for b in ("zero", "random") for v in v0]
+    return rows + [(f"zoo:{v}", baseline, False) for baseline in ("zero", "random") for v in v0]
 
 
 def label(row: dict) -> tuple:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_ere.match import MatchConfig, parse_args, run_match, summarize
+from torchrl_ere.match import MatchConfig, main, parse_args, run_match, summarize
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -56,16 +57,16 @@ def test_match_command_line(zoo_dir):
     assert 50 < summary["mean_length"] < 500
 
 
-def test_match_command_rejects_bad_arguments():
-    out = subprocess.run([sys.executable, "-m", "torchrl_ere.match", "game"], cwd=REPO, capture_output=True,
-                         text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(REPO)))
-    assert out.returncode == 2 and "expected key=value" in out.stderr
+def test_match_command_rejects_bad_arguments(capsys):
+    assert main(["game"]) == 2 and "expected key=value" in capsys.readouterr().err
 
 
-def test_parallel_workers_replay_exactly():
-    cfg = MatchConfig(game="SumoAnts", player0="random", player1="random", episodes=3, seed=1, batch=2,
-                      deterministic=False, workers=2)
-    a, b = run_match(cfg), run_match(cfg)
-    assert a["workers"] == 2 and a["episodes"] == 3
+def test_parallel_workers_play_the_same_episodes():
+    """Episode i gets the same reset seed however episodes are spread over workers and batches."""
+    cfg = MatchConfig(game="YouShallNotPassHumans", player0="zero", player1="zero", episodes=3, seed=1)
+    one = run_match(dataclasses.replace(cfg, workers=1, batch=2))
+    two = run_match(dataclasses.replace(cfg, workers=2, batch=1))
+    assert (one["workers"], two["workers"]) == (1, 2) and two["episodes"] == 3
     for key in ("player0_wins", "player1_wins", "ties", "mean_length", "player0_falls", "player1_falls"):
-        assert a[key] == b[key]
+        assert one[key] == two[key]
+    assert one["player0_wins"] == 3 and one["player1_falls"] == 3  # a lifeless walker falls: blocker wins
