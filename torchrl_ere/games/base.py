@@ -221,7 +221,7 @@ class CompetitiveGame(abc.ABC):
         if r is None or (r.width, r.height) != (width, height):
             if r is not None:
                 r.close()
-            r = self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+            r = self._renderer = _make_renderer(self.model, width, height)
             r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         if camera is None:
@@ -295,6 +295,22 @@ class CompetitiveGame(abc.ABC):
     def _agents_touching(self) -> bool:
         owners = self._geom_owner[self._penetrating_pairs()]
         return bool(np.any(((owners[:, 0] == 0) & (owners[:, 1] == 1)) | ((owners[:, 0] == 1) & (owners[:, 1] == 0))))
+
+
+def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """``mujoco.Renderer`` on the ``MUJOCO_GL`` backend (egl by default) even when mujoco was imported
+    before that variable was set (torchrl imports it early), which would otherwise pick GLFW."""
+    from mujoco.rendering.classic import gl_context
+
+    if os.environ.get("MUJOCO_GL", "").lower() != "egl" or gl_context.GLContext.__module__ == "mujoco.egl":
+        return mujoco.Renderer(model, height=height, width=width)
+    from mujoco.egl import GLContext
+
+    chosen, gl_context.GLContext = gl_context.GLContext, GLContext
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    finally:
+        gl_context.GLContext = chosen
 
 
 def _rebuild(cls, kwargs):
