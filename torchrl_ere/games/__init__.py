@@ -26,3 +26,8 @@ def make_game(name: str, **kwargs) -> CompetitiveGame:
 
 __all__ = ["GAMES", "CompetitiveGame", "KickAndDefend", "StepResult", "SumoAnts", "SumoHumans",
            "YouShallNotPassHumans", "make_game"]
+
+from torchrl_ere.games.torchrl_env import AdversaryEnv, TwoPlayerEnv  # noqa: E402
+from torchrl_ere.games import gym_env as _gym_env  # noqa: E402,F401  (registers the Gymnasium ids)
+
+__all__ += ["AdversaryEnv", "TwoPlayerEnv"]
