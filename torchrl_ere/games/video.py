@@ -1,81 +1,31 @@
-"""Headless RGB rendering of a game and mp4 videos of matches.
+"""Headless RGB frames of a game and mp4 videos of matches.
 
-Rendering uses MuJoCo's offscreen renderer with EGL (``MUJOCO_GL=egl``, which must be set before
-``mujoco`` is first imported; this module sets it when it is the first). Shadows and reflections are
-off: about 5x faster frames on software GL (games.md). Writing mp4 needs ``imageio`` and
-``imageio-ffmpeg`` (the ``video`` extra).
+Frames come from the game's own offscreen renderer (``CompetitiveGame.render``: EGL via
+``MUJOCO_GL=egl``, shadows and reflections off, about 5x faster on software GL). Writing mp4 needs
+``imageio`` and ``imageio-ffmpeg`` (the ``video`` extra).
+
+Examples:
+    >>> from torchrl_ere.games import make_game
+    >>> game = make_game("SumoAnts")
+    >>> _ = game.reset(seed=0)
+    >>> render(game, width=64, height=48).shape
+    (48, 64, 3)
 """
 
 from __future__ import annotations
 
 import os
-import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from pathlib import Path  # noqa: E402
 from typing import Any, Callable  # noqa: E402
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 from tensordict.nn import TensorDictModuleBase  # noqa: E402
 from torchrl.envs.utils import step_mdp  # noqa: E402
-
-
-def _check_gl() -> None:
-    """Fails with the fix when mujoco picked GLFW on a machine with no display."""
-    from mujoco.rendering.classic import gl_context
-
-    selected = getattr(gl_context, "_MUJOCO_GL", "")
-    if sys.platform.startswith("linux") and selected in ("", "glfw") and not os.environ.get("DISPLAY"):
-        raise RuntimeError(
-            "mujoco was imported without MUJOCO_GL set and there is no display, so it picked GLFW, "
-            "which cannot render headless: set MUJOCO_GL=egl in the environment before starting Python"
-        )
-
-
-class FrameRenderer:
-    """Offscreen RGB frames of one model, shadows and reflections off.
-
-    Args:
-        model: the ``mujoco.MjModel`` to draw.
-        width, height: frame size in pixels (at most the model's offscreen buffer, 640x480 by default).
-        camera: a camera name or id of the model, an ``mjvCamera``, or ``None`` for a free camera
-            looking at the arena centre from the side and above.
-        distance: the free camera's distance (``None``: from the model's extent).
-    """
-
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        width: int = 480,
-        height: int = 360,
-        camera: int | str | mujoco.MjvCamera | None = None,
-        distance: float | None = None,
-    ):
-        _check_gl()
-        self.model = model
-        self._renderer = mujoco.Renderer(model, height=int(height), width=int(width))
-        flags = self._renderer.scene.flags
-        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        if camera is None:
-            camera = mujoco.MjvCamera()
-            mujoco.mjv_defaultFreeCamera(model, camera)
-            camera.lookat[:] = (0.0, 0.0, 0.5)
-            camera.distance = float(distance) if distance else 1.2 * float(model.stat.extent)
-            camera.azimuth, camera.elevation = 90.0, -30.0
-        self.camera = camera
-
-    def __call__(self, data: mujoco.MjData) -> np.ndarray:
-        """An ``(height, width, 3)`` uint8 frame of ``data``."""
-        self._renderer.update_scene(data, camera=self.camera)
-        return self._renderer.render()
-
-    def close(self) -> None:
-        self._renderer.close()
 
 
 def render(target: Any, **kwargs) -> np.ndarray:
@@ -94,7 +44,8 @@ def render(target: Any, **kwargs) -> np.ndarray:
 
 
 def _game_of(target: Any):
-    inner = getattr(target, "unwrapped", target)
+    inner = getattr(target, "unwrapped", target)  # Gymnasium wrappers
+    inner = getattr(inner, "base_env", inner)  # TorchRL TransformedEnv
     game = getattr(inner, "game", inner)
     if not callable(getattr(game, "render", None)):
         raise TypeError(f"cannot render {type(target).__name__}: it is not a game or an env holding one")
@@ -179,7 +130,7 @@ def write_match_video(
         env = None
         game = getattr(env_or_game, "game", None) or build_game(env_or_game)
         players = [_Player(p, game.action_dims[i]) for i, p in enumerate((policy0, policy1))]
-    fps = fps or int(round(1.0 / getattr(game, "dt", 0.015)))
+    fps = fps or int(round(1.0 / (game.model.opt.timestep * game.frame_skip)))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if env is not None and seed is not None:
