@@ -48,13 +48,13 @@ def parse(argv: list[str]) -> EvalConfig:
     bad = [a for a in argv if "=" not in a]
     if bad:
         raise SystemExit(f"torchrl_ere.evaluate: arguments are key=value, got {bad}")
+    if not any(a.startswith("checkpoint=") for a in argv):
+        raise SystemExit("torchrl_ere.evaluate: checkpoint=<path> is required")
     try:
         cfg = OmegaConf.merge(OmegaConf.structured(EvalConfig), OmegaConf.from_dotlist(argv))
         cfg = OmegaConf.to_object(cfg)
     except Exception as err:
         raise SystemExit(f"torchrl_ere.evaluate: {err}") from None
-    if cfg.checkpoint == "???":
-        raise SystemExit("torchrl_ere.evaluate: checkpoint=<path> is required")
     return cfg
 
 

@@ -1,0 +1,81 @@
+"""evaluate: a trained checkpoint plays N episodes in parallel; rates with CIs; it is also a match player."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_ere.training import train
+from torchrl_ere.training.config import register_configs, to_train_config
+from torchrl_ere.training.evaluation import evaluate, quotas
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small networks on a shared 2-core machine: extra intra-op threads only add contention."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    """One 500-frame PPO iteration against the lifeless victim (no zoo needed)."""
+    run = tmp_path_factory.mktemp("run")
+    register_configs()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=["experiment=smoke", "experiment.total_frames=500",
+                                           "experiment.frames_per_env=250", "method=ppo", "victim=zero"])
+    train(to_train_config(cfg), run)
+    return run / "checkpoint.pt"
+
+
+def test_quotas_split_episodes_evenly():
+    assert quotas(7, 3).tolist() == [3, 2, 2] and quotas(4, 2).tolist() == [2, 2]
+
+
+def test_evaluate_plays_exactly_n_episodes_with_intervals(checkpoint):
+    result = evaluate(checkpoint, episodes=3, num_envs=2, parallel=False, seed=1, deterministic=True)
+    assert result["episodes"] == 3 and result["opponent"] == "zero" and result["game"] == "SumoAnts"
+    assert result["win_rate"] + result["tie_rate"] + result["loss_rate"] == pytest.approx(1.0)
+    for name in ("win", "tie", "loss", "non_loss"):
+        assert result[f"{name}_ci_low"] <= result[f"{name}_rate"] <= result[f"{name}_ci_high"]
+    assert 1 <= result["mean_length"] <= 500
+    again = evaluate(checkpoint, episodes=3, num_envs=2, parallel=False, seed=1, deterministic=True)
+    assert again == result  # same seed, same episodes
+
+
+def test_evaluate_command_prints_json_last(checkpoint, tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
+    out = tmp_path / "result.json"
+    res = subprocess.run([sys.executable, "-m", "torchrl_ere.evaluate", f"checkpoint={checkpoint}", "episodes=2",
+                          "parallel=false", "opponent=random", f"out={out}"], env=env, capture_output=True, text=True,
+                         timeout=180)
+    assert res.returncode == 0, res.stderr[-3000:]
+    result = json.loads(res.stdout.strip().splitlines()[-1])
+    assert result["episodes"] == 2 and result["opponent"] == "random" and json.loads(out.read_text()) == result
+    bad = subprocess.run([sys.executable, "-m", "torchrl_ere.evaluate", "episodes=2"], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode != 0 and "checkpoint=<path> is required" in bad.stderr
+
+
+def test_checkpoint_is_a_player_for_the_match_command(checkpoint):
+    from tensordict import TensorDict
+
+    from torchrl_ere.victims import make_player
+
+    player = make_player(str(checkpoint), "SumoAnts", 1)
+    td = player(TensorDict(observation=torch.zeros(137), is_init=torch.ones(1, dtype=torch.bool)))
+    assert td["action"].shape == (8,) and torch.isfinite(td["action"]).all()
+    with pytest.raises(ValueError, match="agent"):
+        make_player(str(checkpoint), "SumoAnts", 0)  # trained as agent 1
