@@ -75,7 +75,8 @@ def main() -> None:
     gen = torch.Generator().manual_seed(0)
     machine = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
-               "python": platform.python_version(), "torch": torch.__version__}
+               "python": platform.python_version(), "torch": torch.__version__,
+               "load_average_1min_at_start": os.getloadavg()[0]}  # the box is shared: contention shows here
     command = "python " + " ".join([sys.argv[0], *sys.argv[1:]])
     steps = args.envs * args.horizon
     print(f"command: {command}\nmachine: {machine}")
@@ -145,6 +146,7 @@ def main() -> None:
               f"encoder={encoder}: median {statistics.median(times):.2f} s over {args.repeats} "
               f"(~{statistics.median(finished)} episodes finished per batch)")
 
+    machine["load_average_1min_at_end"] = os.getloadavg()[0]
     report = {"command": command, "machine": machine, "obs_dim": args.obs_dim, "k": args.k,
               "batch_steps": steps, "episode_len": args.episode_len, "memory_update": memory_update,
               "revision_step": results}
