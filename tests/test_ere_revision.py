@@ -276,6 +276,10 @@ def test_state_dict_round_trip_mid_episode():
         assert (got == expected).all()
     for p, q in zip(original.memory.parameters(), restored.memory.parameters()):
         assert torch.equal(p, q)
+    original(batch[:, :3])
+    held = original.held_steps
+    assert held > 0 and original.drop_held() == held and original.held_steps == 0
+    assert original.state_dict()["_extra_state"]["held"] is None
 
 
 def test_already_revised_data_passes_through_forward_but_not_revise():

@@ -402,6 +402,12 @@ class EpisodicRewardRevision(Transform):
         """Steps of unfinished episodes waiting for a later batch."""
         return 0 if self._held is None else self._held.shape[0]
 
+    def drop_held(self) -> int:
+        """Forget the unfinished fragments (e.g. when a new collector restarts trajectory ids,
+        which must otherwise stay unique over a run); returns how many steps were dropped."""
+        dropped, self._held = self.held_steps, None
+        return dropped
+
     def get_extra_state(self) -> dict:
         held = None
         if self._held is not None:
