@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pickle
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -124,6 +125,9 @@ def test_cfrc_ext_reports_agent_contact():
     game.set_state(qpos, np.zeros(game.model.nv))
     r = zero_step(game)
     assert r.info["touched"]
+    stepped = game.data.cfrc_ext.copy()
+    mujoco.mj_rnePostConstraint(game.model, game.data)  # the game computed them at the final state
+    np.testing.assert_array_equal(game.data.cfrc_ext, stepped)
     for o in r.observations:
         block = o[game.observation_layout(0)["cfrc_ext"]]
         assert np.abs(block).max() > 0.1 and np.abs(block).max() <= 1.0
