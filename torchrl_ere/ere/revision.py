@@ -73,7 +73,9 @@ class EpisodicRewardRevision(Transform):
             then any module with the memory's signature, e.g. a fixed scoring function, fits).
             Default 8.
         fit_batch_size: patterns per Adam step, drawn without replacement (``None``: all).
-            Default 256, so a default fit sees about 2k patterns per batch.
+            Default 256: a default fit sees ~2k patterns per batch (on a 16k-step batch of
+            380-dim observations it costs less than predicting every pattern does). Algorithm 3's
+            literal form is one step per pattern; one epoch is ``ceil(P / fit_batch_size)`` steps.
         lr: Adam learning rate (paper: 1e-3).
         pad: ``None`` or ``"edge"`` (repeat s_T so every step gets a pattern).
         seed: seed of the minibatch sampler (its state is in the ``state_dict``).
