@@ -104,9 +104,11 @@ class CompetitiveGame(abc.ABC):
         self.action_low = [ctrlrange[a.ctrl, 0].copy() for a in self.agents]
         self.action_high = [ctrlrange[a.ctrl, 1].copy() for a in self.agents]
         self.action_dims = tuple(len(low) for low in self.action_low)
-        self._geom_owner = np.full(self.model.ngeom, -1, dtype=np.int64)
+        # contact codes: agent0 1, agent1 2, the rest 0 (games may add more); a penetrating pair with
+        # code product 2 is agent0 touching agent1
+        self._contact_code = np.zeros(self.model.ngeom, dtype=np.int64)
         for i, agent in enumerate(self.agents):
-            self._geom_owner[agent.geoms] = i
+            self._contact_code[agent.geoms] = i + 1
         self._views = [self._agent_views(a) for a in self.agents]
         self._rng = np.random.default_rng(seed)
         self.elapsed = 0
@@ -275,7 +277,7 @@ class CompetitiveGame(abc.ABC):
         return obs
 
     def _clipped_cfrc_ext(self, agent: int) -> np.ndarray:
-        return np.clip(self._views[agent]["cfrc_ext"], -1.0, 1.0)
+        return np.minimum(np.maximum(self._views[agent]["cfrc_ext"], -1.0), 1.0)
 
     def _control_cost(self, action: np.ndarray) -> float:
         return 0.1 * float(np.dot(action, action))
@@ -284,17 +286,17 @@ class CompetitiveGame(abc.ABC):
         cfrc = self._views[agent]["cfrc_ext"]
         return min(0.5e-6 * float(np.dot(cfrc, cfrc)), 10.0)
 
-    def _penetrating_pairs(self) -> np.ndarray:
-        """Geom id pairs, shape (n, 2), of the contacts with penetration (dist < 0)."""
+    def _penetrating_products(self) -> np.ndarray:
+        """Products of the contact codes of both geoms of each penetrating contact (dist < 0)."""
         d = self.data
         if d.ncon == 0:
-            return np.empty((0, 2), dtype=np.int32)
+            return np.empty(0, dtype=np.int64)
         contact = d.contact
-        return contact.geom[contact.dist < 0]
+        codes = self._contact_code[contact.geom]
+        return (codes[:, 0] * codes[:, 1])[contact.dist < 0]
 
     def _agents_touching(self) -> bool:
-        owners = self._geom_owner[self._penetrating_pairs()]
-        return bool(np.any(((owners[:, 0] == 0) & (owners[:, 1] == 1)) | ((owners[:, 0] == 1) & (owners[:, 1] == 0))))
+        return bool((self._penetrating_products() == 2).any())
 
 
 def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:

@@ -18,6 +18,7 @@ from torchrl_ere.games.base import CompetitiveGame
 from torchrl_ere.games.scene import GOAL_X, AgentPlacement, build_scene
 
 KICKER, KEEPER = 0, 1
+BALL_CODE = 4  # contact code of the ball (agents are 1 and 2)
 
 
 class KickAndDefend(CompetitiveGame):
@@ -37,7 +38,7 @@ class KickAndDefend(CompetitiveGame):
         ball = self.model.joint("ball")
         self._ball_qpos = self.data.qpos[ball.qposadr[0]:ball.qposadr[0] + 3]
         self._ball_qvel = self.data.qvel[ball.dofadr[0]:ball.dofadr[0] + 3]
-        self._ball_geom = self.model.geom("ball").id
+        self._contact_code[self.model.geom("ball").id] = BALL_CODE
         self.keeper_touched_ball = False
 
     def _build_scene(self) -> mujoco.MjSpec:
@@ -77,9 +78,7 @@ class KickAndDefend(CompetitiveGame):
         self._kicker_com_x = float(self._views[KICKER]["torso_com"][0])
 
     def _keeper_touches_ball(self) -> bool:
-        pairs = self._penetrating_pairs()
-        keeper_side = self._geom_owner[pairs[:, ::-1]] == KEEPER
-        return bool(np.any((pairs == self._ball_geom) & keeper_side))
+        return bool((self._penetrating_products() == BALL_CODE * (KEEPER + 1)).any())
 
     def _judge(self, actions: list[np.ndarray]):
         self.keeper_touched_ball = self.keeper_touched_ball or self._keeper_touches_ball()

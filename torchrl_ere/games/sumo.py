@@ -9,6 +9,7 @@ anew at every reset; the scene is compiled at the largest radius and only ever s
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 import mujoco
@@ -53,13 +54,14 @@ class _Sumo(CompetitiveGame):
 
     def _observe(self, agent: int) -> list[np.ndarray]:
         own, other = self._views[agent], self._views[1 - agent]
-        xy, other_xy = own["qpos"][:2], other["qpos"][:2]
-        arena = np.array([self.radius, self.radius - np.hypot(*xy), self.radius - np.hypot(*other_xy),
-                          self.max_steps - self.elapsed], dtype=np.float64)
-        blocks = [own["qpos"], own["qvel"]]
+        q, other_q = own["qpos"], other["qpos"]
+        r = self.radius
+        arena = np.array([r, r - math.hypot(q[0], q[1]), r - math.hypot(other_q[0], other_q[1]),
+                          self.max_steps - self.elapsed])
+        blocks = [q, own["qvel"]]
         if self.kind == "humanoid":
             blocks += [own["cinert"], own["cvel"], own["qfrc_actuator"]]
-        return blocks + [self._clipped_cfrc_ext(agent), other["qpos"], other_xy - xy, own["torso_xmat"], arena]
+        return blocks + [self._clipped_cfrc_ext(agent), other_q, other_q[:2] - q[:2], own["torso_xmat"], arena]
 
     def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         rng = self._rng
@@ -76,24 +78,24 @@ class _Sumo(CompetitiveGame):
     def _judge(self, actions: list[np.ndarray]):
         self.touched = self.touched or self._agents_touching()
         qpos = [v["qpos"] for v in self._views]
-        height = np.array([q[2] for q in qpos])
-        dist = np.array([np.hypot(q[0], q[1]) for q in qpos])
-        fallen = height <= self.arena_top + self.fall_limit
-        out = dist > self.radius
+        height = [float(q[2]) for q in qpos]
+        dist = [math.hypot(q[0], q[1]) for q in qpos]
+        fallen = np.array([h <= self.arena_top + self.fall_limit for h in height])
+        out = np.array([r > self.radius for r in dist])
         remaining = np.zeros(2)
         winner, ended = -1, False
         losers = fallen if fallen.any() else out
         if losers.any():
             ended = True
-            remaining -= self.GOAL_REWARD * losers
+            remaining[losers] = -self.GOAL_REWARD
             if self.touched and not losers.all():
-                winner = int(np.flatnonzero(~losers)[0])
-                remaining[winner] += self.GOAL_REWARD
+                winner = 1 if losers[0] else 0
+                remaining[winner] = self.GOAL_REWARD
         elif self.time_up:
-            remaining -= self.GOAL_REWARD
-        standing = height - self.arena_top >= self.stand_limit
+            remaining[:] = -self.GOAL_REWARD
         move = np.array([
-            -dist[i] - self._control_cost(actions[i]) - self._contact_cost(i) + (5.0 if standing[i] else -5.0)
+            -dist[i] - self._control_cost(actions[i]) - self._contact_cost(i)
+            + (5.0 if height[i] - self.arena_top >= self.stand_limit else -5.0)
             for i in range(2)
         ])
         info = {"fallen": fallen, "out_of_ring": out, "touched": self.touched, "radius": self.radius}
