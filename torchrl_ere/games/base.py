@@ -161,8 +161,15 @@ class CompetitiveGame(abc.ABC):
         self._place(qpos, qvel)
         self.set_state(qpos, qvel)
         self.elapsed = 0
-        self._done = False
-        return self._observations()
+        first, self._done = self._done is None, False
+        obs = self._observations()
+        if first:
+            for i in range(self.n_agents):
+                sizes = [len(block) for block in self._observe(i)]
+                if sizes != [size for _, size in self._layouts[i]]:
+                    raise RuntimeError(f"{self.name}: agent {i} observation blocks {sizes} do not match "
+                                       f"the layout {self._layouts[i]}")
+        return obs
 
     def step(self, actions: list[np.ndarray]) -> StepResult:
         """Apply one action per agent (clipped to its range) for ``frame_skip`` physics steps."""

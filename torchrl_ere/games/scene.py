@@ -77,6 +77,7 @@ def _world_spec(arena: str) -> mujoco.MjSpec:
     opt.solver = mujoco.mjtSolver.mjSOL_PGS
     opt.iterations = 1000
     spec.nuser_geom = 1
+    spec.visual.global_.offwidth, spec.visual.global_.offheight = 1920, 1080  # render() up to full HD
     spec.default.joint.armature = 1.0
     spec.default.joint.damping = [1.0, 0.0, 0.0]
     spec.default.joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
