@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/bench_zoo_matches.py [--games SumoAnts,...] [--episodes 200]
-        [--humanoid-episodes N] [--workers 1] [--resume]
+        [--reduced N] [--workers 1] [--resume]
 
 Writes benchmarks/results/zoo_matches.json (one row per match, appended as each finishes, so
 ``--resume`` skips rows already there) and the markdown table benchmarks/results/zoo_matches.md.
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import os
 import platform
 import sys
@@ -31,19 +32,24 @@ GAMES = ("SumoAnts", "YouShallNotPassHumans", "SumoHumans", "KickAndDefend")
 KEY_CHECK = ("YouShallNotPassHumans", "zero", "zoo:1")
 
 
-def matchups(game: str) -> list[tuple[str, str, bool]]:
-    """(player0, player1, autocontact) per game: each version vs itself, v1 vs the others, vs zero/random."""
+def matchups(game: str) -> list[tuple[str, str, bool, tuple[bool, ...]]]:
+    """(player0, player1, autocontact, modes) per game; modes: True = deterministic, False = stochastic.
+
+    Each version vs itself and vs zero in both modes; v1 vs the other versions and vs random with mean
+    actions only (the random side is stochastic anyway), to fit the compute budget.
+    """
+    both, det = (True, False), (True,)
     v0, v1 = zoo_versions(game, 0), zoo_versions(game, 1)
-    rows = [(f"zoo:{v}", f"zoo:{v}", False) for v in v0 if v in v1]
-    rows += [("zoo:1", f"zoo:{v}", False) for v in v1 if v != 1]
+    rows = [(f"zoo:{v}", f"zoo:{v}", False, both) for v in v0 if v in v1]
+    rows += [("zoo:1", f"zoo:{v}", False, det) for v in v1 if v != 1]
     if game == "YouShallNotPassHumans":  # the victim is the walker, agent1
-        rows += [(baseline, "zoo:1", False) for baseline in ("zero", "random")]
-        return rows
+        return rows + [("zero", "zoo:1", False, both), ("random", "zoo:1", False, both)]
     if game == "SumoHumans":
         # Under the original rule a lifeless or random humanoid collapses untouched: a tie (one row shows
         # it); the AutoContact rule makes those falls losses, which is what tells competence apart.
-        return rows + [("zoo:1", "zero", False)] + [(f"zoo:{v}", b, True) for b in ("zero", "random") for v in v0]
-    return rows + [(f"zoo:{v}", baseline, False) for baseline in ("zero", "random") for v in v0]
+        return rows + [("zoo:1", "zero", False, det)] + [(f"zoo:{v}", "zero", True, both) for v in v0] + [
+            (f"zoo:{v}", "random", True, det) for v in v0]
+    return rows + [(f"zoo:{v}", "zero", False, both) for v in v0] + [(f"zoo:{v}", "random", False, det) for v in v0]
 
 
 def label(row: dict) -> tuple:
@@ -78,10 +84,10 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--games", default=",".join(GAMES))
     p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--humanoid-episodes", type=int, default=None, help="fewer episodes for humanoid games")
+    p.add_argument("--reduced", type=int, default=None,
+                   help="episodes for every row but the key check (YSNP walker vs zero blocker)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--modes", default="det,stoch")
     p.add_argument("--resume", action="store_true", help="keep rows already in the JSON and skip them")
     p.add_argument("--out", default=str(RESULTS / "zoo_matches.json"))
     args = p.parse_args()
@@ -95,18 +101,18 @@ def main() -> int:
                 f"{torch.__version__}, {platform.python_version()}",
     )
     done = {label(r) for r in doc["rows"]}
-    modes = [m == "det" for m in args.modes.split(",")]
+    pool = mp.get_context("spawn").Pool(args.workers) if args.workers > 1 else None  # one pool for all rows
     for game in args.games.split(","):
-        n = args.episodes if game == "SumoAnts" or args.humanoid_episodes is None else args.humanoid_episodes
-        for player0, player1, autocontact in matchups(game):
+        for player0, player1, autocontact, modes in matchups(game):
             for deterministic in modes:
+                key = (game, player0, player1) == KEY_CHECK
+                n = args.episodes if key or args.reduced is None else args.reduced
                 cfg = MatchConfig(game=game, player0=player0, player1=player1, deterministic=deterministic,
-                                  autocontact=autocontact, workers=args.workers, batch=args.batch,
-                                  episodes=args.episodes if (game, player0, player1) == KEY_CHECK else n)
+                                  autocontact=autocontact, workers=args.workers, batch=args.batch, episodes=n)
                 if (game, player0, player1, deterministic, autocontact) in done:
                     continue
                 t0 = time.perf_counter()
-                row = run_match(cfg)
+                row = run_match(cfg, pool)
                 doc["rows"].append(row)
                 out.write_text(json.dumps(doc, indent=1))
                 write_table(doc["rows"], out.with_suffix(".md"))
@@ -114,6 +120,8 @@ def main() -> int:
                       f"{'AC' if autocontact else 'orig'}: {row['player0_wins']}/{row['player1_wins']}/{row['ties']} "
                       f"len {row['mean_length']:.0f} falls {row['player0_falls']}/{row['player1_falls']} "
                       f"({time.perf_counter() - t0:.0f} s, {row['steps'] / row['elapsed_s']:.0f} steps/s)", flush=True)
+    if pool is not None:
+        pool.close()
     print(f"wrote {out} and {out.with_suffix('.md')}; reproduce: {doc['command']}; machine: {doc['machine']}")
     return 0
 

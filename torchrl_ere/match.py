@@ -85,11 +85,16 @@ def episode_seed(seed: int, episode: int, stream: int = 0) -> int:
     return int(np.random.SeedSequence([seed, stream, episode]).generate_state(1)[0])
 
 
-def _make_game(cfg: MatchConfig):
+_GAMES: dict[tuple[str, bool], list] = {}  # per process: compiled games, reused by later matches
+
+
+def _games(cfg: MatchConfig, n: int) -> list:
     from torchrl_ere.games import make_game
 
     kwargs = {"autocontact": True} if cfg.autocontact else {}
-    return make_game(cfg.game, **kwargs)
+    built = _GAMES.setdefault((cfg.game, cfg.autocontact), [])
+    built += [make_game(cfg.game, **kwargs) for _ in range(n - len(built))]
+    return built[:n]
 
 
 #: Torso height (world z) at or below which each agent counts as fallen: the games' own fall rules
@@ -107,7 +112,7 @@ def play_episodes(cfg: MatchConfig, episodes: list[int], worker: int = 0) -> lis
     from torchrl_ere.victims import make_player
 
     torch.set_num_threads(1)
-    games = [_make_game(cfg) for _ in range(min(cfg.batch, len(episodes)))]
+    games = _games(cfg, min(cfg.batch, len(episodes)))
     zoo_dir = cfg.zoo_dir or None
     players = [
         make_player(spec, games[0], agent, deterministic=cfg.deterministic, zoo_dir=zoo_dir, masked=masked,
@@ -184,18 +189,24 @@ def summarize(cfg: MatchConfig, results: list[dict], elapsed: float) -> dict:
     }
 
 
-def run_match(cfg: MatchConfig) -> dict:
-    """Plays ``cfg.episodes`` episodes (over worker processes when that helps) and summarises them."""
+def run_match(cfg: MatchConfig, pool=None) -> dict:
+    """Plays ``cfg.episodes`` episodes (over worker processes when that helps) and summarises them.
+
+    ``pool``: a ``multiprocessing`` pool to reuse across matches (of ``cfg.workers`` processes).
+    """
     t0 = time.perf_counter()
     workers = cfg.workers or min(os.cpu_count() or 1, math.ceil(cfg.episodes / cfg.batch))
     workers = max(1, min(workers, cfg.episodes))
     ids = list(range(cfg.episodes))
     chunks = [ids[w::workers] for w in range(workers)]
-    if workers == 1:
+    tasks = [(cfg, c, w) for w, c in enumerate(chunks)]
+    if pool is not None:
+        results = [r for part in pool.map(_play_chunk, tasks) for r in part]
+    elif workers == 1:
         results = play_episodes(cfg, ids)
     else:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            results = [r for part in pool.map(_play_chunk, [(cfg, c, w) for w, c in enumerate(chunks)]) for r in part]
+        with mp.get_context("spawn").Pool(workers) as new_pool:
+            results = [r for part in new_pool.map(_play_chunk, tasks) for r in part]
     results.sort(key=lambda r: r["episode"])
     summary = summarize(cfg, results, time.perf_counter() - t0)
     summary["workers"] = workers
