@@ -168,6 +168,13 @@ def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool =
         zoo_dir: the zoo directory; default ``TORCHRL_ERE_ZOO``.
         masked: blind it to the opponent's position (Gleave et al.'s masked victim).
         seed: seeds the player's private sampling stream (random, stochastic zoo).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> player = make_player("random", "SumoAnts", 1, seed=0)
+        >>> td = player(TensorDict(observation=torch.zeros(137), is_init=torch.tensor([True])))
+        >>> td["action"].shape
+        torch.Size([8])
     """
     if agent not in (0, 1):
         raise ValueError(f"agent must be 0 or 1, got {agent!r}")
