@@ -6,7 +6,8 @@ agents down) is the keeper's win: +1000, +500 if it ever touched the ball, +500 
 (z > 0.8); kicker -1000. Keeper foul (more than 2.5 from the goal line): keeper -1000, no winner.
 
 ``reward_move`` is gym_compete's ``info["reward_move"]``: while play goes on it also carries
-``-|ball_x - 4|`` for the kicker and ``+|ball_x - 4|`` for the keeper.
+``-|ball_x - 4|`` for the kicker and ``+|ball_x - 4|`` for the keeper. The kicker's progress term is
+its centre of mass moving toward +x (gym_compete's kicker never flips its direction).
 """
 
 from __future__ import annotations
