@@ -362,6 +362,18 @@ def test_gym_registration_and_rollout():
     with pytest.raises(ValueError, match="tuple of 2 actions"):
         env.step((np.zeros(8),))
     env.close()
+    # A whole YouShallNotPass episode of lifeless players: the walker falls, the blocker wins.
+    env = gymnasium.make("torchrl_ere/YouShallNotPassHumans-v0")
+    env.reset(seed=0)
+    still = (np.zeros(17), np.zeros(17))
+    for steps in range(1, 501):
+        _, _, terminated, truncated, info = env.step(still)
+        if terminated or truncated:
+            break
+        assert info["outcome"] == (0, 0)
+    assert terminated and steps < 500 and info["winner"] == 0 and info["outcome"] == (1, -1)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(still)
 
 
 # -- rendering and video ---------------------------------------------------------------------------

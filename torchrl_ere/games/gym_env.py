@@ -55,9 +55,8 @@ class CompetitiveGymEnv(gymnasium.Env):
         self.game = make_game(game, **game_kwargs)
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
-        dt = getattr(self.game, "dt", None)
-        if dt:
-            self.metadata = {**self.metadata, "render_fps": int(round(1.0 / dt))}
+        control_dt = self.game.model.opt.timestep * self.game.frame_skip
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / control_dt))}
         self.observation_space = spaces.Tuple(
             spaces.Box(-np.inf, np.inf, shape=(d,), dtype=np.float64) for d in self.game.obs_dims
         )
