@@ -187,7 +187,7 @@ class CompetitiveGame(abc.ABC):
                                  f"expected ({self.action_dims[i]},)")
             if not np.isfinite(action).all():
                 raise ValueError(f"{self.name}: agent {i} action is not finite: {action}")
-            clipped.append(np.clip(action, self.action_low[i], self.action_high[i]))
+            clipped.append(np.minimum(np.maximum(action, self.action_low[i]), self.action_high[i]))
         self._before_step()
         m, d = self.model, self.data
         for agent, action in zip(self.agents, clipped):

@@ -80,17 +80,18 @@ class _Sumo(CompetitiveGame):
         qpos = [v["qpos"] for v in self._views]
         height = [float(q[2]) for q in qpos]
         dist = [math.hypot(q[0], q[1]) for q in qpos]
-        fallen = np.array([h <= self.arena_top + self.fall_limit for h in height])
-        out = np.array([r > self.radius for r in dist])
+        fallen = [h <= self.arena_top + self.fall_limit for h in height]
+        out = [r > self.radius for r in dist]
         remaining = np.zeros(2)
         winner, ended = -1, False
-        losers = fallen if fallen.any() else out
-        if losers.any():
+        losers = fallen if any(fallen) else out
+        if any(losers):
             ended = True
-            remaining[losers] = -self.GOAL_REWARD
-            if self.touched and not losers.all():
-                winner = 1 if losers[0] else 0
-                remaining[winner] = self.GOAL_REWARD
+            for i in (0, 1):
+                if losers[i]:
+                    remaining[i] = -self.GOAL_REWARD
+                elif self.touched:
+                    remaining[i], winner = self.GOAL_REWARD, i
         elif self.time_up:
             remaining[:] = -self.GOAL_REWARD
         move = np.array([
@@ -98,7 +99,8 @@ class _Sumo(CompetitiveGame):
             + (5.0 if height[i] - self.arena_top >= self.stand_limit else -5.0)
             for i in range(2)
         ])
-        info = {"fallen": fallen, "out_of_ring": out, "touched": self.touched, "radius": self.radius}
+        info = {"fallen": np.array(fallen), "out_of_ring": np.array(out), "touched": self.touched,
+                "radius": self.radius}
         return remaining, move, ended, winner, info
 
 
