@@ -394,3 +394,32 @@ def test_render_and_match_video(tmp_path):
     assert (tmp_path / "m.mp4").stat().st_size > 0
     out = write_match_video(tmp_path / "a.mp4", env, adversary=Zeros(8), max_steps=2, width=64, height=48)
     assert out["frames"] == 3 and (tmp_path / "a.mp4").stat().st_size > 0
+
+
+# -- with the published zoo agents -----------------------------------------------------------------
+
+
+@pytest.mark.zoo
+def test_zoo_victims_through_the_adversary_view(zoo_dir):
+    from torchrl_ere.victims import make_player
+
+    walker = make_player("zoo:1", "YouShallNotPassHumans", 1, zoo_dir=str(zoo_dir))
+    env = AdversaryEnv("YouShallNotPassHumans", walker, seed=0)
+    td = env.rollout(500, still(17))
+    assert _check_last_step_only(td) == -1  # the zoo walker passes a lifeless blocker (games.md: 98-100%)
+    # A recurrent (LSTM) victim: the env plays what the module gives with its state carried along,
+    # which differs from what it gives with its state reset at every step.
+    ant = make_player("zoo:1", SUMO, 0, zoo_dir=str(zoo_dir))
+    env = AdversaryEnv(SUMO, ant, seed=3, expose_victim=True)
+    td = env.rollout(30, still(8), break_when_any_done=False)
+    replay = make_player("zoo:1", SUMO, 0, zoo_dir=str(zoo_dir))
+    state, carried, fresh = TensorDict(batch_size=[]), [], []
+    for t in range(30):
+        obs = td["victim", "observation"][t]
+        with torch.no_grad():
+            out = replay(state.update({"observation": obs, "is_init": torch.tensor([t == 0])}))
+            carried.append(out["action"].clamp(-1, 1))
+            state = out.exclude("observation", "is_init", "action")
+            fresh.append(replay(TensorDict(observation=obs, is_init=torch.tensor([True])))["action"].clamp(-1, 1))
+    torch.testing.assert_close(td["victim", "action"], torch.stack(carried))
+    assert not torch.allclose(td["victim", "action"][1:], torch.stack(fresh)[1:])
