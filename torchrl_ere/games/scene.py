@@ -157,10 +157,10 @@ def build_scene(arena: str, agents: tuple[AgentPlacement, AgentPlacement]) -> mu
         child = _agent_spec(placement, i, spec)
         frame = spec.worldbody.add_frame(pos=list(placement.pos), quat=_yaw_quat(placement.yaw))
         frame.attach_body(child.body("torso"), agent_prefix(i), "")
-    if agents[0].kind == "humanoid" or agents[1].kind == "humanoid":
-        for geom in spec.geoms:
-            if geom.name.startswith("agent") and agents[int(geom.name[5])].kind == "humanoid":
-                geom.material = "geom"
+        if placement.kind == "humanoid":  # gym_compete's humanoids wear the textured "geom" material
+            for geom in spec.geoms:
+                if geom.name.startswith(agent_prefix(i)):
+                    geom.material = "geom"
     return spec
 
 
@@ -180,7 +180,8 @@ def _as_legacy_cylinders(spec: mujoco.MjSpec) -> None:
 
 
 def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:
-    """Compile ``spec`` with MuJoCo 1.31 body masses and inertias (explicit inertials)."""
+    """Compile ``spec`` with MuJoCo 1.31 body masses and inertias (written into ``spec`` as explicit
+    inertials, so the spec is modified in place)."""
     shadow = spec.copy()
     _as_legacy_cylinders(shadow)
     legacy = shadow.compile()
