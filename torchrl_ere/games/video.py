@@ -105,7 +105,8 @@ def write_match_video(
     Either give a game (name, ``CompetitiveGame``, or a ``TwoPlayerEnv``) and one policy per agent
     (victim protocol: a ``TensorDictModuleBase`` reading ``"observation"``/``"is_init"`` and writing
     ``"action"``, or ``f(obs) -> action``; ``None`` plays zeros), or an :class:`AdversaryEnv` and its
-    ``adversary`` policy (the victim is the one the env embeds). ``max_steps`` caps each episode.
+    ``adversary`` policy (the victim is the one the env embeds; of a ``TransformedEnv`` only the
+    base env is used, so the policy must read raw observations). ``max_steps`` caps each episode.
 
     Returns:
         ``{"path", "frames", "winners"}``: frames written and each episode's winner (-1 none/tie;
@@ -117,6 +118,7 @@ def write_match_video(
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    env_or_game = getattr(env_or_game, "base_env", env_or_game)  # a TransformedEnv: its base env
     if isinstance(env_or_game, AdversaryEnv):
         if policy0 is not None or policy1 is not None:
             raise ValueError("with an AdversaryEnv pass the adversary's policy as adversary=")
