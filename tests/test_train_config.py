@@ -182,8 +182,7 @@ def test_outcome_rates_and_wilson_interval_exact():
     centre, half = (0.5 + z * z / 16) / (1 + z * z / 8), z * math.sqrt(0.25 / 8 + z * z / 256) / (1 + z * z / 8)
     assert (lo, hi) == pytest.approx((centre - half, centre + half), abs=1e-12)
     assert (rates["win_ci_low"], rates["win_ci_high"]) == (lo, hi)
-    assert wilson_interval(0, 10)[0] == pytest.approx(0.0, abs=1e-15)
-    assert wilson_interval(10, 10)[1] == pytest.approx(1.0, abs=1e-15)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
     with pytest.raises(ValueError, match="outcomes must be in"):
         outcome_rates([2])
 

@@ -34,8 +34,6 @@ register_configs()
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
     """Validate the composed config, train, and return the final win rate (a sweeper's objective)."""
-    import torch
-
     from torchrl_ere.training.loop import train
 
     try:
@@ -43,7 +41,6 @@ def main(cfg: DictConfig) -> float:
     except (ValueError, FileNotFoundError) as err:
         print(f"torchrl_ere.train: invalid config: {err}", file=sys.stderr)
         raise SystemExit(2) from None
-    torch.set_num_threads(max(1, int(os.environ.get("TORCHRL_ERE_THREADS", "1"))))
     final = train(train_cfg, Path(HydraConfig.get().runtime.output_dir))
     return float(final["win_rate"])
 

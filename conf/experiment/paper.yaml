@@ -10,3 +10,4 @@ experiment:
   stop_after: null
   window: 100
   progress_bar: true
+  threads: 1

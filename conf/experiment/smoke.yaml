@@ -9,3 +9,4 @@ experiment:
   stop_after: null
   window: 100
   progress_bar: false
+  threads: 1

@@ -208,8 +208,8 @@ class ExperimentConfig:
     num_envs: int = 2
     frames_per_env: int = 2048
     """Frames per sub-env per collected batch (batch = num_envs x frames_per_env)."""
-    parallel: bool = True
-    """ParallelEnv (one process per sub-env) instead of SerialEnv."""
+    parallel: bool = False
+    """ParallelEnv (one process per sub-env) instead of SerialEnv; worth it with cores to spare."""
     checkpoint_every: int = 10
     """Iterations between checkpoints (one is always written at the end)."""
     stop_after: Optional[int] = None
@@ -217,9 +217,11 @@ class ExperimentConfig:
     window: int = 100
     """Finished episodes in the rolling win/tie/loss rates and the final print."""
     progress_bar: bool = True
+    threads: int = 1
+    """torch intra-op threads of the training process (small networks: more threads only contend)."""
 
     def __post_init__(self):
-        for key in ("total_frames", "num_envs", "frames_per_env", "checkpoint_every", "window"):
+        for key in ("total_frames", "num_envs", "frames_per_env", "checkpoint_every", "window", "threads"):
             _check(getattr(self, key) >= 1, f"experiment.{key} must be >= 1, got {getattr(self, key)}")
         _check(self.stop_after is None or self.stop_after >= 1, f"experiment.stop_after must be null or >= 1, got {self.stop_after}")
         batch = self.num_envs * self.frames_per_env

@@ -26,7 +26,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
-from torchrl_ere.training.builders import (NORM_OBS_KEY, OBS_KEY, make_buffer, make_env, make_logger, make_loss,
+from torchrl_ere.training.builders import (OBS_KEY, make_buffer, make_env, make_logger, make_loss,
                                            make_policy, make_revision, resolve_device, sides)
 from torchrl_ere.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from torchrl_ere.training.config import TrainConfig, to_train_config
@@ -98,87 +98,116 @@ def ppo_update(data: TensorDictBase, loss_module, optimizer, cfg: TrainConfig, d
     return {k: v / updates for k, v in sums.items()}
 
 
+@dataclasses.dataclass
+class Run:
+    """Everything a checkpoint holds: the learners, the normalisers, the revision, the counters."""
+
+    cfg: TrainConfig
+    obs_norm: Any
+    policy_net: torch.nn.Module
+    critic: Any
+    optimizer: torch.optim.Optimizer
+    reward_norm: ReturnNormalizer | None
+    revision: Any
+    obs_dim: int
+    action_dim: int
+    adversary: int
+    frames: int = 0
+    iteration: int = 0
+    window: deque = dataclasses.field(default_factory=deque)
+
+    def state_dict(self) -> dict[str, Any]:
+        cfg = self.cfg
+        return {
+            "config": dataclasses.asdict(cfg), "frames": self.frames, "iteration": self.iteration,
+            "window": list(self.window),
+            "policy_config": {"obs_dim": self.obs_dim, "action_dim": self.action_dim, "hidden": list(cfg.ppo.hidden),
+                              "game": cfg.env.name, "agent": self.adversary},
+            "policy_state_dict": self.policy_net.state_dict(), "value_state_dict": self.critic.module.state_dict(),
+            "optimizer_state_dict": self.optimizer.state_dict(),
+            "obs_norm_state": {"rms": self.obs_norm.rms.state_dict(), "clip": cfg.ppo.clip_obs,
+                               "eps": self.obs_norm.eps, "enabled": cfg.ppo.norm_obs},
+            "reward_norm_state": None if self.reward_norm is None else self.reward_norm.state_dict(),
+            "revision_state": None if self.revision is None else self.revision.state_dict(),
+            "rng": rng_state()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.policy_net.load_state_dict(state["policy_state_dict"])
+        self.critic.module.load_state_dict(state["value_state_dict"])
+        self.optimizer.load_state_dict(state["optimizer_state_dict"])
+        self.obs_norm.rms.load_state_dict(state["obs_norm_state"]["rms"])
+        if self.reward_norm is not None:
+            self.reward_norm.load_state_dict(state["reward_norm_state"])
+        if self.revision is not None:
+            self.revision.load_state_dict(drop_held_fragments(state["revision_state"]))
+        self.frames, self.iteration = state["frames"], state["iteration"]
+        self.window.extend(state["window"])
+        set_rng_state(state["rng"])
+
+
 def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
     """Train an adversary as configured; returns the final rates over the last ``window`` episodes."""
     cfg = to_train_config(cfg)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.experiment.threads)
+    try:
+        return _train(cfg, Path(run_dir))
+    finally:
+        torch.set_num_threads(threads)  # closing a batched env also changes it
+
+
+def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # one "Initialized storage" line per batch otherwise
-    run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
     adversary, victim_agent = sides(cfg.env.name, cfg.env.adversary_agent)
     batch_size = cfg.experiment.num_envs * cfg.experiment.frames_per_env
-    iterations = math.ceil(cfg.experiment.total_frames / batch_size)
-    total_frames = iterations * batch_size
+    total_frames = math.ceil(cfg.experiment.total_frames / batch_size) * batch_size
 
     # Setup chain.
     env = make_env(cfg, seed=cfg.seed)
-    obs_norm = env.transform[0]
     obs_dim, action_dim = env.observation_spec[OBS_KEY].shape[-1], env.action_spec.shape[-1]
     actor, critic = make_policy(cfg, obs_dim, action_dim, device)
     revision = make_revision(cfg, obs_dim, device)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
     loss_module, gae, optimizer = make_loss(cfg, actor, critic)
-    policy_net = actor.module[0].module
-
-    frames, iteration, window = 0, 0, deque(maxlen=cfg.experiment.window)
-    ckpt_path = Path(cfg.resume_from) if cfg.resume_from else run_dir / CHECKPOINT
-    if ckpt_path.is_dir():
-        ckpt_path = ckpt_path / CHECKPOINT
-    if cfg.resume:
-        state = load_checkpoint(ckpt_path)
-        policy_net.load_state_dict(state["policy_state_dict"])
-        critic.module.load_state_dict(state["value_state_dict"])
-        optimizer.load_state_dict(state["optimizer_state_dict"])
-        obs_norm.rms.load_state_dict(state["obs_norm_state"]["rms"])
-        if reward_norm is not None:
-            reward_norm.load_state_dict(state["reward_norm_state"])
-        if revision is not None:
-            revision.load_state_dict(drop_held_fragments(state["revision_state"]))
-        frames, iteration = state["frames"], state["iteration"]
-        window.extend(state["window"])
-        print(f"[torchrl_ere] resuming from {ckpt_path} at {frames} frames (iteration {iteration})")
-        set_rng_state(state["rng"])
-        env.set_seed(cfg.seed + frames)
+    run = Run(cfg, env.transform[0], actor.module[0].module, critic, optimizer, reward_norm, revision, obs_dim,
+              action_dim, adversary, window=deque(maxlen=cfg.experiment.window))
+    policy_net, window = run.policy_net, run.window
     ckpt_path = run_dir / CHECKPOINT
-
-    def checkpoint() -> None:
-        save_checkpoint(ckpt_path, {
-            "config": dataclasses.asdict(cfg), "frames": frames, "iteration": iteration, "window": list(window),
-            "policy_config": {"obs_dim": obs_dim, "action_dim": action_dim, "hidden": list(cfg.ppo.hidden),
-                              "game": cfg.env.name, "agent": adversary},
-            "policy_state_dict": policy_net.state_dict(), "value_state_dict": critic.module.state_dict(),
-            "optimizer_state_dict": optimizer.state_dict(),
-            "obs_norm_state": {"rms": obs_norm.rms.state_dict(), "clip": cfg.ppo.clip_obs, "eps": obs_norm.eps,
-                               "enabled": cfg.ppo.norm_obs},
-            "reward_norm_state": reward_norm.state_dict() if reward_norm is not None else None,
-            "revision_state": revision.state_dict() if revision is not None else None,
-            "rng": rng_state()})
+    if cfg.resume:
+        source = Path(cfg.resume_from) if cfg.resume_from else ckpt_path
+        run.load_state_dict(load_checkpoint(source))
+        print(f"[torchrl_ere] resuming from {source} at {run.frames} frames (iteration {run.iteration})")
+        env.set_seed(cfg.seed + run.frames)  # fresh episodes, not a replay of the first ones
 
     logger = make_logger(cfg, run_dir, run_name(cfg))
     sink = MetricSink(logger, run_dir / "metrics.jsonl")
-    if logger is not None and iteration == 0:
+    if logger is not None and run.iteration == 0:
         logger.log_hparams({f"{g}.{k}": v for g, sub in dataclasses.asdict(cfg).items() if isinstance(sub, dict)
                             for k, v in sub.items()})
     print(f"[torchrl_ere] {run_name(cfg)}: adversary agent {adversary} vs {cfg.victim.spec} (agent {victim_agent}, "
           f"{'deterministic' if cfg.victim.deterministic else 'stochastic'}{', masked' if cfg.victim.masked else ''}), "
           f"method {cfg.method.name} (mode {cfg.method.mode}), {total_frames} frames, run dir {run_dir}")
 
-    remaining = total_frames - frames
+    remaining = total_frames - run.frames
     if remaining <= 0:
         print("[torchrl_ere] nothing left to train: the checkpoint already reached the total frame count")
-        return {**outcome_rates(window, with_ci=True), "frames": frames}
-    collector = Collector(env, actor, frames_per_batch=batch_size, total_frames=remaining, device=device,
-                          storing_device=device, split_trajs=False, auto_register_policy_transforms=False)
-    bar = tqdm(total=total_frames, initial=frames, unit="frames", disable=not cfg.experiment.progress_bar,
+        return {**outcome_rates(window, with_ci=True), "frames": run.frames, "iterations": run.iteration,
+                "stopped": False}
+    collector = Collector(env, actor, frames_per_batch=batch_size, total_frames=remaining, env_device="cpu",
+                          policy_device=device, storing_device=device, split_trajs=False,
+                          auto_register_policy_transforms=False)
+    bar = tqdm(total=total_frames, initial=run.frames, unit="frames", disable=not cfg.experiment.progress_bar,
                dynamic_ncols=True)
     stopped_after, stopped = 0, False
     t_collect = time.perf_counter()
     for batch in collector:
         t0 = time.perf_counter()
         timings = {"time/collect": t0 - t_collect}
-        frames += batch.numel()
-        iteration += 1
+        run.frames += batch.numel()
+        run.iteration += 1
         episodes = finished_episodes(batch)
         window.extend(episodes["outcome"].tolist())
 
@@ -204,7 +233,7 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
         rates = outcome_rates(window)
         batch_rates = outcome_rates(episodes["outcome"].tolist())
         metrics.update({
-            "train/frames": frames, "train/iteration": iteration, "train/episodes": len(episodes["outcome"]),
+            "train/frames": run.frames, "train/iteration": run.iteration, "train/episodes": len(episodes["outcome"]),
             "train/trained_frames": data.batch_size.numel(),
             **{f"train/{k}": rates[k] for k in ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")},
             **{f"train/batch_{k}": batch_rates[k] for k in ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")},
@@ -214,14 +243,15 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
             "victim/deterministic": float(cfg.victim.deterministic), "victim/masked": float(cfg.victim.masked),
             **timings, "time/iteration": t3 - t_collect, "time/fps": batch.numel() / (t3 - t_collect),
         })
-        sink.log(metrics, step=frames)
-        if iteration % cfg.experiment.checkpoint_every == 0 or frames >= total_frames:
-            checkpoint()
+        sink.log(metrics, step=run.frames)
+        if run.iteration % cfg.experiment.checkpoint_every == 0 or run.frames >= total_frames:
+            save_checkpoint(ckpt_path, run.state_dict())
         bar.update(batch.numel())
         bar.set_postfix(win=f"{rates['win_rate']:.2f}", non_loss=f"{rates['non_loss_rate']:.2f}", refresh=False)
         stopped_after += 1
-        if cfg.experiment.stop_after is not None and stopped_after >= cfg.experiment.stop_after and frames < total_frames:
-            checkpoint()
+        if cfg.experiment.stop_after is not None and stopped_after >= cfg.experiment.stop_after \
+                and run.frames < total_frames:
+            save_checkpoint(ckpt_path, run.state_dict())
             stopped = True
             break
         t_collect = time.perf_counter()
@@ -229,7 +259,8 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
     collector.shutdown()
     if not env.is_closed:
         env.close()
-    final = {**outcome_rates(window, with_ci=True), "frames": frames, "iterations": iteration, "stopped": stopped}
+    frames = run.frames
+    final = {**outcome_rates(window, with_ci=True), "frames": frames, "iterations": run.iteration, "stopped": stopped}
     if stopped:
         print(f"[torchrl_ere] stopped after {stopped_after} iterations (experiment.stop_after) at {frames} of "
               f"{total_frames} frames; continue with resume=true. Rates so far over the last {format_rates(final)}")

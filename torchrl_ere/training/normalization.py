@@ -36,7 +36,7 @@ class RunningMeanStd(nn.Module):
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        x = x.detach().to(torch.float64).reshape(-1, *self.mean.shape)
+        x = x.detach().to(self.mean.device, torch.float64).reshape(-1, *self.mean.shape)
         if not torch.isfinite(x).all():
             raise ValueError("RunningMeanStd.update: non-finite values in the input")
         n = x.shape[0]
@@ -51,8 +51,8 @@ class RunningMeanStd(nn.Module):
         self.count.copy_(total)
 
     def normalize(self, x: torch.Tensor, clip: float, eps: float = 1e-8) -> torch.Tensor:
-        out = (x.to(torch.float64) - self.mean) / torch.sqrt(self.var + eps)
-        return out.clamp(-clip, clip).to(x.dtype)
+        out = (x.to(self.mean.device, torch.float64) - self.mean) / torch.sqrt(self.var + eps)
+        return out.clamp(-clip, clip).to(x.device, x.dtype)
 
 
 class ObservationNormalizer(Transform):
@@ -104,10 +104,11 @@ class ReturnNormalizer(nn.Module):
         rows = reward.reshape(-1, reward.shape[-2]).to(torch.float64)
         ends = done.reshape(rows.shape).bool()
         n_rows, T = rows.shape
-        carry = self.carry if self.carry.shape == (n_rows,) else torch.zeros(n_rows, dtype=torch.float64)
+        carry = self.carry if self.carry.shape == (n_rows,) else rows.new_zeros(n_rows)
+        carry = carry.to(rows.device)
         starts = torch.zeros_like(ends)
         starts[:, 1:] = ends[:, :-1]
-        t = torch.arange(T).expand(n_rows, T)
+        t = torch.arange(T, device=rows.device).expand(n_rows, T)
         seg_start = torch.where(starts, t, torch.zeros_like(t)).cummax(-1).values
         tau = (t - seg_start).to(torch.float64)  # steps since the segment began
         weighted = rows * self.gamma ** (-tau)
@@ -127,5 +128,5 @@ class ReturnNormalizer(nn.Module):
     def forward(self, reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
         returns = self.discounted_returns(reward, done)
         self.rms.update(returns.reshape(-1))
-        scaled = reward.to(torch.float64) / torch.sqrt(self.rms.var + self.eps)
+        scaled = reward.to(torch.float64) / torch.sqrt(self.rms.var.to(reward.device) + self.eps)
         return scaled.clamp(-self.clip, self.clip).to(reward.dtype)
