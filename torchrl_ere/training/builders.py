@@ -47,10 +47,7 @@ def sides(game: str, adversary_agent: int | None) -> tuple[int, int]:
 
 def _adversary_env(game: str, adversary: int, victim_spec: str, victim_kwargs: dict, env_kwargs: dict, seed: int) -> EnvBase:
     """One adversary view with its own victim (built inside the worker process)."""
-    try:
-        from torchrl_ere.games import AdversaryEnv
-    except ImportError:  # TEMP until games exports it
-        from torchrl_ere.games.torchrl_env import AdversaryEnv
+    from torchrl_ere.games import AdversaryEnv
     from torchrl_ere.victims import make_player
 
     victim = make_player(victim_spec, game, 1 - adversary, seed=seed, **victim_kwargs)
