@@ -7,7 +7,8 @@ For each game, in one run and alternating so machine load hits both alike:
 * ``game``: the numpy game core's ``step`` (physics + observations + rules), reset when done;
 * ``env``: ``AdversaryEnv(game, zero victim)`` stepped by ``env.rollout`` with the same pre-drawn
   adversary actions (observations, rules, rewards, victim call, TensorDict plumbing, auto-reset);
-* ``ParallelEnv`` with 1 and 2 workers (frames per second over all workers).
+* ``ParallelEnv`` with 1 and 2 workers (frames per second over all workers), and ``SerialEnv`` of 2
+  as the in-process reference.
 
 Medians of ``--repeats`` timings; ``ratio = env / raw`` per repeat, then the median. One torch thread. Writes
 ``benchmarks/results/bench_games.json``.
@@ -33,7 +34,7 @@ import mujoco
 import numpy as np
 import torch
 from tensordict.nn import TensorDictModule
-from torchrl.envs import ParallelEnv
+from torchrl.envs import ParallelEnv, SerialEnv
 
 from torchrl_ere.games import GAMES, make_game
 from torchrl_ere.games.torchrl_env import AdversaryEnv
@@ -115,11 +116,11 @@ def time_env(env, actions: np.ndarray) -> float:
     return time.perf_counter() - t0
 
 
-def time_parallel(name: str, actions: np.ndarray, victim_dim: int, repeats: int) -> dict[int, list[float]]:
-    """Frames per second (all workers) of ParallelEnvs with 1 and 2 workers, rollouts alternating
-    between the two (both started first; start-up excluded)."""
+def time_batched(name: str, actions: np.ndarray, victim_dim: int, repeats: int) -> dict[str, list[float]]:
+    """Frames per second (all sub-envs) of ParallelEnvs with 1 and 2 workers and, for reference, a
+    SerialEnv of 2; rollouts alternate between them (all started first; start-up excluded)."""
     make = functools.partial(AdversaryEnv, name, ZeroVictim(victim_dim))
-    envs = {w: ParallelEnv(w, make) for w in (1, 2)}
+    envs = {"parallel1": ParallelEnv(1, make), "parallel2": ParallelEnv(2, make), "serial2": SerialEnv(2, make)}
     out = {w: [] for w in envs}
     try:
         policy = TensorDictModule(ReplayPolicy(actions), in_keys=["observation"], out_keys=["action"])
@@ -127,10 +128,10 @@ def time_parallel(name: str, actions: np.ndarray, victim_dim: int, repeats: int)
             env.set_seed(0)
             env.rollout(10, policy=policy, break_when_any_done=False)  # warm-up: workers started
         for _ in range(repeats):
-            for w, env in envs.items():
+            for key, env in envs.items():
                 t0 = time.perf_counter()
                 env.rollout(len(actions), policy=policy, break_when_any_done=False)
-                out[w].append(w * len(actions) / (time.perf_counter() - t0))
+                out[key].append(env.batch_size.numel() * len(actions) / (time.perf_counter() - t0))
         return out
     finally:
         for env in envs.values():
@@ -177,22 +178,25 @@ def main(argv: list[str] | None = None) -> dict:
             core.append(args.steps / seconds)
             raw.append(args.steps / time_raw(game, actions, adv, resets))
             through_env.append(args.steps / time_env(env, actions))
-        par = time_parallel(name, actions[: args.parallel_steps], game.action_dims[1 - adv], args.parallel_repeats)
+        par = time_batched(name, actions[: args.parallel_steps], game.action_dims[1 - adv], args.parallel_repeats)
         row = {
             "raw_steps_per_s": statistics.median(raw),
             "game_steps_per_s": statistics.median(core),
             "env_steps_per_s": statistics.median(through_env),
             "ratio_env_over_raw": statistics.median(e / r for e, r in zip(through_env, raw)),
             "ratio_game_over_raw": statistics.median(g / r for g, r in zip(core, raw)),
-            "parallel1_frames_per_s": statistics.median(par[1]),
-            "parallel2_frames_per_s": statistics.median(par[2]),
-            "parallel_speedup_2_over_1": statistics.median(b / a for a, b in zip(par[1], par[2])),  # paired runs
-            "samples": {"raw": raw, "game": core, "env": through_env, "parallel1": par[1], "parallel2": par[2]},
+            "parallel1_frames_per_s": statistics.median(par["parallel1"]),
+            "parallel2_frames_per_s": statistics.median(par["parallel2"]),
+            "serial2_frames_per_s": statistics.median(par["serial2"]),
+            "parallel_speedup_2_over_1": statistics.median(
+                b / a for a, b in zip(par["parallel1"], par["parallel2"])),  # paired runs
+            "samples": {"raw": raw, "game": core, "env": through_env, **par},
         }
         report["games"][name] = row
         print(f"{name:22s} raw {row['raw_steps_per_s']:6.0f}/s  game {row['game_steps_per_s']:6.0f}/s  "
               f"env {row['env_steps_per_s']:6.0f}/s  env/raw {row['ratio_env_over_raw']:.2f}  | ParallelEnv 1w {row['parallel1_frames_per_s']:6.0f}/s  "
-              f"2w {row['parallel2_frames_per_s']:6.0f}/s  x{row['parallel_speedup_2_over_1']:.2f}")
+              f"2w {row['parallel2_frames_per_s']:6.0f}/s  x{row['parallel_speedup_2_over_1']:.2f}  "
+              f"(SerialEnv 2: {row['serial2_frames_per_s']:6.0f}/s)")
     report["machine"]["loadavg_at_end"] = list(os.getloadavg())
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
