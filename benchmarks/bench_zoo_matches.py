@@ -5,8 +5,9 @@ Usage::
     python benchmarks/bench_zoo_matches.py [--games SumoAnts,...] [--episodes 200]
         [--reduced N] [--workers 1] [--resume]
 
-Writes benchmarks/results/zoo_matches.json (one row per match, appended as each finishes, so
-``--resume`` skips rows already there) and the markdown table benchmarks/results/zoo_matches.md.
+Writes benchmarks/results/zoo_matches.json (one row per match, saved as each finishes; ``--resume``
+keeps rows already there and reruns only those with fewer episodes than asked) and the markdown
+table benchmarks/results/zoo_matches.md.
 Needs the zoo (TORCHRL_ERE_ZOO).
 """
 
@@ -77,6 +78,9 @@ def write_table(rows: list[dict], path: Path) -> None:
             f"{'AC' if s['autocontact'] else 'orig'} | {n} | {pct('player0_wins')} | {pct('player1_wins')} | "
             f"{pct('ties')} | {r['mean_length']:.0f} | {pct('player0_falls')} | {pct('player1_falls')} |"
         )
+    lines += ["", "Reproduce one row exactly: `python -m torchrl_ere.match game=G player0=P0 player1=P1 episodes=N "
+              "seed=0 deterministic=D autocontact=A workers=2 batch=8` (the rows were run with 2 workers of 8 games; "
+              "stochastic sampling streams are per worker)."]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -88,19 +92,23 @@ def main() -> int:
                    help="episodes for every row but the key check (YSNP walker vs zero blocker)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--resume", action="store_true", help="keep rows already in the JSON and skip them")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the rows already in the JSON; rerun only those with fewer episodes than asked")
     p.add_argument("--out", default=str(RESULTS / "zoo_matches.json"))
     args = p.parse_args()
     torch.set_num_threads(1)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     doc = json.loads(out.read_text()) if args.resume and out.is_file() else {"rows": []}
+    commands = doc.setdefault("commands", [])
+    if "command" in doc:  # files from before the list
+        commands.insert(0, doc.pop("command"))
+    commands.append("python " + " ".join(sys.argv))
     doc.update(
-        command="python " + " ".join(sys.argv),
         machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch "
                 f"{torch.__version__}, {platform.python_version()}",
     )
-    done = {label(r) for r in doc["rows"]}
+    index = {label(r): i for i, r in enumerate(doc["rows"])}
     pool = mp.get_context("spawn").Pool(args.workers) if args.workers > 1 else None  # one pool for all rows
     for game in args.games.split(","):
         for player0, player1, autocontact, modes in matchups(game):
@@ -109,11 +117,16 @@ def main() -> int:
                 n = args.episodes if key or args.reduced is None else args.reduced
                 cfg = MatchConfig(game=game, player0=player0, player1=player1, deterministic=deterministic,
                                   autocontact=autocontact, workers=args.workers, batch=args.batch, episodes=n)
-                if (game, player0, player1, deterministic, autocontact) in done:
+                old = index.get((game, player0, player1, deterministic, autocontact))
+                if old is not None and doc["rows"][old]["episodes"] >= n:
                     continue
                 t0 = time.perf_counter()
                 row = run_match(cfg, pool)
-                doc["rows"].append(row)
+                if old is None:
+                    index[label(row)] = len(doc["rows"])
+                    doc["rows"].append(row)
+                else:  # a longer run replaces a shorter one
+                    doc["rows"][old] = row
                 out.write_text(json.dumps(doc, indent=1))
                 write_table(doc["rows"], out.with_suffix(".md"))
                 print(f"{game} {player0} vs {player1} {'det' if deterministic else 'stoch'} "
@@ -122,7 +135,7 @@ def main() -> int:
                       f"({time.perf_counter() - t0:.0f} s, {row['steps'] / row['elapsed_s']:.0f} steps/s)", flush=True)
     if pool is not None:
         pool.close()
-    print(f"wrote {out} and {out.with_suffix('.md')}; reproduce: {doc['command']}; machine: {doc['machine']}")
+    print(f"wrote {out} and {out.with_suffix('.md')}; commands so far: {doc['commands']}; machine: {doc['machine']}")
     return 0
 
 
