@@ -195,6 +195,21 @@ def test_plain_callable_victim_numpy_output_and_bad_shapes():
         env.step(TensorDict({"action": torch.zeros(5)}, []))
 
 
+def test_victim_with_set_seed_is_seeded_by_the_env():
+    class SeededZeros(Zeros):
+        seeds: list
+
+        def set_seed(self, seed: int) -> None:
+            self.seeds.append(seed)
+
+    victim = SeededZeros(8)
+    victim.seeds = []
+    env = AdversaryEnv(SUMO, victim, seed=1)
+    env.set_seed(1)
+    env.set_seed(2)
+    assert len(victim.seeds) == 3 and victim.seeds[0] == victim.seeds[1] != victim.seeds[2]
+
+
 def test_bad_arguments_fail_loudly():
     with pytest.raises(ValueError, match="reward='bogus'"):
         AdversaryEnv(SUMO, Zeros(8), reward="bogus")

@@ -421,8 +421,9 @@ class AdversaryEnv(_CompetitiveEnv):
 
     def _set_seed(self, seed: int | None) -> None:
         super()._set_seed(seed)
-        if seed is not None and callable(getattr(self.victim, "set_seed", None)):
-            self.victim.set_seed(int(np.random.default_rng([seed, 1]).integers(2**31 - 1)))
+        target = self.victim.fn if isinstance(self.victim, CallableVictim) else self.victim
+        if seed is not None and callable(getattr(target, "set_seed", None)):
+            target.set_seed(int(np.random.default_rng([seed, 1]).integers(2**31 - 1)))
 
     def _act_victim(self, obs: torch.Tensor, is_init: bool) -> np.ndarray:
         """Calls the victim on its observation, carrying its state; returns its clipped action."""
