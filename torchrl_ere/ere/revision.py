@@ -147,14 +147,12 @@ class EpisodicRewardRevision(Transform):
             next_observation_key = ("next", *obs)
         leaf = reward_key[-1] if isinstance(reward_key, tuple) else reward_key
         prefix = reward_key[:-1] if isinstance(reward_key, tuple) else ()
-        self.reward_env_key = unravel_key((*prefix, leaf + "_env"))
-        self.reward_key, self.observation_key = reward_key, observation_key
-        self.next_observation_key = unravel_key(next_observation_key)
-        self.outcome_key, self.done_key = unravel_key(outcome_key), unravel_key(done_key)
-        self.traj_key, self.mask_key = unravel_key(traj_key), unravel_key(mask_key)
-        in_keys = [self.observation_key, self.next_observation_key, self.reward_key, self.outcome_key,
-                   self.done_key, self.traj_key]
-        super().__init__(in_keys=in_keys, out_keys=[self.reward_key, self.reward_env_key, *ERE_KEYS])
+        reward_env_key = unravel_key((*prefix, leaf + "_env"))
+        in_keys = [observation_key, next_observation_key, reward_key, outcome_key, done_key, traj_key]
+        super().__init__(in_keys=in_keys, out_keys=[reward_key, reward_env_key, *ERE_KEYS])
+        (self.observation_key, self.next_observation_key, self.reward_key, self.outcome_key, self.done_key,
+         self.traj_key) = self.in_keys
+        self.reward_env_key, self.mask_key = reward_env_key, unravel_key(mask_key)
         self.memory = memory
         self.group = GroupMean(group_size)
         self.k, self.eps, self.mode, self.pad = k, float(eps), mode, pad
