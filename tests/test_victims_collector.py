@@ -11,9 +11,9 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv
 
-pytest.importorskip("torchrl_ere.games.torchrl_env")
+pytest.importorskip("torchrl_ere.games")
 
-from torchrl_ere.games.torchrl_env import AdversaryEnv  # noqa: E402
+from torchrl_ere.games import AdversaryEnv  # noqa: E402
 from torchrl_ere.victims import make_player  # noqa: E402
 
 pytestmark = pytest.mark.zoo
