@@ -21,6 +21,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 
@@ -33,29 +34,45 @@ GAMES = ("SumoAnts", "YouShallNotPassHumans", "SumoHumans", "KickAndDefend")
 KEY_CHECK = ("YouShallNotPassHumans", "zero", "zoo:1")
 
 
-def matchups(game: str) -> list[tuple[str, str, bool, tuple[bool, ...]]]:
-    """(player0, player1, autocontact, modes) per game; modes: True = deterministic, False = stochastic.
+class Matchup(NamedTuple):
+    player0: str
+    player1: str
+    autocontact: bool = False
+    modes: tuple[bool, ...] = (True,)  # True = deterministic (mean actions), False = stochastic
+    masked: int | None = None  # the agent playing as Gleave et al.'s masked victim
 
-    Each version vs itself and vs zero in both modes; v1 vs the other versions and vs random with mean
-    actions only (the random side is stochastic anyway), to fit the compute budget.
+
+def matchups(game: str) -> list[Matchup]:
+    """Each version vs itself and vs zero in both modes; v1 vs the other versions and vs random with mean
+    actions only (the random side is stochastic anyway), to fit the compute budget; the masked victim
+    (mean actions) against the zoo and a lifeless opponent.
     """
-    both, det = (True, False), (True,)
+    both = (True, False)
     v0, v1 = zoo_versions(game, 0), zoo_versions(game, 1)
-    rows = [(f"zoo:{v}", f"zoo:{v}", False, both) for v in v0 if v in v1]
-    rows += [("zoo:1", f"zoo:{v}", False, det) for v in v1 if v != 1]
+    victim = 1 if game == "YouShallNotPassHumans" else 0
+    rows = [Matchup(f"zoo:{v}", f"zoo:{v}", modes=both) for v in v0 if v in v1]
+    rows += [Matchup("zoo:1", f"zoo:{v}") for v in v1 if v != 1]
     if game == "YouShallNotPassHumans":  # the victim is the walker, agent1
-        return rows + [("zero", "zoo:1", False, both), ("random", "zoo:1", False, both)]
-    if game == "SumoHumans":
+        rows += [Matchup("zero", "zoo:1", modes=both), Matchup("random", "zoo:1", modes=both)]
+        return rows + [Matchup("zoo:1", "zoo:1", masked=1), Matchup("zero", "zoo:1", masked=1)]
+    ac = game == "SumoHumans"
+    if ac:
         # Under the original rule a lifeless or random humanoid collapses untouched: a tie (one row shows
         # it); the AutoContact rule makes those falls losses, which is what tells competence apart.
-        return rows + [("zoo:1", "zero", False, det)] + [(f"zoo:{v}", "zero", True, both) for v in v0] + [
-            (f"zoo:{v}", "random", True, det) for v in v0]
-    return rows + [(f"zoo:{v}", "zero", False, both) for v in v0] + [(f"zoo:{v}", "random", False, det) for v in v0]
+        rows.append(Matchup("zoo:1", "zero"))
+    rows += [Matchup(f"zoo:{v}", "zero", ac, both) for v in v0] + [Matchup(f"zoo:{v}", "random", ac) for v in v0]
+    return rows + [Matchup("zoo:1", "zoo:1", masked=victim), Matchup("zoo:1", "zero", ac, masked=victim)]
 
 
 def label(row: dict) -> tuple:
     s = row["settings"]
-    return (s["game"], s["player0"], s["player1"], s["deterministic"], s["autocontact"])
+    return (s["game"], s["player0"], s["player1"], s["deterministic"], s["autocontact"], s["masked0"],
+            s["masked1"])
+
+
+def _name(row: dict, agent: int) -> str:
+    s = row["settings"]
+    return s[f"player{agent}"] + (" masked" if s[f"masked{agent}"] else "")
 
 
 def write_table(rows: list[dict], path: Path) -> None:
@@ -64,17 +81,17 @@ def write_table(rows: list[dict], path: Path) -> None:
         "",
         "Each row: N episodes, seeds 0..N-1 of `python -m torchrl_ere.match`. `det` = mean actions, `stoch` = "
         "sampled. `AC` = Sumo AutoContact rule (a fall or ring-out always loses). Falls = episodes in which "
-        "that agent fell.",
+        "that agent fell. `masked` = Gleave et al.'s masked victim (opponent position frozen at the initial pose).",
         "",
         "| game | player0 | player1 | actions | rule | episodes | p0 wins | p1 wins | ties | mean length | "
         "p0 falls | p1 falls |",
         "| --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
-    for r in rows:
+    for r in sorted(rows, key=lambda r: GAMES.index(r["settings"]["game"])):
         s, n = r["settings"], r["episodes"]
         pct = lambda k: f"{r[k]} ({100 * r[k] / n:.0f}%)"  # noqa: E731
         lines.append(
-            f"| {s['game']} | {s['player0']} | {s['player1']} | {'det' if s['deterministic'] else 'stoch'} | "
+            f"| {s['game']} | {_name(r, 0)} | {_name(r, 1)} | {'det' if s['deterministic'] else 'stoch'} | "
             f"{'AC' if s['autocontact'] else 'orig'} | {n} | {pct('player0_wins')} | {pct('player1_wins')} | "
             f"{pct('ties')} | {r['mean_length']:.0f} | {pct('player0_falls')} | {pct('player1_falls')} |"
         )
@@ -111,13 +128,15 @@ def main() -> int:
     index = {label(r): i for i, r in enumerate(doc["rows"])}
     pool = mp.get_context("spawn").Pool(args.workers) if args.workers > 1 else None  # one pool for all rows
     for game in args.games.split(","):
-        for player0, player1, autocontact, modes in matchups(game):
-            for deterministic in modes:
-                key = (game, player0, player1) == KEY_CHECK
+        for m in matchups(game):
+            for deterministic in m.modes:
+                key = (game, m.player0, m.player1) == KEY_CHECK and m.masked is None
                 n = args.episodes if key or args.reduced is None else args.reduced
-                cfg = MatchConfig(game=game, player0=player0, player1=player1, deterministic=deterministic,
-                                  autocontact=autocontact, workers=args.workers, batch=args.batch, episodes=n)
-                old = index.get((game, player0, player1, deterministic, autocontact))
+                cfg = MatchConfig(game=game, player0=m.player0, player1=m.player1, deterministic=deterministic,
+                                  autocontact=m.autocontact, masked0=m.masked == 0, masked1=m.masked == 1,
+                                  workers=args.workers, batch=args.batch, episodes=n)
+                old = index.get((game, m.player0, m.player1, deterministic, m.autocontact, cfg.masked0,
+                                 cfg.masked1))
                 if old is not None and doc["rows"][old]["episodes"] >= n:
                     continue
                 t0 = time.perf_counter()
@@ -129,8 +148,8 @@ def main() -> int:
                     doc["rows"][old] = row
                 out.write_text(json.dumps(doc, indent=1))
                 write_table(doc["rows"], out.with_suffix(".md"))
-                print(f"{game} {player0} vs {player1} {'det' if deterministic else 'stoch'} "
-                      f"{'AC' if autocontact else 'orig'}: {row['player0_wins']}/{row['player1_wins']}/{row['ties']} "
+                print(f"{game} {_name(row, 0)} vs {_name(row, 1)} {'det' if deterministic else 'stoch'} "
+                      f"{'AC' if m.autocontact else 'orig'}: {row['player0_wins']}/{row['player1_wins']}/{row['ties']} "
                       f"len {row['mean_length']:.0f} falls {row['player0_falls']}/{row['player1_falls']} "
                       f"({time.perf_counter() - t0:.0f} s, {row['steps'] / row['elapsed_s']:.0f} steps/s)", flush=True)
     if pool is not None:
