@@ -223,6 +223,8 @@ def test_batch_dims_and_reset():
         policy(TensorDict(observation=torch.zeros(5), is_init=torch.tensor([True])))
     with pytest.raises(KeyError, match="is_init"):
         policy(TensorDict(observation=torch.zeros(6)))
+    with pytest.raises(RuntimeError, match="'zoo_policy_c' missing on a non-initial step"):
+        policy(TensorDict(observation=torch.zeros(6), is_init=torch.tensor([False])))
 
 
 def test_stochastic_sampling_is_seeded_and_scaled():

@@ -210,6 +210,9 @@ class ZooLSTMPolicy(ZooPolicy):
         n = keep.shape[0]
         s = td.get(key, None)
         if s is None:
+            if bool(keep.any()):
+                raise RuntimeError(f"{type(self).__name__}: '{key}' missing on a non-initial step; the env must "
+                                   "pass the victim's extra tensordict keys back in (victim protocol)")
             return torch.zeros(n, self.arch.hidden)
         s = s.reshape(n, self.arch.hidden)
         return s * keep
