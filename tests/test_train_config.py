@@ -236,3 +236,13 @@ def test_adversary_player_follows_the_victim_protocol(tmp_path):
     assert torch.equal(a1, a2) and not torch.allclose(a1, want)
     with pytest.raises(ValueError, match="expects 5"):
         player(TensorDict(observation=torch.zeros(7), batch_size=[]))
+
+
+@pytest.mark.parametrize("module", ["config", "metrics", "networks", "normalization"])
+def test_docstring_examples_run(module):
+    import doctest
+    import importlib
+
+    mod = importlib.import_module(f"torchrl_ere.training.{module}")
+    result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0

@@ -165,7 +165,9 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     batch_size = cfg.experiment.num_envs * cfg.experiment.frames_per_env
     total_frames = math.ceil(cfg.experiment.total_frames / batch_size) * batch_size
 
-    # Setup chain.
+    # Setup chain (the logger first: a missing optional backend fails before any env starts).
+    logger = make_logger(cfg, run_dir, run_name(cfg))
+    sink = MetricSink(logger, run_dir / "metrics.jsonl")
     env = make_env(cfg, seed=cfg.seed)
     obs_dim, action_dim = env.observation_spec[OBS_KEY].shape[-1], env.action_spec.shape[-1]
     actor, critic = make_policy(cfg, obs_dim, action_dim, device)
@@ -182,8 +184,6 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         print(f"[torchrl_ere] resuming from {source} at {run.frames} frames (iteration {run.iteration})")
         env.set_seed(cfg.seed + run.frames)  # fresh episodes, not a replay of the first ones
 
-    logger = make_logger(cfg, run_dir, run_name(cfg))
-    sink = MetricSink(logger, run_dir / "metrics.jsonl")
     if logger is not None and run.iteration == 0:
         logger.log_hparams({f"{g}.{k}": v for g, sub in dataclasses.asdict(cfg).items() if isinstance(sub, dict)
                             for k, v in sub.items()})

@@ -11,7 +11,7 @@ Examples:
     >>> import torch
     >>> rms = RunningMeanStd(shape=(1,))
     >>> rms.update(torch.tensor([[1.0], [3.0]]))
-    >>> rms.mean.item(), rms.var.item()
+    >>> round(rms.mean.item(), 3), round(rms.var.item(), 3)  # a 1e-4-count prior at (0, 1), as SB3's
     (2.0, 1.0)
 """
 
