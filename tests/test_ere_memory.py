@@ -90,6 +90,15 @@ def test_bad_arguments_and_shapes():
         EpisodicMemory(4, hidden=8, mlp=8)(torch.zeros(3, 5))
     with pytest.raises(ValueError, match=r"patterns \[N, k, 4\]"):
         EpisodicMemory(4, hidden=8, mlp=8)(torch.zeros(3, 2, 5))
+    memory = EpisodicMemory(4, hidden=8, mlp=8)
+    memory.update_stats(torch.ones(2, 4), torch.ones(2))
+    bad = torch.ones(2, 4)
+    bad[1, 2] = float("nan")
+    with pytest.raises(ValueError, match="non-finite"):
+        memory.update_stats(bad)
+    with pytest.raises(ValueError, match="non-finite"):
+        memory.update_stats(targets=torch.tensor([1.0, float("inf")]))
+    assert memory.obs_stats.count.item() == 2 and memory.target_stats.mean.item() == 1.0
 
 
 def _episode(states, reward, outcome, traj):

@@ -129,6 +129,16 @@ def test_group_size_must_be_positive():
         GroupMean(0)
 
 
+def test_group_mean_refuses_non_finite_returns_and_keeps_its_state():
+    group = GroupMean(4)
+    group(torch.tensor([1.0, 3.0]))
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="non-finite episode returns"):
+            group(torch.tensor([2.0, bad]))
+    assert group.episodes.item() == 2 and group.open_sum.item() == 4.0
+    assert group(torch.tensor([5.0])).tolist() == [3.0]
+
+
 def test_conditional_revision_cases():
     reward = torch.zeros(6)
     h = torch.tensor([2.0, -2.0, 2.0, -2.0, 2.0, 2.0], dtype=torch.float64)
@@ -148,6 +158,10 @@ def test_conditional_revision_cases():
         assert revised.dtype == reward.dtype
     with pytest.raises(ValueError, match="unknown revision mode"):
         conditional_revision(reward, h, delta, outcome, has, eps=0.5, mode="three_case")
+    with pytest.raises(ValueError, match=r"flat per-step tensors \[N\] of one shape"):
+        conditional_revision(reward.unsqueeze(-1), h, delta, outcome, has, eps=0.5, mode="two_case")
+    with pytest.raises(ValueError, match="'outcome': \\(1,\\)"):
+        conditional_revision(reward, h, delta, outcome[:1], has, eps=0.5, mode="all_case")
 
 
 def test_the_method_knows_nothing_of_mujoco_or_the_games():

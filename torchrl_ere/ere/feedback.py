@@ -35,6 +35,8 @@ class GroupMean(nn.Module):
     def forward(self, returns: Tensor) -> Tensor:
         """Group means ``[E]`` (float64) for returns ``[E]`` in finishing order; advances the state."""
         returns = returns.detach().to(torch.float64).reshape(-1)
+        if not torch.isfinite(returns).all():
+            raise ValueError("GroupMean: non-finite episode returns (nan/inf) would poison the open group's sum")
         e = returns.shape[0]
         if e == 0:
             return returns
@@ -71,6 +73,10 @@ def conditional_revision(
     """
     if mode not in MODES:
         raise ValueError(f"unknown revision mode {mode!r}; expected one of {MODES}")
+    shapes = {name: tuple(t.shape) for name, t in (("reward", reward), ("h_score", h_score), ("delta", delta),
+                                                    ("outcome", outcome), ("has_pattern", has_pattern))}
+    if len(set(shapes.values())) != 1 or reward.ndim != 1:
+        raise ValueError(f"conditional_revision needs flat per-step tensors [N] of one shape, got {shapes}")
     signal = h_score if mode == "historical_score" else delta
     if mode in ("two_case", "historical_score"):
         mask = ((outcome == 1) & (signal > 0)) | ((outcome == -1) & (signal < 0))

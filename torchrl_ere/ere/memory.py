@@ -27,6 +27,8 @@ class _RunningMoments(nn.Module):
         n_b = x.shape[0]
         if n_b == 0:
             return
+        if not torch.isfinite(x).all():
+            raise ValueError("running statistics: non-finite values (nan/inf) in the update")
         mean_b = x.mean(0)
         m2_b = ((x - mean_b) ** 2).sum(0)
         n_a = self.count.clone()
