@@ -31,6 +31,10 @@ def test_registry_and_errors():
     assert sorted(GAMES) == sorted(EXPECTED)
     with pytest.raises(ValueError, match="valid names: .*KickAndDefend.*SumoAnts"):
         make_game("Chess")
+    with pytest.raises(ValueError, match=r"KickAndDefend takes no option\(s\) \['autocontact'\]; its options: \['seed'\]"):
+        make_game("KickAndDefend", autocontact=True)
+    with pytest.raises(ValueError, match=r"SumoAnts takes no option\(s\) \['radius'\]"):
+        make_game("SumoAnts", radius=3.0)
 
 
 def test_attributes(game):
@@ -152,25 +156,44 @@ def test_same_seed_same_episode(game):
     assert not np.array_equal(first[: game.obs_dims[0]], episode(game, 8)[: game.obs_dims[0]])
 
 
-def test_reset_distributions():
-    sumo = make_game("SumoHumans")
+@pytest.mark.parametrize("name, radii", [("SumoHumans", (1.5, 3.5)), ("SumoAnts", (2.5, 4.5))])
+def test_sumo_reset_distribution(name, radii):
+    """gym_compete's start: x, y drawn exactly (no noise on them), z 2.5 +- 0.1, the ring resized."""
+    sumo = make_game(name)
+    gap = 0.3 + radii[0] / 2
+    seen = []
     for seed in range(20):
         obs = sumo.reset(seed=seed)
         r = sumo.radius
-        assert 1.5 <= r <= 3.5
-        x0, x1 = obs[0][0], obs[1][0]
-        assert -r + 1.05 - 0.1 <= x0 <= -0.3 + 0.1 and 0.3 - 0.1 <= x1 <= r - 1.05 + 0.1
-        assert 2.4 <= obs[0][2] <= 2.6
+        assert radii[0] <= r <= radii[1] and sumo.model.geom_size[sumo.model.geom("arena").id, 0] == r
+        for i, (lo, hi) in enumerate([(-r + gap, -0.3), (0.3, r - gap)]):
+            x, y, z = obs[i][:3]
+            y_lim = np.sqrt(r**2 - x**2) - gap
+            assert lo <= x <= hi and -abs(y_lim) <= y <= abs(y_lim) and 2.4 <= z <= 2.6
+            assert obs[i][-4] == r and obs[i][-1] == 500
+        seen.append((r, *obs[0][:2], *obs[1][:2]))
+    spread = np.ptp(np.array(seen), axis=0)
+    assert (spread > 0.3 * np.array([radii[1] - radii[0], 1, 0.5, 1, 0.5])).all()  # actually random
+
+
+def test_kick_and_defend_reset_distribution():
     kad = make_game("KickAndDefend")
     ball = kad.model.joint("ball")
-    for seed in range(20):
+    seen, reset_velocity = [], 0
+    for seed in range(30):
         kad.reset(seed=seed)
         q = kad.data.qpos
         kicker, keeper = q[kad.agents[0].qpos], q[kad.agents[1].qpos]
         assert -3.5 <= kicker[0] <= -0.5 and 1.6 <= keeper[0] <= 3.5 and abs(kicker[1]) <= 2 and abs(keeper[1]) <= 2
         bx, by, bz = q[ball.qposadr[0]:][:3]
         assert -2 <= bx <= 1 and -4 <= by <= 4 and bz == 0.35
-        assert kad.data.qvel[ball.dofadr[0]] >= 0  # a ball rolling back at the start would end the game
+        v = kad.data.qvel[ball.dofadr[0]:][:3]
+        assert v[0] >= 0  # a ball rolling back at the start would end the game
+        if np.array_equal(v, [0.1, 0.1, 0.1]):  # gym_compete's replacement for a backward draw
+            reset_velocity += 1
+        seen.append((kicker[0], kicker[1], keeper[0], keeper[1], bx, by))
+    assert 5 <= reset_velocity <= 25  # about half of the N(0, 0.1) draws are backward
+    assert (np.ptp(np.array(seen), axis=0) > 0.5 * np.array([3, 4, 1.9, 4, 3, 8])).all()
 
 
 def test_physics_sanity_ants_stand_humanoids_fall():

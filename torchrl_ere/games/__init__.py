@@ -7,6 +7,8 @@ Examples:
     ([(137,), (137,)], ('agent0', 'agent1'))
 """
 
+import inspect
+
 from torchrl_ere.games.base import CompetitiveGame, StepResult
 from torchrl_ere.games.kick_and_defend import KickAndDefend
 from torchrl_ere.games.sumo import SumoAnts, SumoHumans
@@ -21,6 +23,10 @@ def make_game(name: str, **kwargs) -> CompetitiveGame:
     """Build the game called ``name`` (a key of :data:`GAMES`) with constructor ``kwargs``."""
     if name not in GAMES:
         raise ValueError(f"unknown game {name!r}; valid names: {sorted(GAMES)}")
+    valid = [p for p in inspect.signature(GAMES[name]).parameters if p != "self"]
+    unknown = sorted(set(kwargs) - set(valid))
+    if unknown:
+        raise ValueError(f"{name} takes no option(s) {unknown}; its options: {valid}")
     return GAMES[name](**kwargs)
 
 
