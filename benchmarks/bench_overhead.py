@@ -80,17 +80,21 @@ def main() -> None:
         med = {k.split("/")[1] + "_s": statistics.median(r[k] for r in method_rows) for k in PHASES}
         med["share"] = {k.split("/")[1]: statistics.median(r[k] / r["time/iteration"] for r in method_rows)
                         for k in PHASES[:-1]}
+        med["non_collection_s"] = statistics.median(r["time/iteration"] - r["time/collect"] for r in method_rows)
         med["iterations_measured"] = len(method_rows)
         med["trained_frames_mean"] = statistics.fmean(r["train/trained_frames"] for r in method_rows)
         med["run_wall_s"] = wall[method]
+        med["per_iteration"] = [{k.split("/")[1]: r[k] for k in PHASES} for r in method_rows]
         result["methods"][method] = med
     ere, ppo = result["methods"]["ere"], result["methods"]["ppo"]
     result["overhead_iteration"] = ere["iteration_s"] / ppo["iteration_s"] - 1
     # Collection is most of an iteration and shares the CPU with whatever else runs: its noise can swamp
     # the difference of medians. ERE's own extra work is the revision step, timed alone:
     result["overhead_revision"] = ere["revise_s"] / ppo["iteration_s"]
-    result["overhead_excluding_collection"] = (
-        (ere["iteration_s"] - ere["collect_s"]) / (ppo["iteration_s"] - ppo["collect_s"]) - 1)
+    # ... and all of ERE's extra work (revision, GAE/PPO on its batch, bookkeeping): the difference of
+    # the medians of non-collection time, relative to a PPO iteration.
+    result["overhead_added_work"] = (ere["non_collection_s"] - ppo["non_collection_s"]) / ppo["iteration_s"]
+    result["overhead_excluding_collection"] = ere["non_collection_s"] / ppo["non_collection_s"] - 1
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(result, indent=2) + "\n")
 
@@ -104,8 +108,10 @@ def main() -> None:
         print(f"{method:6}{m['iteration_s']:10.2f}s{m['collect_s']:9.2f}s{m['revise_s']:9.2f}s{m['gae_s']:8.3f}s"
               f"{m['ppo_s']:8.2f}s  {m['trained_frames_mean']:.0f}")
     print(f"ERE overhead per iteration: {100 * result['overhead_iteration']:+.1f}% (ratio of medians; paper Table 2: "
-          f"+8-20%); revision step alone: {100 * result['overhead_revision']:+.1f}% of a PPO iteration; "
-          f"non-collection time: {100 * result['overhead_excluding_collection']:+.1f}%")
+          f"+8-20%)")
+    print(f"ERE's added work (median non-collection time, ere - ppo): {100 * result['overhead_added_work']:+.1f}% of a "
+          f"PPO iteration; revision step alone: {100 * result['overhead_revision']:+.1f}%; non-collection time ere/ppo: "
+          f"{100 * result['overhead_excluding_collection']:+.1f}%")
     print(f"wrote {RESULTS}")
 
 
