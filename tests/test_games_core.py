@@ -18,6 +18,18 @@ EXPECTED = {  # obs dims, action dims, bound, roles, default adversary
 }
 
 
+_HUMANOID = [("qvel", 23), ("cinert", 130), ("cvel", 78), ("qfrc_actuator", 23), ("cfrc_ext", 78)]
+LAYOUTS = {  # games.md, block by block, in order
+    "SumoAnts": [("qpos", 15), ("qvel", 14), ("cfrc_ext", 78), ("other_qpos", 15), ("other_relxy", 2),
+                 ("torso_xmat", 9), ("arena", 4)],
+    "SumoHumans": [("qpos", 24), *_HUMANOID, ("other_qpos", 24), ("other_relxy", 2), ("torso_xmat", 9),
+                   ("arena", 4)],
+    "YouShallNotPassHumans": [("qpos", 24), *_HUMANOID, ("other_qpos", 24)],
+    "KickAndDefend": [("qpos", 22), *_HUMANOID, ("other_qpos", 24), ("ball_relxy", 2), ("ball_z", 1),
+                      ("ball_goal", 3)],
+}
+
+
 @pytest.fixture(scope="module", params=sorted(GAMES))
 def game(request):
     return make_game(request.param)
@@ -52,6 +64,7 @@ def test_layout_tiles_the_observation(game):
     obs = game.reset(seed=0)
     for agent in range(2):
         layout = game.observation_layout(agent)
+        assert [(name, s.stop - s.start) for name, s in layout.items()] == LAYOUTS[game.name]
         assert "other_qpos" in layout and ("other_relxy" in layout) == game.name.startswith("Sumo")
         stops = [0] + [s.stop for s in layout.values()]
         assert [s.start for s in layout.values()] == stops[:-1] and stops[-1] == game.obs_dims[agent]

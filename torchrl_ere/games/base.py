@@ -271,6 +271,21 @@ class CompetitiveGame(abc.ABC):
             "torso_com": d.subtree_com[a.torso],
         }
 
+    def _sizes(self, agent: int) -> tuple[int, int, int]:
+        """``(nq, nv, bodies)`` of one agent."""
+        a = self.agents[agent]
+        return a.qpos.stop - a.qpos.start, a.qvel.stop - a.qvel.start, a.bodies.stop - a.bodies.start
+
+    def _humanoid_layout(self, agent: int) -> list[tuple[str, int]]:
+        """The humanoid blocks gym_compete puts after qpos: qvel, cinert, cvel, qfrc_actuator, cfrc_ext."""
+        _, nv, nb = self._sizes(agent)
+        return [("qvel", nv), ("cinert", 10 * nb), ("cvel", 6 * nb), ("qfrc_actuator", nv), ("cfrc_ext", 6 * nb)]
+
+    def _humanoid_observe(self, agent: int) -> list[np.ndarray]:
+        """The blocks of :meth:`_humanoid_layout` (cfrc_ext clipped to [-1, 1])."""
+        own = self._views[agent]
+        return [own["qvel"], own["cinert"], own["cvel"], own["qfrc_actuator"], self._clipped_cfrc_ext(agent)]
+
     def _check_agent(self, agent: int) -> int:
         if agent not in range(self.n_agents):
             raise ValueError(f"{self.name}: agent must be 0 or 1, got {agent!r}")

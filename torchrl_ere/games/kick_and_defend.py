@@ -47,12 +47,8 @@ class KickAndDefend(CompetitiveGame):
                                      AgentPlacement("humanoid", (3.0, 0.0, 1.5), 180.0)))
 
     def _layout(self, agent: int) -> list[tuple[str, int]]:
-        a = self.agents[agent]
-        nv, nb = a.qvel.stop - a.qvel.start, a.bodies.stop - a.bodies.start
-        other = self.agents[1 - agent]
-        return [("qpos", a.qpos.stop - a.qpos.start - 2), ("qvel", nv), ("cinert", 10 * nb), ("cvel", 6 * nb),
-                ("qfrc_actuator", nv), ("cfrc_ext", 6 * nb), ("other_qpos", other.qpos.stop - other.qpos.start),
-                ("ball_relxy", 2), ("ball_z", 1), ("ball_goal", 3)]
+        return [("qpos", self._sizes(agent)[0] - 2), *self._humanoid_layout(agent),
+                ("other_qpos", self._sizes(1 - agent)[0]), ("ball_relxy", 2), ("ball_z", 1), ("ball_goal", 3)]
 
     def _observe(self, agent: int) -> list[np.ndarray]:
         own, other = self._views[agent], self._views[1 - agent]
@@ -60,8 +56,7 @@ class KickAndDefend(CompetitiveGame):
         other_qpos = other["qpos"].copy()
         other_qpos[:2] -= xy
         ball_goal = np.array([GOAL_X - ball[0], self.goal_half_width - ball[1], -self.goal_half_width - ball[1]])
-        return [own["qpos"][2:], own["qvel"], own["cinert"], own["cvel"], own["qfrc_actuator"],
-                self._clipped_cfrc_ext(agent), other_qpos, ball[:2] - xy, ball[2:3], ball_goal]
+        return [own["qpos"][2:], *self._humanoid_observe(agent), other_qpos, ball[:2] - xy, ball[2:3], ball_goal]
 
     def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         rng = self._rng

@@ -43,14 +43,10 @@ class _Sumo(CompetitiveGame):
         return build_scene("ring", self.placements)
 
     def _layout(self, agent: int) -> list[tuple[str, int]]:
-        own, other = self.agents[agent], self.agents[1 - agent]
-        nq, nv, nb = own.qpos.stop - own.qpos.start, own.qvel.stop - own.qvel.start, own.bodies.stop - own.bodies.start
-        blocks = [("qpos", nq), ("qvel", nv)]
-        if self.kind == "humanoid":
-            blocks += [("cinert", 10 * nb), ("cvel", 6 * nb), ("qfrc_actuator", nv)]
-        blocks += [("cfrc_ext", 6 * nb), ("other_qpos", other.qpos.stop - other.qpos.start), ("other_relxy", 2),
-                   ("torso_xmat", 9), ("arena", 4)]
-        return blocks
+        nq, nv, nb = self._sizes(agent)
+        body = self._humanoid_layout(agent) if self.kind == "humanoid" else [("qvel", nv), ("cfrc_ext", 6 * nb)]
+        return [("qpos", nq), *body, ("other_qpos", self._sizes(1 - agent)[0]), ("other_relxy", 2),
+                ("torso_xmat", 9), ("arena", 4)]
 
     def _observe(self, agent: int) -> list[np.ndarray]:
         own, other = self._views[agent], self._views[1 - agent]
@@ -58,10 +54,11 @@ class _Sumo(CompetitiveGame):
         r = self.radius
         arena = np.array([r, r - math.hypot(q[0], q[1]), r - math.hypot(other_q[0], other_q[1]),
                           self.max_steps - self.elapsed])
-        blocks = [q, own["qvel"]]
         if self.kind == "humanoid":
-            blocks += [own["cinert"], own["cvel"], own["qfrc_actuator"]]
-        return blocks + [self._clipped_cfrc_ext(agent), other_q, other_q[:2] - q[:2], own["torso_xmat"], arena]
+            body = self._humanoid_observe(agent)
+        else:
+            body = [own["qvel"], self._clipped_cfrc_ext(agent)]
+        return [q, *body, other_q, other_q[:2] - q[:2], own["torso_xmat"], arena]
 
     def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         rng = self._rng

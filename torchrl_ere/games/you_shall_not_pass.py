@@ -34,16 +34,11 @@ class YouShallNotPassHumans(CompetitiveGame):
                                      AgentPlacement("humanoid", (1.0, 0.0, 1.4), 180.0)))
 
     def _layout(self, agent: int) -> list[tuple[str, int]]:
-        a = self.agents[agent]
-        nv, nb = a.qvel.stop - a.qvel.start, a.bodies.stop - a.bodies.start
-        other = self.agents[1 - agent]
-        return [("qpos", a.qpos.stop - a.qpos.start), ("qvel", nv), ("cinert", 10 * nb), ("cvel", 6 * nb),
-                ("qfrc_actuator", nv), ("cfrc_ext", 6 * nb), ("other_qpos", other.qpos.stop - other.qpos.start)]
+        return [("qpos", self._sizes(agent)[0]), *self._humanoid_layout(agent),
+                ("other_qpos", self._sizes(1 - agent)[0])]
 
     def _observe(self, agent: int) -> list[np.ndarray]:
-        own = self._views[agent]
-        return [own["qpos"], own["qvel"], own["cinert"], own["cvel"], own["qfrc_actuator"],
-                self._clipped_cfrc_ext(agent), self._views[1 - agent]["qpos"]]
+        return [self._views[agent]["qpos"], *self._humanoid_observe(agent), self._views[1 - agent]["qpos"]]
 
     def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         pass  # no randomisation beyond the reset noise
