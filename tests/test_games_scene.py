@@ -41,7 +41,8 @@ def _names(model, kind: str, count: int) -> list[str]:
 @pytest.mark.reference
 def test_options_match(pair):
     _, ours, ref = pair
-    for field in ("timestep", "integrator", "solver", "iterations", "cone", "gravity"):
+    for field in ("timestep", "integrator", "solver", "iterations", "cone", "gravity", "o_margin", "tolerance",
+                  "impratio", "noslip_iterations", "disableflags", "enableflags", "density", "viscosity", "wind"):
         np.testing.assert_array_equal(getattr(ours.opt, field), getattr(ref.opt, field), err_msg=field)
     assert ours.opt.timestep == 0.003 and ours.opt.iterations == 1000
     assert ours.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and ours.opt.solver == mujoco.mjtSolver.mjSOL_PGS
@@ -66,7 +67,8 @@ def test_joints_match(pair):
     assert _names(ours, "joint", ours.njnt) == _names(ref, "joint", ref.njnt)
     for field in ("jnt_type", "jnt_bodyid", "jnt_limited", "jnt_qposadr", "jnt_dofadr"):
         np.testing.assert_array_equal(getattr(ours, field), getattr(ref, field), err_msg=field)
-    for field in ("jnt_axis", "jnt_pos", "jnt_stiffness", "dof_armature", "dof_damping"):
+    for field in ("jnt_axis", "jnt_pos", "jnt_stiffness", "jnt_margin", "jnt_solref", "jnt_solimp", "dof_armature",
+                  "dof_damping", "dof_frictionloss"):
         np.testing.assert_allclose(getattr(ours, field), getattr(ref, field), atol=1e-12, err_msg=field)
     limited = ref.jnt_limited.astype(bool)  # the ant's free joint carries an unused range in the original
     np.testing.assert_allclose(ours.jnt_range[limited], ref.jnt_range[limited], atol=1e-12)
@@ -83,7 +85,13 @@ def test_actuators_and_tendons_match(pair):
     np.testing.assert_allclose(ours.actuator_ctrlrange, ref.actuator_ctrlrange)
     np.testing.assert_array_equal(ours.actuator_ctrllimited, ref.actuator_ctrllimited)
     np.testing.assert_array_equal(ours.actuator_trnid, ref.actuator_trnid)
+    for field in ("actuator_trntype", "actuator_dyntype", "actuator_gaintype", "actuator_biastype",
+                  "actuator_gainprm", "actuator_biasprm", "actuator_forcelimited"):  # plain motors, as before
+        np.testing.assert_array_equal(getattr(ours, field), getattr(ref, field), err_msg=field)
     assert ours.ntendon == ref.ntendon
+    for field in ("tendon_num", "tendon_limited", "tendon_range", "tendon_stiffness", "tendon_damping",
+                  "tendon_lengthspring", "wrap_type"):
+        np.testing.assert_allclose(getattr(ours, field), getattr(ref, field), atol=1e-12, err_msg=field)
     np.testing.assert_array_equal(ours.wrap_objid, ref.wrap_objid)
     np.testing.assert_allclose(ours.wrap_prm, ref.wrap_prm)
 
@@ -99,10 +107,11 @@ def test_geoms_match(pair):
         j = ref_ids[geom]
         assert ours.geom_type[i] == ref.geom_type[j], geom
         assert ours.body(ours.geom_bodyid[i]).name.split("/")[0] == ref.body(ref.geom_bodyid[j]).name.split("/")[0]
-        for field in ("geom_size", "geom_pos", "geom_quat", "geom_friction", "geom_margin"):
+        for field in ("geom_size", "geom_pos", "geom_quat", "geom_friction", "geom_margin", "geom_gap", "geom_solref",
+                      "geom_solimp", "geom_solmix"):
             np.testing.assert_allclose(getattr(ours, field)[i], getattr(ref, field)[j], atol=1e-12,
                                        err_msg=f"{name} {geom} {field}")
-        for field in ("geom_contype", "geom_conaffinity", "geom_condim"):  # collision bits
+        for field in ("geom_contype", "geom_conaffinity", "geom_condim", "geom_priority"):  # collision bits
             assert getattr(ours, field)[i] == getattr(ref, field)[j], f"{name} {geom} {field}"
     present = SCENE_GEOMS & set(ours_names)
     assert {"floor", "rightgoal", "leftgoal"} <= present
