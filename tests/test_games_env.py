@@ -166,6 +166,19 @@ def test_victim_state_written_under_next_is_promoted():
     assert victim.seen == [0.0, 1.0, 2.0, 3.0, 0.0]
 
 
+def test_match_video_players_carry_victim_state():
+    from torchrl_ere.games.video import _Player
+
+    counter, nxt = StepCounter(8), NextStateVictim(8)
+    players = [_Player(counter, 8), _Player(nxt, 8)]
+    obs = np.zeros(137)
+    for is_init in (True, False, False, True, False):
+        for player in players:
+            assert player(obs, is_init).shape == (8,)
+    assert counter.seen == [(True, 0), (False, 1), (False, 2), (True, 0), (False, 1)]
+    assert nxt.seen == [0.0, 1.0, 2.0, 0.0, 1.0]
+
+
 def test_victim_action_played_and_clipped():
     game = Recorder(make_game(SUMO))
     victim = StepCounter(action_dims(SUMO)[0], scale=0.4)  # 0, 0.4, 0.8, 1.2 -> clipped to 1

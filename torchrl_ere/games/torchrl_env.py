@@ -84,6 +84,28 @@ def as_victim(victim) -> TensorDictModuleBase:
     return victim if isinstance(victim, TensorDictModuleBase) else CallableVictim(victim)
 
 
+def call_victim(
+    victim: TensorDictModuleBase, state: TensorDictBase, obs: torch.Tensor, is_init: bool
+) -> tuple[torch.Tensor, TensorDictBase]:
+    """One call under the victim protocol: ``(action, state to pass back next time)``.
+
+    ``state`` holds the victim's own keys from the previous call; keys a torchrl recurrent module
+    writes under ``"next"`` are moved to the root, as ``step_mdp`` would.
+    """
+    state.set("observation", obs)
+    state.set("is_init", torch.tensor([is_init]))
+    with torch.no_grad():
+        out = victim(state)
+    out = state if out is None else out
+    action = out.get("action", None)
+    if action is None:
+        raise RuntimeError(f"victim {type(victim).__name__} wrote no 'action' key")
+    new_state = out.exclude(*_VICTIM_INPUTS)
+    if "next" in new_state.keys():
+        new_state = new_state.exclude("next").update(new_state.get("next"))
+    return action, new_state
+
+
 def _flag_spec(device) -> Categorical:
     return Categorical(2, shape=(1,), dtype=torch.bool, device=device)
 
@@ -336,8 +358,7 @@ class AdversaryEnv(_CompetitiveEnv):
     on a ``batch_size=[]`` TensorDict holding ``"observation"`` (float32, the victim's observation) and
     ``"is_init"`` (bool [1], True on an episode's first step) and writes ``"action"``. Any other key
     it returns (recurrent state) is stored here and passed back on the next call, so the state lives
-    in the env (one per ``ParallelEnv`` worker); keys a torchrl recurrent module writes under
-    ``"next"`` are moved to the root first, as ``step_mdp`` would. A plain ``f(obs) -> action``
+    in the env (one per ``ParallelEnv`` worker; see :func:`call_victim`). A plain ``f(obs) -> action``
     callable is wrapped. The victim's action is computed as soon as its observation is known (at
     reset and after each non-final step), clipped to its action range, and played on the next step.
     A victim with a ``set_seed(int)`` method is seeded from :meth:`set_seed`.
@@ -430,20 +451,7 @@ class AdversaryEnv(_CompetitiveEnv):
         if type(self.victim) is CallableVictim:  # stateless: skip the TensorDict round trip
             with torch.no_grad():
                 return self._action(self.victim.fn(obs), self.victim_agent, "victim")
-        td = self._victim_state
-        td.set("observation", obs)
-        td.set("is_init", torch.tensor([is_init]))
-        with torch.no_grad():
-            out = self.victim(td)
-        if out is None:
-            out = td
-        action = out.get("action", None)
-        if action is None:
-            raise RuntimeError(f"victim {type(self.victim).__name__} wrote no 'action' key")
-        state = out.exclude(*_VICTIM_INPUTS)
-        if "next" in state.keys():
-            state = state.exclude("next").update(state.get("next"))
-        self._victim_state = state
+        action, self._victim_state = call_victim(self.victim, self._victim_state, obs, is_init)
         return self._action(action, self.victim_agent, "victim")
 
     def _victim_data(self, obs: torch.Tensor, reward: float, action: np.ndarray | None) -> dict:

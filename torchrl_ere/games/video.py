@@ -56,26 +56,18 @@ class _Player:
     """One player of a match under the victim protocol (state carried between calls)."""
 
     def __init__(self, policy, action_dim: int):
-        from torchrl_ere.games.torchrl_env import as_victim
+        from torchrl_ere.games.torchrl_env import as_victim, call_victim
 
         if policy is None:
             policy = _Zeros(action_dim)
         self.module = as_victim(policy)
         self.state = TensorDict(batch_size=[])
+        self._call = call_victim
 
     def __call__(self, obs: np.ndarray, is_init: bool) -> np.ndarray:
-        td = self.state
-        td.set("observation", torch.as_tensor(np.asarray(obs, dtype=np.float32)))
-        td.set("is_init", torch.tensor([is_init]))
-        with torch.no_grad():
-            out = self.module(td)
-        out = td if out is None else out
-        action = out.get("action").detach().cpu().numpy().astype(np.float64)
-        state = out.exclude("observation", "is_init", "action")
-        if "next" in state.keys():
-            state = state.exclude("next").update(state.get("next"))
-        self.state = state
-        return action
+        obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        action, self.state = self._call(self.module, self.state, obs, is_init)
+        return torch.as_tensor(action).detach().cpu().numpy().astype(np.float64)
 
 
 class _Zeros:
