@@ -8,7 +8,9 @@ and ``0.1 * N(0, 1)`` velocities, frame skip 5, ``mj_rnePostConstraint`` so ``cf
 the contact forces, action clipping, the 500-step limit and rendering.
 
 The time limit ends an episode as ``truncated`` (the rules still pay their time-up rewards in that
-step); every other ending is ``terminated``.
+step); every other ending is ``terminated``. Control costs are charged on the clipped action: the
+original charged the raw one in SumoAnts and YouShallNotPass, which only differs for out-of-range
+actions (the papers' PPO clipped actions before the env, so there the two agree).
 """
 
 from __future__ import annotations
