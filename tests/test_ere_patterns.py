@@ -77,10 +77,11 @@ def test_edge_padding_gives_every_step_a_pattern():
 
 
 def test_batched_rows_never_run_into_each_other():
-    # [B=2, T=4]: row 0 = one 4-step episode, row 1 = a 2-step episode then a 2-step fragment.
+    # [B=2, T=4]: row 0 = a 4-step fragment (not done: the row's end closes it, it must not run on
+    # into row 1), row 1 = a 2-step episode then a 2-step fragment.
     obs = torch.tensor([[0.0, 1, 2, 3], [10, 11, 20, 21]]).unsqueeze(-1)
     nxt = torch.tensor([[1.0, 2, 3, 4], [11, 12, 21, 22]]).unsqueeze(-1)
-    end = torch.tensor([[False, False, False, True], [False, True, False, False]])
+    end = torch.tensor([[False, False, False, False], [False, True, False, False]])
     patterns, step = extract_patterns(obs, nxt, end, k=2)
     assert step.tolist() == [0, 1, 2, 3, 4, 5, 6, 7]
     assert patterns.squeeze(-1).tolist() == [
