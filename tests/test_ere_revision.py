@@ -365,3 +365,26 @@ def test_custom_nested_keys():
     expected = torch.tensor(HAND["two_case"][0], dtype=torch.float32)
     torch.testing.assert_close(out["next", "agent", "r"].squeeze(-1), expected, rtol=0, atol=1e-6)
     assert ("next", "agent", "r_env") in out.keys(True)
+
+
+def test_memory_is_fitted_first_then_predicts_and_sees_each_state_once():
+    """Algorithm 1: fit M on (P, R_e) (normalisers updated first), then h = M(P) with the fitted M."""
+    torch.manual_seed(0)
+    data = four_episodes()
+    memory = EpisodicMemory(1, hidden=8, mlp=8)
+    revision = EpisodicRewardRevision(memory, k=3, fit_steps=3, fit_batch_size=None)
+    before = [p.detach().clone() for p in memory.parameters()]
+    out = revision(data)
+    assert any(not torch.equal(a, b) for a, b in zip(before, memory.parameters()))
+    # the state table: each episode's observations and its final next-observation, each once
+    states = torch.tensor([-4, 1, 2, 3, 4, -1, -2, -3, -4, 5, 6, 7, 10, 10, 10, 10], dtype=torch.float64)
+    assert memory.obs_stats.count.item() == 16
+    torch.testing.assert_close(memory.obs_stats.mean, states.mean().reshape(1))
+    targets = torch.tensor([3.0] * 3 + [-3.0] * 2 + [2.0] + [0.0] * 2, dtype=torch.float64)  # R_e per pattern
+    torch.testing.assert_close(memory.target_stats.mean, targets.mean())
+    patterns = torch.tensor([[-4, 1, 2], [1, 2, 3], [2, 3, 4], [-1, -2, -3], [-2, -3, -4], [5, 6, 7],
+                             [10, 10, 10], [10, 10, 10]], dtype=torch.float32).unsqueeze(-1)
+    with torch.no_grad():
+        expected = memory(patterns)
+    steps = [0, 1, 2, 4, 5, 7, 9, 10]
+    torch.testing.assert_close(out["ere", "h_score"].squeeze(-1)[steps], expected, rtol=0, atol=1e-6)
