@@ -58,7 +58,8 @@ def parse(argv: list[str]) -> EvalConfig:
     return cfg
 
 
-def main(argv: list[str] | None = None) -> dict:
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry (also the ``torchrl_ere-evaluate`` script); returns the exit status."""
     import torch
 
     from torchrl_ere.training.evaluation import evaluate
@@ -78,8 +79,8 @@ def main(argv: list[str] | None = None) -> dict:
         with open(cfg.out, "w") as f:
             f.write(line + "\n")
     print(line)
-    return result
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -12,7 +12,8 @@ import argparse
 from torchrl_ere.training.reporting import find_runs, summarise, to_markdown, write_report
 
 
-def main(argv: list[str] | None = None) -> dict:
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry (also the ``torchrl_ere-report`` script); returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m torchrl_ere.report", description=__doc__.splitlines()[0])
     parser.add_argument("runs", help="a Hydra multirun directory (or any folder of runs)")
     parser.add_argument("--out", default=None, help="output folder (default: the runs folder)")
@@ -24,8 +25,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(to_markdown(summarise(find_runs(args.runs))))
     for name, path in paths.items():
         print(f"{name}: {path}")
-    return paths
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

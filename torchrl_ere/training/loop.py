@@ -40,17 +40,6 @@ def run_name(cfg: TrainConfig) -> str:
     return f"{cfg.env.name}__{cfg.method.name}__{cfg.victim.spec.replace(':', '')}__seed{cfg.seed}"
 
 
-def drop_held_fragments(revision_state: dict) -> dict:
-    """The revision state without its unfinished fragments: a resumed run starts fresh episodes (new
-    envs, new trajectory ids), so the killed run's fragments can never finish. Memory, optimiser,
-    normaliser and group statistics are kept."""
-    state = dict(revision_state)
-    extra = state.get("_extra_state")
-    if isinstance(extra, dict) and extra.get("held") is not None:
-        state["_extra_state"] = {**extra, "held": None}
-    return state
-
-
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -139,7 +128,10 @@ class Run:
         if self.reward_norm is not None:
             self.reward_norm.load_state_dict(state["reward_norm_state"])
         if self.revision is not None:
-            self.revision.load_state_dict(drop_held_fragments(state["revision_state"]))
+            # A resumed run starts new episodes with new trajectory ids: the killed run's unfinished
+            # fragments can never finish. Memory, optimiser, normaliser and group statistics carry on.
+            self.revision.load_state_dict(state["revision_state"])
+            self.revision.drop_held()
         self.frames, self.iteration = state["frames"], state["iteration"]
         self.window.extend(state["window"])
         set_rng_state(state["rng"])
