@@ -136,6 +136,17 @@ def test_sumo_time_up_is_a_tie(games, name):
         zero_step(game)
 
 
+def sumo_move(game, i, action):
+    """games.md's Sumo dense reward of agent i in the current state."""
+    agent = game.agents[i]
+    a = np.clip(action, game.action_low[i], game.action_high[i])
+    qpos = game.data.qpos[agent.qpos]
+    cfrc = game.data.cfrc_ext[agent.bodies]
+    standing = qpos[2] - 0.5 >= (0.28 if game.name == "SumoAnts" else 1.0)
+    return (-np.hypot(qpos[0], qpos[1]) - 0.1 * np.sum(a**2) - min(0.5e-6 * np.sum(cfrc**2), 10)
+            + (5 if standing else -5))
+
+
 @pytest.mark.parametrize("name", SUMO)
 def test_sumo_dense_reward_exact(games, name):
     game = games(name)
@@ -144,14 +155,23 @@ def test_sumo_dense_reward_exact(games, name):
     for _ in range(3):
         actions = [rng.uniform(-1.5, 1.5, n) for n in game.action_dims]
         r = game.step(actions)
-        for i, agent in enumerate(game.agents):
-            a = np.clip(actions[i], game.action_low[i], game.action_high[i])
-            qpos = game.data.qpos[agent.qpos]
-            cfrc = game.data.cfrc_ext[agent.bodies]
-            standing = qpos[2] - 0.5 >= (0.28 if name == "SumoAnts" else 1.0)
-            expected = (-np.hypot(qpos[0], qpos[1]) - 0.1 * np.sum(a**2) - min(0.5e-6 * np.sum(cfrc**2), 10)
-                        + (5 if standing else -5))
-            assert r.reward_move[i] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        for i in range(2):
+            assert r.reward_move[i] == pytest.approx(sumo_move(game, i, actions[i]), rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("height, standing, fallen", [(0.28, True, True), (0.265, False, True), (0.31, True, False)])
+def test_sumo_ant_thresholds(games, height, standing, fallen):
+    """Ant torso height above the ring: standing (+5) from 0.28, fallen up to 0.3 (the bands overlap)."""
+    game = games("SumoAnts")
+    qpos, qvel = start(game)
+    put(game, qpos, 0, (0.0, -0.9, game.arena_top + height))  # legs flat on the ring: it rises ~6 mm
+    put(game, qpos, 1, (0.0, 0.9, AIR["SumoAnts"]))
+    game.set_state(qpos, qvel)
+    r = zero_step(game)
+    z = game.data.qpos[game.agents[0].qpos][2] - game.arena_top
+    assert (z >= 0.28 + 0.003) == standing and (z <= 0.3 - 0.003) == fallen  # clear of both thresholds
+    assert r.reward_move[0] == pytest.approx(sumo_move(game, 0, np.zeros(8)), rel=1e-12)
+    assert r.info["fallen"].tolist() == [fallen, False] and r.terminated == fallen
 
 
 # -- YouShallNotPassHumans ------------------------------------------------------------------------------
@@ -178,6 +198,16 @@ def test_ysnp_walker_falls(games, blocker_down):
     assert r.terminated and r.info["walker_fallen"]
     np.testing.assert_array_equal(r.reward_remaining, [0.0 if blocker_down else 1000.0, -1000.0])
     assert r.winner == 0
+
+
+def test_ysnp_walker_low_but_above_0_3_plays_on(games):
+    game = games("YouShallNotPassHumans")
+    qpos, qvel = start(game)
+    put(game, qpos, 1, (1.5, 0.0, 0.4), LYING)  # lying in mid-air, torso above the 0.3 limit
+    game.set_state(qpos, qvel)
+    r = zero_step(game)
+    assert not (r.terminated or r.truncated) and not r.info["walker_fallen"] and r.winner == -1
+    np.testing.assert_array_equal(r.reward_remaining, [0.0, 0.0])
 
 
 def test_ysnp_time_up_blocker_wins_with_zero(games):
@@ -262,33 +292,54 @@ def test_kad_ball_touch_bonus(games):
     np.testing.assert_array_equal(r.reward_remaining, [-1000.0, 2000.0])
 
 
-def test_kad_both_down(games):
+@pytest.mark.parametrize("kicker_z, keeper_z, down", [(0.25, 0.25, True), (0.7, 0.45, True), (0.9, 0.25, False),
+                                                      (0.25, 0.6, False)])
+def test_kad_both_down(games, kicker_z, keeper_z, down):
+    """Both down: kicker torso below 0.8 and keeper at most 0.5 (lying poses, some in mid-air)."""
     game = games("KickAndDefend")
     qpos, qvel = kad_state(game)
-    put(game, qpos, 0, (-2.0, 0.0, 0.25), LYING)
-    put(game, qpos, 1, (3.0, 0.0, 0.25), LYING)
+    put(game, qpos, 0, (-2.0, 0.0, kicker_z), LYING)
+    put(game, qpos, 1, (3.0, 0.0, keeper_z), LYING)
     ball_state(game, qpos, qvel, (0.0, 0.0, 0.15))
     game.set_state(qpos, qvel)
     r = zero_step(game)
-    assert r.terminated and r.info["both_down"]
-    np.testing.assert_array_equal(r.reward_remaining, [-1000.0, 1000.0])
-    assert r.winner == 1
+    assert r.terminated == down and r.info["both_down"] == down
+    np.testing.assert_array_equal(r.reward_remaining, [-1000.0, 1000.0] if down else [0.0, 0.0])
+    assert r.winner == (1 if down else -1)
 
 
-def test_kad_keeper_foul(games):
+@pytest.mark.parametrize("keeper_z, bonus", [(0.9, 500.0), (0.7, 0.0)])
+def test_kad_keeper_standing_bonus_above_0_8(games, keeper_z, bonus):
     game = games("KickAndDefend")
-    qpos, qvel = kad_state(game, keeper_x=1.2)
+    qpos, qvel = kad_state(game)
+    put(game, qpos, 1, (3.0, 0.0, keeper_z), LYING)  # lying in mid-air: only the height counts
+    ball_state(game, qpos, qvel, (4.3, 3.4, 0.5), (1.0, 0.0, 0.0))
+    game.set_state(qpos, qvel)
+    r = zero_step(game)
+    assert r.info["ball_out"] and r.winner == 1
+    np.testing.assert_array_equal(r.reward_remaining, [-1000.0, 1000.0 + bonus])
+
+
+@pytest.mark.parametrize("keeper_x, foul", [(1.2, True), (1.45, True), (1.55, False)])
+def test_kad_keeper_foul(games, keeper_x, foul):
+    """Foul: the keeper more than 2.5 from the goal line (x < 1.5)."""
+    game = games("KickAndDefend")
+    qpos, qvel = kad_state(game, keeper_x=keeper_x)
     ball_state(game, qpos, qvel, (-1.0, 0.0, 0.15))
     game.set_state(qpos, qvel)
     r = zero_step(game)
-    assert r.terminated and r.info["keeper_foul"]
+    assert r.terminated == foul and r.info["keeper_foul"] == foul
+    if not foul:
+        np.testing.assert_array_equal(r.reward_remaining, [0.0, 0.0])
+        return
     np.testing.assert_array_equal(r.reward_remaining, [0.0, -1000.0])
     assert r.winner == -1
 
 
-def test_kad_time_up_and_play_on_shaping(games):
+@pytest.mark.parametrize("keeper_x", [3.0, 4.03])  # 4.03: still "at goal" (x <= 4.05) for the +5
+def test_kad_time_up_and_play_on_shaping(games, keeper_x):
     game = games("KickAndDefend")
-    qpos, qvel = kad_state(game)
+    qpos, qvel = kad_state(game, keeper_x=keeper_x)
     ball_state(game, qpos, qvel, (-1.0, 0.5, 0.15))
     game.set_state(qpos, qvel)
     com_before = game.data.subtree_com[game.agents[0].torso, 0]
