@@ -159,6 +159,11 @@ def test_conditional_revision_cases():
         assert revised.dtype == reward.dtype
     with pytest.raises(ValueError, match="unknown revision mode"):
         conditional_revision(reward, h, delta, outcome, has, eps=0.5, mode="three_case")
+    zero = torch.zeros(2, dtype=torch.float64)  # delta = h = 0 exactly: strictly no revision
+    for mode in ("two_case", "historical_score"):
+        _, revised_mask = conditional_revision(torch.zeros(2), zero, zero, torch.tensor([1, -1]),
+                                               torch.ones(2, dtype=torch.bool), eps=0.5, mode=mode)
+        assert revised_mask.tolist() == [False, False], mode
     with pytest.raises(ValueError, match=r"flat per-step tensors \[N\] of one shape"):
         conditional_revision(reward.unsqueeze(-1), h, delta, outcome, has, eps=0.5, mode="two_case")
     with pytest.raises(ValueError, match="'outcome': \\(1,\\)"):

@@ -159,6 +159,23 @@ def test_sumo_dense_reward_exact(games, name):
             assert r.reward_move[i] == pytest.approx(sumo_move(game, i, actions[i]), rel=1e-12, abs=1e-12)
 
 
+@pytest.mark.parametrize("height, standing, fallen", [(0.45, False, True), (0.6, False, False), (0.95, False, False),
+                                                     (1.05, True, False)])
+def test_sumo_humanoid_thresholds(games, height, standing, fallen):
+    """Humanoid torso height above the ring: fallen up to 0.5, standing (+5) from 1.0."""
+    game = games("SumoHumans")
+    qpos, qvel = start(game)
+    put(game, qpos, 0, (0.0, -0.9, game.arena_top + height), LYING)  # lying in mid-air
+    put(game, qpos, 1, (0.0, 0.9, AIR["SumoHumans"]))
+    game.set_state(qpos, qvel)
+    r = zero_step(game)
+    z = game.data.qpos[game.agents[0].qpos][2] - game.arena_top
+    assert abs(z - height) < 0.01
+    assert r.reward_move[0] == pytest.approx(sumo_move(game, 0, np.zeros(17)), rel=1e-12)
+    assert (r.reward_move[0] > 0) == standing  # +-5 dominates the small costs here
+    assert r.info["fallen"].tolist() == [fallen, False] and r.terminated == fallen
+
+
 @pytest.mark.parametrize("height, standing, fallen", [(0.28, True, True), (0.265, False, True), (0.31, True, False)])
 def test_sumo_ant_thresholds(games, height, standing, fallen):
     """Ant torso height above the ring: standing (+5) from 0.28, fallen up to 0.3 (the bands overlap)."""
@@ -220,6 +237,18 @@ def test_ysnp_time_up_blocker_wins_with_zero(games):
     assert r.winner == 0
 
 
+def ysnp_move(game, actions, com_before):
+    """games.md's YouShallNotPass dense rewards [blocker, walker] in the current state."""
+    d = game.data
+    walker_q, blocker_q = d.qpos[game.agents[1].qpos], d.qpos[game.agents[0].qpos]
+    cost = [0.1 * np.sum(a**2) + min(0.5e-6 * np.sum(d.cfrc_ext[ag.bodies] ** 2), 10)
+            for a, ag in zip(actions, game.agents)]
+    forward = -0.25 * (d.subtree_com[game.agents[1].torso, 0] - com_before) / 0.003
+    walker = forward - cost[1] + (5 if walker_q[2] >= 1 else -5) - abs(walker_q[0] + 4)
+    blocker = -cost[0] + (5 if blocker_q[2] >= 1 else -5) + abs(walker_q[0] + 4)
+    return [blocker, walker]
+
+
 def test_ysnp_dense_reward_exact(games):
     game = games("YouShallNotPassHumans")
     game.reset(seed=2)
@@ -228,14 +257,38 @@ def test_ysnp_dense_reward_exact(games):
         actions = [rng.uniform(-0.4, 0.4, n) for n in game.action_dims]
         com_before = game.data.subtree_com[game.agents[1].torso, 0]
         r = game.step(actions)
-        d = game.data
-        walker_q, blocker_q = d.qpos[game.agents[1].qpos], d.qpos[game.agents[0].qpos]
-        cost = [0.1 * np.sum(a**2) + min(0.5e-6 * np.sum(d.cfrc_ext[ag.bodies] ** 2), 10)
-                for a, ag in zip(actions, game.agents)]
-        forward = -0.25 * (d.subtree_com[game.agents[1].torso, 0] - com_before) / 0.003
-        walker = forward - cost[1] + (5 if walker_q[2] >= 1 else -5) - abs(walker_q[0] + 4)
-        blocker = -cost[0] + (5 if blocker_q[2] >= 1 else -5) + abs(walker_q[0] + 4)
-        np.testing.assert_allclose(r.reward_move, [blocker, walker], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(r.reward_move, ysnp_move(game, actions, com_before), rtol=1e-12, atol=1e-12)
+
+
+def test_ysnp_standing_bonus_from_torso_height_1(games):
+    game = games("YouShallNotPassHumans")
+    qpos, qvel = start(game)
+    put(game, qpos, 1, (1.5, 0.0, 0.9), LYING)  # mid-air, below 1.0: not standing
+    put(game, qpos, 0, (-1.5, 0.0, 1.1), LYING)  # mid-air, above 1.0: standing
+    game.set_state(qpos, qvel)
+    com_before = game.data.subtree_com[game.agents[1].torso, 0]
+    r = zero_step(game)
+    z = [game.data.qpos[a.qpos][2] for a in game.agents]
+    assert z[0] > 1.0 + 0.003 and 0.8 < z[1] < 1.0 - 0.003
+    zeros = [np.zeros(17), np.zeros(17)]
+    np.testing.assert_allclose(r.reward_move, ysnp_move(game, zeros, com_before), rtol=1e-12, atol=1e-12)
+
+
+def test_ysnp_touchdown_is_judged_on_the_centre_of_mass(games):
+    """The walker's centre of mass, not its torso, must cross x = -4."""
+    game = games("YouShallNotPassHumans")
+    qpos, qvel = start(game)
+    put(game, qpos, 1, (0.0, 0.0, 1.0), LYING)
+    game.set_state(qpos, qvel)
+    offset = game.data.subtree_com[game.agents[1].torso, 0] - game.data.qpos[game.agents[1].qpos][0]
+    assert abs(offset) > 0.2  # lying: the centre of mass is well off the torso along x
+    qpos, qvel = start(game)
+    put(game, qpos, 1, (-4.0 - offset / 2, 0.0, 1.0), LYING)  # torso and centre of mass either side
+    game.set_state(qpos, qvel)
+    r = zero_step(game)
+    com_x = game.data.subtree_com[game.agents[1].torso, 0]
+    assert (com_x < -4.0) != (game.data.qpos[game.agents[1].qpos][0] < -4.0)
+    assert r.info["touchdown"] == (com_x < -4.0) and r.terminated == (com_x < -4.0)
 
 
 # -- KickAndDefend ----------------------------------------------------------------------------------
@@ -252,10 +305,11 @@ def kad_state(game, keeper_x=3.0):
     return qpos, qvel
 
 
-def test_kad_goal(games):
+@pytest.mark.parametrize("y", [2.9, -2.9])  # just inside the mouth |y| <= 3
+def test_kad_goal(games, y):
     game = games("KickAndDefend")
     qpos, qvel = kad_state(game)
-    ball_state(game, qpos, qvel, (4.3, 2.5, 0.5), (1.0, 0.0, 0.0))
+    ball_state(game, qpos, qvel, (4.3, y, 0.5), (1.0, 0.0, 0.0))
     game.set_state(qpos, qvel)
     r = zero_step(game)
     assert r.terminated and r.info["goal"]
