@@ -388,3 +388,14 @@ def test_memory_is_fitted_first_then_predicts_and_sees_each_state_once():
         expected = memory(patterns)
     steps = [0, 1, 2, 4, 5, 7, 9, 10]
     torch.testing.assert_close(out["ere", "h_score"].squeeze(-1)[steps], expected, rtol=0, atol=1e-6)
+
+
+def test_mode_none_leaves_rewards_but_still_trains_the_memory_for_logging():
+    torch.manual_seed(0)
+    memory = EpisodicMemory(1, hidden=8, mlp=8)
+    revision = EpisodicRewardRevision(memory, k=3, mode="none", fit_steps=2, fit_batch_size=None)
+    before = [p.detach().clone() for p in memory.parameters()]
+    out = revision(four_episodes())
+    assert torch.equal(out["next", "reward"], out["next", "reward_env"]) and not out["ere", "revised"].any()
+    assert any(not torch.equal(a, b) for a, b in zip(before, memory.parameters()))
+    assert out["ere", "h_score"].ne(0).sum() == 8 and revision.diagnostics()["ere/memory_loss"] >= 0

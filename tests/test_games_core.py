@@ -209,6 +209,20 @@ def test_kick_and_defend_reset_distribution():
     assert (np.ptp(np.array(seen), axis=0) > 0.5 * np.array([3, 4, 1.9, 4, 3, 8])).all()
 
 
+def test_reset_noise_is_gym_compete_s():
+    """qpos0 + U(-0.1, 0.1) on every entry not placed by the game, qvel 0.1 * N(0, 1)."""
+    game = make_game("YouShallNotPassHumans")  # no placement beyond the noise
+    dq, dv = [], []
+    for seed in range(30):
+        game.reset(seed=seed)
+        dq.append(game.data.qpos - game.model.qpos0)
+        dv.append(game.data.qvel.copy())
+    dq, dv = np.concatenate(dq), np.concatenate(dv)
+    assert np.abs(dq).max() <= 0.1 and np.abs(dq).max() > 0.095
+    assert abs(dq.std() - 0.2 / np.sqrt(12)) < 0.004 and abs(dq.mean()) < 0.006  # U(-0.1, 0.1)
+    assert abs(dv.std() - 0.1) < 0.006 and abs(dv.mean()) < 0.008  # 1,380 draws of 0.1 * N(0, 1)
+
+
 def test_physics_sanity_ants_stand_humanoids_fall():
     ants = make_game("SumoAnts")
     ants.reset(seed=0)
