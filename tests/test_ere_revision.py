@@ -399,3 +399,16 @@ def test_mode_none_leaves_rewards_but_still_trains_the_memory_for_logging():
     assert torch.equal(out["next", "reward"], out["next", "reward_env"]) and not out["ere", "revised"].any()
     assert any(not torch.equal(a, b) for a, b in zip(before, memory.parameters()))
     assert out["ere", "h_score"].ne(0).sum() == 8 and revision.diagnostics()["ere/memory_loss"] >= 0
+
+
+def test_done_flags_split_episodes_that_share_a_trajectory_id():
+    """Per-env ids (one id for a stream of episodes): done flags alone cut the episodes."""
+    reference = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, fit_steps=0)(four_episodes())
+    shared = four_episodes()
+    shared["collector", "traj_ids"] = torch.zeros(12, dtype=torch.long)
+    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, fit_steps=0)
+    first = revision(shared[:-1])  # A, B, C finish; D's first two steps are held
+    assert first.shape[0] == 9 and revision.held_steps == 2
+    out = torch.cat([first, revision(shared[-1:])])
+    assert torch.equal(out["next", "reward"], reference["next", "reward"])
+    torch.testing.assert_close(out["next", "reward"].squeeze(-1), torch.tensor(HAND["two_case"][0]), rtol=0, atol=1e-6)
