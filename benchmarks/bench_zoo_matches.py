@@ -96,7 +96,7 @@ def write_table(rows: list[dict], path: Path) -> None:
             f"{pct('ties')} | {r['mean_length']:.0f} | {pct('player0_falls')} | {pct('player1_falls')} |"
         )
     lines += ["", "Reproduce one row exactly: `python -m torchrl_ere.match game=G player0=P0 player1=P1 episodes=N "
-              "seed=0 deterministic=D autocontact=A workers=2 batch=8` (the rows were run with 2 workers of 8 games; "
+              "seed=0 deterministic=D autocontact=A workers=2 batch=8` (+ `masked0=true` or `masked1=true` for a masked victim; the rows were run with 2 workers of 8 games; "
               "stochastic sampling streams are per worker)."]
     path.write_text("\n".join(lines) + "\n")
 
