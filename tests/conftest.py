@@ -14,8 +14,12 @@ SHARED = REPO.parent / "shared"
 
 @pytest.fixture(autouse=True)
 def _deterministic_torch():
+    """Seeded, and one intra-op thread: the suite's networks are small and CI has 2 cores."""
+    threads = torch.get_num_threads()
     torch.manual_seed(0)
+    torch.set_num_threads(1)
     yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")

@@ -8,14 +8,6 @@ from torch import nn
 from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """LSTM fits on a shared 2-core box: intra-op threads only contend."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 
 def test_architecture_is_table_4():
     memory = EpisodicMemory(obs_dim=380)

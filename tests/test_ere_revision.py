@@ -13,14 +13,6 @@ from torch import nn
 from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small LSTMs on a shared 2-core box: intra-op threads only contend."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 
 class SumScore(nn.Module):
     """Fixed scoring module: h(p) = sum over the pattern of w[j, d] * p[j, d]."""

@@ -21,14 +21,6 @@ from torchrl.objectives.value import GAE
 from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small LSTMs on a shared 2-core box: intra-op threads only contend."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 
 class RaceEnv(EnvBase):
     """First to 1.0 wins: +1 win, -1 loss, 0 tie (same step, or ``max_steps`` reached).

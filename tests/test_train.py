@@ -18,14 +18,6 @@ from torchrl_ere.training.metrics import read_metrics
 
 REPO = Path(__file__).resolve().parents[1]
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small networks on a shared 2-core machine: extra intra-op threads only add contention."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 TINY = ["experiment=smoke", "experiment.total_frames=1000", "experiment.frames_per_env=250"]  # 2 batches of 500
 
 
