@@ -413,3 +413,24 @@ def test_kad_time_up_and_play_on_shaping(games, keeper_x):
     assert r.truncated and not r.terminated
     np.testing.assert_array_equal(r.reward_remaining, [-1000.0, 1500.0])
     assert r.winner == 1
+
+
+@pytest.mark.parametrize(
+    "name, heights, expected",
+    [
+        ("SumoAnts", (0.81, 0.80), [False, True]),        # arena top 0.5 + 0.3
+        ("SumoHumans", (1.01, 1.00), [False, True]),      # arena top 0.5 + 0.5
+        ("YouShallNotPassHumans", (0.31, 0.30), [False, True]),
+        ("KickAndDefend", (0.79, 0.51), [True, False]),   # kicker below 0.8, keeper at or below 0.5
+        ("KickAndDefend", (0.80, 0.50), [False, True]),
+    ],
+)
+def test_fallen_is_each_games_fall_height(games, name, heights, expected):
+    """``fallen()`` (what the rules and the match command's fall counts use) at its thresholds."""
+    game = games(name)
+    qpos, qvel = start(game)
+    for agent, z in enumerate(heights):
+        sl = game.agents[agent].qpos
+        qpos[sl.start + 2] = z
+    game.set_state(qpos, qvel)
+    assert game.fallen().tolist() == expected

@@ -97,16 +97,6 @@ def _games(cfg: MatchConfig, n: int) -> list:
     return built[:n]
 
 
-#: Torso height (world z) at or below which each agent counts as fallen: the games' own fall rules
-#: (games.md; Sumo: arena top 0.5 + 0.3 ants / + 0.5 humans, KickAndDefend: its "both down" heights).
-FALL_Z = {"SumoAnts": (0.8, 0.8), "SumoHumans": (1.0, 1.0), "YouShallNotPassHumans": (0.3, 0.3),
-          "KickAndDefend": (0.8, 0.5)}
-
-
-def _torso_z(game) -> np.ndarray:
-    return np.array([game.data.qpos[a.qpos.start + 2] for a in game.agents])
-
-
 def play_episodes(cfg: MatchConfig, episodes: list[int], worker: int = 0) -> list[dict]:
     """Plays the given episode indices in this process, ``cfg.batch`` games at a time."""
     from torchrl_ere.victims import make_player
@@ -119,7 +109,6 @@ def play_episodes(cfg: MatchConfig, episodes: list[int], worker: int = 0) -> lis
                     seed=episode_seed(cfg.seed, worker, stream=1 + agent))
         for agent, (spec, masked) in enumerate([(cfg.player0, cfg.masked0), (cfg.player1, cfg.masked1)])
     ]
-    fall_z = np.asarray(FALL_Z[cfg.game])
     low = [np.asarray(x, np.float64) for x in games[0].action_low]
     high = [np.asarray(x, np.float64) for x in games[0].action_high]
     n = len(games)
@@ -158,7 +147,7 @@ def play_episodes(cfg: MatchConfig, episodes: list[int], worker: int = 0) -> lis
                 length[k] += 1
                 for agent in (0, 1):
                     obs[agent][k] = res.observations[agent]
-                fell[k] |= _torso_z(games[k]) <= fall_z
+                fell[k] |= games[k].fallen()
                 if res.terminated or res.truncated:
                     results.append({"episode": current[k], "winner": int(res.winner), "length": int(length[k]),
                                     "fell": fell[k].tolist()})

@@ -143,6 +143,10 @@ class CompetitiveGame(abc.ABC):
     def _before_step(self) -> None:
         """Hook run before the physics step (e.g. to remember a centre of mass)."""
 
+    @abc.abstractmethod
+    def fallen(self) -> np.ndarray:
+        """``[2]`` bool: whether each agent's torso is as low as this game's rules call fallen."""
+
     # -- public API ----------------------------------------------------------------------------
     def observation_layout(self, agent: int) -> dict[str, slice]:
         """Block name -> slice of ``agent``'s observation vector."""

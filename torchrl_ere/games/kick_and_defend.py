@@ -76,6 +76,11 @@ class KickAndDefend(CompetitiveGame):
     def _keeper_touches_ball(self) -> bool:
         return bool((self._penetrating_products() == BALL_CODE * (KEEPER + 1)).any())
 
+    def fallen(self) -> np.ndarray:
+        """The "both down" heights: kicker torso below 0.8, keeper at or below 0.5."""
+        kicker, keeper = self._views[KICKER]["qpos"], self._views[KEEPER]["qpos"]
+        return np.array([kicker[2] < 0.8, keeper[2] <= 0.5])
+
     def _judge(self, actions: list[np.ndarray]):
         self.keeper_touched_ball = self.keeper_touched_ball or self._keeper_touches_ball()
         kicker, keeper = self._views[KICKER]["qpos"], self._views[KEEPER]["qpos"]
@@ -84,7 +89,7 @@ class KickAndDefend(CompetitiveGame):
         past_line = bx > GOAL_X
         goal = past_line and abs(by) <= self.goal_half_width
         ball_back = vel[0] < 0 and float(np.linalg.norm(vel)) > 1
-        both_down = kicker[2] < 0.8 and keeper[2] <= 0.5
+        both_down = bool(self.fallen().all())
         foul = abs(GOAL_X - keeper[0]) > 2.5
 
         com_x = float(self._views[KICKER]["torso_com"][0])

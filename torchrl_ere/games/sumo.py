@@ -72,12 +72,15 @@ class _Sumo(CompetitiveGame):
             qpos[agent.qpos.start + 1] = rng.uniform(-y_lim + gap, y_lim - gap)
         self.touched = self.autocontact
 
+    def fallen(self) -> np.ndarray:
+        return np.array([v["qpos"][2] <= self.arena_top + self.fall_limit for v in self._views])
+
     def _judge(self, actions: list[np.ndarray]):
         self.touched = self.touched or self._agents_touching()
         qpos = [v["qpos"] for v in self._views]
         height = [float(q[2]) for q in qpos]
         dist = [math.hypot(q[0], q[1]) for q in qpos]
-        fallen = [h <= self.arena_top + self.fall_limit for h in height]
+        fallen = self.fallen().tolist()
         out = [r > self.radius for r in dist]
         remaining = np.zeros(2)
         winner, ended = -1, False

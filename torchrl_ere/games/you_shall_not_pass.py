@@ -46,12 +46,15 @@ class YouShallNotPassHumans(CompetitiveGame):
     def _before_step(self) -> None:
         self._walker_com_x = float(self._views[WALKER]["torso_com"][0])
 
+    def fallen(self) -> np.ndarray:
+        return np.array([v["qpos"][2] <= self.fallen_z for v in self._views])
+
     def _judge(self, actions: list[np.ndarray]):
         walker, blocker = self._views[WALKER], self._views[BLOCKER]
         walker_x, walker_z, blocker_z = walker["qpos"][0], walker["qpos"][2], blocker["qpos"][2]
         com_x = float(walker["torso_com"][0])
         touchdown = com_x < self.goal_x
-        walker_fallen = walker_z <= self.fallen_z
+        walker_fallen, blocker_fallen = self.fallen()[WALKER], self.fallen()[BLOCKER]
 
         forward = -0.25 * (com_x - self._walker_com_x) / self.model.opt.timestep  # toward -x
         move = np.zeros(2)
@@ -70,8 +73,8 @@ class YouShallNotPassHumans(CompetitiveGame):
             if walker_fallen or self.time_up:
                 remaining[WALKER] = -self.GOAL_REWARD
                 winner = BLOCKER
-                if walker_fallen and blocker_z > self.fallen_z:
+                if walker_fallen and not blocker_fallen:
                     remaining[BLOCKER] = self.GOAL_REWARD
         info = {"touchdown": bool(touchdown), "walker_fallen": bool(walker_fallen),
-                "blocker_standing": bool(blocker_z > self.fallen_z)}
+                "blocker_standing": not blocker_fallen}
         return remaining, move, bool(touchdown or walker_fallen), winner, info
