@@ -27,7 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # runnable from a 
 import torch  # noqa: E402
 
 from torchrl_ere.training import TrainConfig, train  # noqa: E402
-from torchrl_ere.training.config import EnvConfig, ExperimentConfig, MethodConfig, VictimConfig  # noqa: E402
+from torchrl_ere.ere.config import RevisionConfig  # noqa: E402
+from torchrl_ere.games.config import EnvConfig  # noqa: E402
+from torchrl_ere.training.config import ExperimentConfig  # noqa: E402
+from torchrl_ere.victims.config import VictimConfig  # noqa: E402
 from torchrl_ere.training.metrics import read_metrics  # noqa: E402
 
 PHASES = ("time/collect", "time/revise", "time/gae", "time/ppo", "time/iteration")
@@ -38,7 +41,7 @@ def config(method: str, args) -> TrainConfig:
     return TrainConfig(
         env=EnvConfig(name=args.game),
         victim=VictimConfig(spec=args.victim),
-        method=MethodConfig(name=method, mode="two_case" if method == "ere" else "none"),
+        revision=RevisionConfig(name=method if method == "ere" else "none", mode="two_case" if method == "ere" else "none"),
         experiment=ExperimentConfig(total_frames=args.iterations * args.num_envs * args.frames_per_env,
                                     num_envs=args.num_envs, frames_per_env=args.frames_per_env,
                                     parallel=args.parallel, checkpoint_every=10_000, progress_bar=False),

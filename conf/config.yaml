@@ -1,11 +1,14 @@
 # The main job (no overrides): SumoAnts, ERE adversary against zoo victim 1, about ten minutes on a
-# 2-core CPU. Every key below is a field of torchrl_ere.training.config.TrainConfig.
+# 2-core CPU. Every group is the config class of the component it builds (torchrl_ere.training.config
+# composes them into TrainConfig, whose dataclass defaults are the paper's); the option files below hold
+# only what differs from those defaults.
 defaults:
   - train_schema
   - env: SumoAnts
   - victim: zoo
-  - method: ere
+  - revision: ere
   - memory: lstm
+  - objective: ppo
   - ppo: default
   - logger: csv
   - _self_
@@ -18,7 +21,7 @@ resume_from: null
 
 hydra:
   run:
-    dir: outputs/${env.name}/${method.name}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/${env.name}/${method:${revision.name},${revision.mode},${objective.name}}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

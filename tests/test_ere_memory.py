@@ -112,8 +112,8 @@ def test_memory_learns_average_returns_of_patterns():
     a, b, c = torch.eye(3)
     win = [c, c, c, a, a, a, a]
     loss = [c, c, c, b, b, b, b]
-    memory = EpisodicMemory(obs_dim=3)
-    revision = EpisodicRewardRevision(memory, k=3, fit_steps=15, fit_batch_size=None)
+    memory = EpisodicMemory(obs_dim=3, fit_steps=15, fit_batch_size=None)
+    revision = EpisodicRewardRevision(memory, k=3)
     for i in range(20):
         batch = torch.cat([_episode(win, 2.0, 1, 4 * i), _episode(loss, -1.0, -1, 4 * i + 1),
                            _episode(win, 2.0, 1, 4 * i + 2), _episode(loss, -1.0, -1, 4 * i + 3)])

@@ -75,7 +75,7 @@ HAND = {
 
 @pytest.mark.parametrize("mode", list(HAND))
 def test_hand_computed_revised_rewards(mode):
-    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, mode=mode, fit_steps=0)
+    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, mode=mode)
     out = revision(four_episodes())
     expected, mask = HAND[mode]
     expected = torch.tensor(expected, dtype=torch.float32)
@@ -94,7 +94,7 @@ def test_hand_computed_revised_rewards(mode):
 def test_group_means_across_a_group_boundary():
     # h = 0 so delta = -Rbar exactly; group_size 2 over 5 episodes in 2 batches.
     revision = EpisodicRewardRevision(SumScore(torch.zeros(3, 1)), k=2, group_size=2, eps=1.0,
-                                      mode="all_case", fit_steps=0)
+                                      mode="all_case")
     returns = [4.0, 2.0, -6.0, 8.0, 5.0]
     eps_ = [episode([0, 0], [0, 0], [0, r], 1, i) for i, r in enumerate(returns)]
     first = revision(torch.cat(eps_[:3]))
@@ -108,11 +108,11 @@ def test_k1_and_k_longer_than_an_episode():
     short = episode([1, 2, 3], [2, 3, 4], [0, 0, 6], 1, 0)  # T = 3
     longer = episode([1, 1, 1, 1], [1, 1, 1, 1], [0, 0, 0, 2], 1, 1)  # T = 4
     data = torch.cat([short, longer])
-    out = EpisodicRewardRevision(SumScore(), k=1, eps=1.0, mode="all_case", fit_steps=0)(data)
+    out = EpisodicRewardRevision(SumScore(), k=1, eps=1.0, mode="all_case")(data)
     # k = 1: every step is its own pattern, h = s_t; group means 6 and 4
     assert out["ere", "h_score"].squeeze(-1).tolist() == [1, 2, 3, 1, 1, 1, 1]
     assert out["ere", "delta"].squeeze(-1).tolist() == [-5, -4, -3, -3, -3, -3, -3]
-    out = EpisodicRewardRevision(SumScore(), k=5, eps=1.0, mode="all_case", fit_steps=0)(data)
+    out = EpisodicRewardRevision(SumScore(), k=5, eps=1.0, mode="all_case")(data)
     # k = 5: T = 3 < k - 1 has no pattern (but counts in the group mean), T = 4 has s_0..s_4 once
     assert out["ere", "revised"].squeeze(-1).tolist() == [False] * 3 + [True, False, False, False]
     assert out["next", "reward"].squeeze(-1).tolist() == [0, 0, 6, 5 - 4, 0, 0, 2]
@@ -140,15 +140,15 @@ def _whole_reference(batch, meta, horizon, **kwargs):
     flat = batch.reshape(-1)
     finished = sorted((t, b, traj) for b, t, traj in meta if t < horizon)
     parts = [flat[flat["collector", "traj_ids"] == traj] for _, _, traj in finished]
-    return EpisodicRewardRevision(SumScore(), fit_steps=0, **kwargs)(torch.cat(parts))
+    return EpisodicRewardRevision(SumScore(), **kwargs)(torch.cat(parts))
 
 
 @pytest.mark.parametrize("cuts", [[7], [3, 11]])
 def test_episode_split_across_batches_equals_whole(cuts):
     whole = torch.cat([episode(torch.arange(15.0), torch.arange(1.0, 16.0), torch.ones(15), 1, 0),
                        episode(torch.arange(4.0), torch.arange(1.0, 5.0), -torch.ones(4), -1, 1)])
-    reference = EpisodicRewardRevision(SumScore(), eps=0.1, fit_steps=0)(whole)
-    revision = EpisodicRewardRevision(SumScore(), eps=0.1, fit_steps=0)
+    reference = EpisodicRewardRevision(SumScore(), eps=0.1)(whole)
+    revision = EpisodicRewardRevision(SumScore(), eps=0.1)
     bounds = [0, *cuts, whole.shape[0]]
     outs = [revision(whole[a:b]) for a, b in itertools.pairwise(bounds)]
     assert [o.shape[0] for o in outs[:-1]] == [0] * len(cuts)  # nothing finished before the end
@@ -160,7 +160,7 @@ def test_batched_env_batch_with_different_lengths_equals_whole():
     lengths = [[3, 5, 2, 9], [7, 1, 4, 6], [2, 2, 2, 2, 2, 2, 4]]
     batch, meta, horizon = _stream_episodes(3, lengths, horizon=16)
     reference = _whole_reference(batch, meta, horizon, k=3, group_size=2, eps=0.5)
-    revision = EpisodicRewardRevision(SumScore(), k=3, group_size=2, eps=0.5, fit_steps=0)
+    revision = EpisodicRewardRevision(SumScore(), k=3, group_size=2, eps=0.5)
     outs = [revision(batch[:, a:b]) for a, b in [(0, 4), (4, 9), (9, horizon)]]
     out = torch.cat(outs)
     assert (out == reference).all()
@@ -173,7 +173,7 @@ def test_padded_split_trajs_layout_is_refused():
     batch, _, _ = _stream_episodes(2, [[3, 5, 2, 9], [7, 1, 4, 6]], horizon=16)
     padded = split_trajectories(batch.clone(), prefix="collector")
     with pytest.raises(ValueError, match="padded batch"):
-        EpisodicRewardRevision(SumScore(), fit_steps=0)(padded)
+        EpisodicRewardRevision(SumScore())(padded)
 
 
 def reference_revision(stream, n_envs, horizon, k, group_size, eps, mode, scorer):
@@ -234,7 +234,7 @@ def test_property_revision_equals_per_episode_reference(data, n_envs, k, group_s
             row = torch.cat([row, filler])
         rows.append(row[:horizon])
     batch = torch.stack(rows) if n_envs > 1 else rows[0]
-    revision = EpisodicRewardRevision(scorer, k=k, group_size=group_size, eps=0.5, mode=mode, fit_steps=0)
+    revision = EpisodicRewardRevision(scorer, k=k, group_size=group_size, eps=0.5, mode=mode)
     bounds = [0, *cuts, horizon]
     outs = [revision(batch[..., a:b]) for a, b in itertools.pairwise(bounds)]
     out = torch.cat(outs)
@@ -250,8 +250,8 @@ def test_state_dict_round_trip_mid_episode():
 
     def make(seed):
         torch.manual_seed(seed)
-        return EpisodicRewardRevision(EpisodicMemory(4, hidden=16, mlp=16), k=3, group_size=2,
-                                      fit_steps=3, fit_batch_size=4, seed=1)
+        return EpisodicRewardRevision(EpisodicMemory(4, hidden=16, mlp=16, fit_steps=3, fit_batch_size=4, seed=1),
+                                      k=3, group_size=2)
 
     original = make(0)
     original(batch[:, :6])
@@ -271,11 +271,11 @@ def test_state_dict_round_trip_mid_episode():
     original(batch[:, :3])
     held = original.held_steps
     assert held > 0 and original.drop_held() == held and original.held_steps == 0
-    assert original.state_dict()["_extra_state"]["held"] is None
+    assert original.state_dict()["episodes._extra_state"]["held"] is None
 
 
 def test_already_revised_data_passes_through_forward_but_not_revise():
-    revision = EpisodicRewardRevision(SumScore(), fit_steps=0)
+    revision = EpisodicRewardRevision(SumScore())
     out = revision(four_episodes())
     assert revision(out) is out
     with pytest.raises(ValueError, match="already carries"):
@@ -290,18 +290,23 @@ def test_bad_arguments():
         ({"eps": -0.1}, "eps must be a finite number >= 0"),
         ({"mode": "two-case"}, "unknown revision mode"),
         ({"pad": "zero"}, "pad must be one of"),
-        ({"fit_steps": -1}, "fit_steps must be an integer >= 0"),
-        ({"fit_steps": 2}, "needs a memory with trainable parameters"),
-        ({"fit_steps": 0, "fit_batch_size": 0}, "fit_batch_size"),
     ]:
         with pytest.raises(ValueError, match=match):
-            EpisodicRewardRevision(memory, **{"fit_steps": 0, **kwargs})
+            EpisodicRewardRevision(memory, **kwargs)
+    for kwargs, match in [
+        ({"fit_steps": -1}, "fit_steps must be null"),
+        ({"fit_batch_size": 0}, "fit_batch_size"),
+        ({"lr": 0.0}, "lr must be > 0"),
+        ({"encoder": "pca"}, "unknown encoder"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            EpisodicMemory(2, **kwargs)
     with pytest.raises(TypeError, match="nn.Module"):
-        EpisodicRewardRevision(lambda p: p.sum((1, 2)), fit_steps=0)
+        EpisodicRewardRevision(lambda p: p.sum((1, 2)))
 
 
 def test_bad_inputs():
-    revision = EpisodicRewardRevision(SumScore(), fit_steps=0)
+    revision = EpisodicRewardRevision(SumScore())
     good = four_episodes()
     with pytest.raises(KeyError, match="missing key"):
         revision(good.exclude(("next", "outcome")))
@@ -323,7 +328,7 @@ def test_bad_inputs():
         revision(bad)
     with pytest.raises(ValueError, match="batch of steps"):
         revision(good[0])
-    wrong = EpisodicRewardRevision(nn.Linear(1, 2), fit_steps=0)
+    wrong = EpisodicRewardRevision(nn.Linear(1, 2))
     with pytest.raises(ValueError, match="memory must map patterns"):
         wrong(good[:5])  # one finished episode and an unfinished fragment
     assert wrong.held_steps == 0 and wrong.group.episodes.item() == 0  # a failed call changes nothing
@@ -334,13 +339,13 @@ def test_float64_observations_and_a_trainable_float32_memory():
     data = four_episodes()
     data["observation"] = data["observation"].double()
     data["next", "observation"] = data["next", "observation"].double()
-    revision = EpisodicRewardRevision(EpisodicMemory(1, hidden=8, mlp=8), fit_steps=2)
+    revision = EpisodicRewardRevision(EpisodicMemory(1, hidden=8, mlp=8, fit_steps=2))
     out = revision(data)
     assert out["ere", "h_score"].dtype == torch.float32 and torch.isfinite(out["next", "reward"]).all()
 
 
 def test_edge_padding_revises_the_last_steps_too():
-    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, pad="edge", fit_steps=0)
+    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, pad="edge")
     out = revision(four_episodes()[:4])  # episode A alone: h(s_3, s_4, s_4) = 11, Rbar = 3
     assert out["ere", "h_score"].squeeze(-1).tolist() == [-1, 6, 9, 11]
     assert out["next", "reward"].squeeze(-1).tolist() == [1, 1.5, 3, 2 + 0.5 * 8]
@@ -351,7 +356,7 @@ def test_custom_nested_keys():
     data["agent", "obs"] = data.pop("observation")
     data["next", "agent", "obs"] = data.pop(("next", "observation"))
     data["next", "agent", "r"] = data.pop(("next", "reward"))
-    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, fit_steps=0, observation_key=("agent", "obs"),
+    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, observation_key=("agent", "obs"),
                                       reward_key=("next", "agent", "r"))
     out = revision(data)
     expected = torch.tensor(HAND["two_case"][0], dtype=torch.float32)
@@ -363,8 +368,8 @@ def test_memory_is_fitted_first_then_predicts_and_sees_each_state_once():
     """Algorithm 1: fit M on (P, R_e) (normalisers updated first), then h = M(P) with the fitted M."""
     torch.manual_seed(0)
     data = four_episodes()
-    memory = EpisodicMemory(1, hidden=8, mlp=8)
-    revision = EpisodicRewardRevision(memory, k=3, fit_steps=3, fit_batch_size=None)
+    memory = EpisodicMemory(1, hidden=8, mlp=8, fit_steps=3, fit_batch_size=None)
+    revision = EpisodicRewardRevision(memory, k=3)
     before = [p.detach().clone() for p in memory.parameters()]
     out = revision(data)
     assert any(not torch.equal(a, b) for a, b in zip(before, memory.parameters()))
@@ -384,8 +389,8 @@ def test_memory_is_fitted_first_then_predicts_and_sees_each_state_once():
 
 def test_mode_none_leaves_rewards_but_still_trains_the_memory_for_logging():
     torch.manual_seed(0)
-    memory = EpisodicMemory(1, hidden=8, mlp=8)
-    revision = EpisodicRewardRevision(memory, k=3, mode="none", fit_steps=2, fit_batch_size=None)
+    memory = EpisodicMemory(1, hidden=8, mlp=8, fit_steps=2, fit_batch_size=None)
+    revision = EpisodicRewardRevision(memory, k=3, mode="none")
     before = [p.detach().clone() for p in memory.parameters()]
     out = revision(four_episodes())
     assert torch.equal(out["next", "reward"], out["next", "reward_env"]) and not out["ere", "revised"].any()
@@ -395,10 +400,10 @@ def test_mode_none_leaves_rewards_but_still_trains_the_memory_for_logging():
 
 def test_done_flags_split_episodes_that_share_a_trajectory_id():
     """Per-env ids (one id for a stream of episodes): done flags alone cut the episodes."""
-    reference = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, fit_steps=0)(four_episodes())
+    reference = EpisodicRewardRevision(SumScore(), k=3, eps=0.5)(four_episodes())
     shared = four_episodes()
     shared["collector", "traj_ids"] = torch.zeros(12, dtype=torch.long)
-    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5, fit_steps=0)
+    revision = EpisodicRewardRevision(SumScore(), k=3, eps=0.5)
     first = revision(shared[:-1])  # A, B, C finish; D's first two steps are held
     assert first.shape[0] == 9 and revision.held_steps == 2
     out = torch.cat([first, revision(shared[-1:])])

@@ -91,9 +91,8 @@ def make_agent(seed=0):
 
 def make_revision(mode="two_case", seed=0, **kwargs):
     torch.manual_seed(seed)
-    memory = EpisodicMemory(obs_dim=3, hidden=32, mlp=32)
-    return EpisodicRewardRevision(memory, k=3, group_size=4, eps=0.5, mode=mode, fit_steps=4,
-                                  fit_batch_size=32, seed=seed, **kwargs)
+    memory = EpisodicMemory(obs_dim=3, hidden=32, mlp=32, fit_steps=4, fit_batch_size=32, seed=seed)
+    return EpisodicRewardRevision(memory, k=3, group_size=4, eps=0.5, mode=mode, **kwargs)
 
 
 def collector(env, actor, frames, total, **kwargs):

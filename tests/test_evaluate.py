@@ -16,6 +16,8 @@ from torchrl_ere.training import train
 from torchrl_ere.training.config import register_configs, to_train_config
 from torchrl_ere.training.evaluation import evaluate, quotas
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -27,7 +29,7 @@ def checkpoint(tmp_path_factory) -> Path:
     register_configs()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=["experiment=smoke", "experiment.total_frames=500",
-                                           "experiment.frames_per_env=250", "method=ppo", "victim=zero"])
+                                           "experiment.frames_per_env=250", "revision=none", "victim=zero"])
     train(to_train_config(cfg), run)
     return run / "checkpoint.pt"
 

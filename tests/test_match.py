@@ -40,6 +40,7 @@ def test_summarize_counts():
 
 
 @pytest.mark.zoo
+@pytest.mark.slow
 def test_match_command_line(zoo_dir):
     env = dict(os.environ, TORCHRL_ERE_ZOO=str(zoo_dir), PYTHONPATH=str(REPO))
     out = subprocess.run(

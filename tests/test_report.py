@@ -27,24 +27,24 @@ def _fake_run(root: Path, name: str, overrides: list[str], wins: list[float], no
 
 
 def test_table_gives_best_and_final_mean_and_std_over_seeds(tmp_path):
-    _fake_run(tmp_path, "0", ["method=ere", "seed=0", "experiment=smoke"], [0.1, 0.5, 0.4], [0.2, 0.6, 0.5])
-    _fake_run(tmp_path, "1", ["method=ere", "seed=1", "experiment=smoke"], [0.3, 0.2, None], [0.4, 0.9, 0.8])
-    _fake_run(tmp_path, "2", ["method=ppo", "seed=0", "experiment=smoke"], [0.0, 0.1, 0.2], [0.5, 0.5, 0.5])
+    _fake_run(tmp_path, "0", ["revision=ere", "seed=0", "experiment=smoke"], [0.1, 0.5, 0.4], [0.2, 0.6, 0.5])
+    _fake_run(tmp_path, "1", ["revision=ere", "seed=1", "experiment=smoke"], [0.3, 0.2, None], [0.4, 0.9, 0.8])
+    _fake_run(tmp_path, "2", ["revision=none", "seed=0", "experiment=smoke"], [0.0, 0.1, 0.2], [0.5, 0.5, 0.5])
     runs = find_runs(tmp_path)
-    assert sorted({r.label for r in runs}) == ["method=ere", "method=ppo"]  # seed and shared overrides dropped
+    assert sorted({r.label for r in runs}) == ["revision=ere", "revision=none"]  # seed and shared overrides dropped
     rows = {row["config"]: row for row in summarise(runs)}
-    ere = rows["method=ere"]
+    ere = rows["revision=ere"]
     assert ere["seeds"] == 2
     assert ere["best_win_mean"] == pytest.approx(0.4) and ere["best_win_std"] == pytest.approx(statistics.stdev([0.5, 0.3]))
     assert ere["final_win_mean"] == pytest.approx(0.3)  # the last finite value of each run: 0.4 and 0.2
     assert ere["best_non_loss_mean"] == pytest.approx(0.75) and ere["final_non_loss_mean"] == pytest.approx(0.65)
-    assert rows["method=ppo"]["best_win_std"] == 0.0 and rows["method=ppo"]["final_win_mean"] == pytest.approx(0.2)
+    assert rows["revision=none"]["best_win_std"] == 0.0 and rows["revision=none"]["final_win_mean"] == pytest.approx(0.2)
     table = to_markdown(summarise(runs))
-    assert "| method=ere | 2 | 40.0 +- 14.1 | 30.0 +- 14.1 | 75.0 +- 21.2 | 65.0 +- 21.2 |" in table
+    assert "| revision=ere | 2 | 40.0 +- 14.1 | 30.0 +- 14.1 | 75.0 +- 21.2 | 65.0 +- 21.2 |" in table
     paths = write_report(tmp_path, tmp_path / "out")
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths.values())
     with open(paths["csv"]) as f:
-        assert [r["config"] for r in csv.DictReader(f)] == ["method=ere", "method=ppo"]
+        assert [r["config"] for r in csv.DictReader(f)] == ["revision=ere", "revision=none"]
 
 
 def test_report_fails_clearly_without_runs(tmp_path):
@@ -55,6 +55,7 @@ def test_report_fails_clearly_without_runs(tmp_path):
     assert res.returncode == 2 and "no training runs" in res.stderr
 
 
+@pytest.mark.slow
 def test_joblib_multirun_then_report(tmp_path):
     """Two real SumoAnts jobs (ERE and PPO against the lifeless victim) through the joblib launcher."""
     pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
@@ -62,13 +63,13 @@ def test_joblib_multirun_then_report(tmp_path):
     sweep = tmp_path / "multirun"
     cmd = [sys.executable, "-m", "torchrl_ere.train", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
            f"hydra.sweep.dir={sweep}", "experiment=smoke", "experiment.total_frames=1000", "experiment.frames_per_env=250",
-           "victim=zero", "method=ere,ppo"]
+           "victim=zero", "revision=ere,none"]
     res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     assert sorted(p.name for p in sweep.iterdir() if p.is_dir() and (p / "checkpoint.pt").is_file()) == ["0", "1"]
     rep = subprocess.run([sys.executable, "-m", "torchrl_ere.report", str(sweep)], env=env, capture_output=True,
                          text=True, timeout=120)
     assert rep.returncode == 0, rep.stderr[-3000:]
-    assert "| method=ere | 1 |" in rep.stdout and "| method=ppo | 1 |" in rep.stdout
+    assert "| revision=ere | 1 |" in rep.stdout and "| revision=none | 1 |" in rep.stdout
     assert (sweep / "report.md").is_file() and (sweep / "report.csv").is_file()
     assert (sweep / "win_rate.png").read_bytes()[:4] == b"\x89PNG"

@@ -16,6 +16,8 @@ from torchrl_ere.training.checkpoint import load_checkpoint
 from torchrl_ere.training.config import register_configs, to_train_config
 from torchrl_ere.training.metrics import read_metrics
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 
 TINY = ["experiment=smoke", "experiment.total_frames=1000", "experiment.frames_per_env=250"]  # 2 batches of 500
@@ -53,7 +55,7 @@ def test_smoke_ere_command_against_a_zoo_victim(zoo_dir, tmp_path):
 
 @pytest.mark.zoo
 def test_smoke_ppo_has_no_revision(zoo_dir, tmp_path):
-    final = train(config(*TINY, "method=ppo", f"victim.zoo_dir={zoo_dir}"), tmp_path)
+    final = train(config(*TINY, "revision=none", f"victim.zoo_dir={zoo_dir}"), tmp_path)
     assert final["frames"] == 1000
     rows = read_metrics(tmp_path / "metrics.jsonl")
     assert not any(k.startswith("ere/") for k in rows[-1])
@@ -97,7 +99,7 @@ def test_resume_continues_to_the_same_frame_count_with_the_revision_state(zoo_di
     assert stats and all(end[k].sum() > memory1[k].sum() for k in stats)
     assert not torch.equal(end["memory.head.0.weight"], memory1["memory.head.0.weight"])
     # Nothing left over from the killed run's unfinished episodes.
-    held = end["_extra_state"]["held"]
+    held = end["episodes._extra_state"]["held"]
     assert held is None or held["batch_size"] <= 2 * 500
 
     # A finished run resumed again has nothing left to do.

@@ -15,11 +15,14 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-from torchrl_ere.training.checkpoint import load_adversary_policy, load_checkpoint, save_checkpoint
-from torchrl_ere.training.config import GROUPS, TrainConfig, register_configs, to_train_config
+from torchrl_ere.training.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_ere.training.config import TrainConfig, register_configs, to_train_config
 from torchrl_ere.training.metrics import outcome_rates, wilson_interval
-from torchrl_ere.training.networks import GaussianPolicyNet
-from torchrl_ere.training.normalization import ReturnNormalizer, RunningMeanStd
+from torchrl_ere.training.normalization import ReturnNormalizer
+from torchrl_ere.victims.adversary import FORMAT_VERSION, CheckpointError, GaussianPolicyNet, load_adversary_policy
+from torchrl_ere.victims.normalization import ObservationNormalizer, RunningMeanStd
+
+GROUPS = ("env", "victim", "revision", "memory", "objective", "ppo", "logger", "experiment")
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
@@ -40,16 +43,30 @@ def fake_zoo(tmp_path, monkeypatch):
 # --------------------------------------------------------------------------- configs
 def test_defaults_are_the_main_job_and_the_papers_hyperparameters(fake_zoo):
     cfg = to_train_config(composed())
-    assert (cfg.env.name, cfg.env.adversary_agent, cfg.env.reward) == ("SumoAnts", 1, "sparse")
-    assert (cfg.victim.spec, cfg.method.mode, cfg.method.k, cfg.method.n, cfg.method.eps) == ("zoo:1", "two_case", 3, 100, 0.1)
-    p = cfg.ppo
-    assert (p.lr, p.epochs, p.num_minibatches, p.entropy_coeff, p.gamma, p.gae_lambda) == (3e-4, 4, 4, 0.0, 0.99, 0.95)
-    assert (p.clip_epsilon, p.critic_coeff, p.max_grad_norm, p.hidden, p.clip_obs, p.clip_reward) == (0.2, 0.5, 0.5, [64, 64], 10.0, 10.0)
+    assert (cfg.env.name, cfg.env.adversary_agent, cfg.env.reward) == ("SumoAnts", None, "sparse")
+    assert cfg.env.sides() == (1, 0)
+    assert (cfg.victim.spec, cfg.revision.mode, cfg.revision.k, cfg.revision.n, cfg.revision.eps) == ("zoo:1", "two_case", 3, 100, 0.1)
+    p, o = cfg.ppo, cfg.objective
+    assert (p.lr, p.epochs, p.num_minibatches, o.entropy_coeff, p.gamma, p.gae_lambda) == (3e-4, 4, 4, 0.0, 0.99, 0.95)
+    assert (o.clip_epsilon, o.critic_coeff, p.max_grad_norm, p.hidden, p.clip_obs, p.clip_reward) == (0.2, 0.5, 0.5, [64, 64], 10.0, 10.0)
     assert cfg.experiment.progress_bar and cfg.logger.backend == "csv" and cfg.device == "cpu"
-    # The YAML defaults and the dataclass defaults agree (the Python API works without YAML); the YAML
-    # names the adversary side explicitly where the dataclass leaves it to the game (also agent 1).
-    cfg.env.adversary_agent = None
+    # The YAML defaults and the dataclass defaults agree (the Python API works without YAML).
     assert OmegaConf.to_container(OmegaConf.structured(cfg)) == OmegaConf.to_container(OmegaConf.structured(TrainConfig()))
+
+
+def test_option_files_hold_only_what_differs_from_the_schema():
+    """Every key an option file sets is a field of its group's schema (no key no code reads); no
+    option file is called schema, and no group lists a selectable schema option."""
+    register_configs()
+    schema = OmegaConf.structured(TrainConfig)
+    for group in GROUPS:
+        for path in sorted((CONF / group).glob("*.yaml")):
+            assert path.stem != "schema"
+            values = OmegaConf.load(path)
+            if group == "experiment":  # @package _global_
+                values = values.get("experiment", {})
+            assert "defaults" not in values, f"{path} repeats the schema through a defaults list"
+            assert set(values) <= set(schema[group]), f"{path}: {sorted(set(values) - set(schema[group]))}"
 
 
 def test_paper_preset_is_gleave_et_al_scale(fake_zoo):
@@ -66,28 +83,37 @@ def test_every_option_of_every_group_composes_and_validates(group, fake_zoo):
         assert isinstance(cfg, TrainConfig)
 
 
-def test_method_configs_map_to_modes(fake_zoo):
-    modes = {m: to_train_config(composed(f"method={m}")).method for m in ("ppo", "ere", "ere_all_case",
-                                                                          "ere_historical_score", "ere_state")}
-    assert [modes[m].mode for m in modes] == ["none", "two_case", "all_case", "historical_score", "two_case"]
-    assert modes["ere_state"].k == 1
+def test_revision_configs_map_to_modes_and_compose_with_the_objective(fake_zoo):
+    from torchrl_ere.training.config import method_name
+
+    cfgs = {m: to_train_config(composed(f"revision={m}")) for m in ("none", "ere", "ere_all_case",
+                                                                   "ere_historical_score", "ere_state")}
+    assert [cfgs[m].revision.mode for m in cfgs] == ["none", "two_case", "all_case", "historical_score", "two_case"]
+    assert cfgs["ere_state"].revision.k == 1
+    assert [method_name(c) for c in cfgs.values()] == ["ppo", "ere", "ere_all_case", "ere_historical_score", "ere_state"]
 
 
 @pytest.mark.parametrize("override, message", [
-    ("method.k=0", "method.k must be >= 1"),
-    ("method.eps=-0.1", "method.eps must be >= 0"),
-    ("method.n=0", "method.n must be >= 1"),
-    ("method.mode=three_case", "unknown mode 'three_case'"),
-    ("env.name=Pong", "unknown game 'Pong'"),
-    ("env.reward=shaped", "unknown reward 'shaped'"),
+    ("revision.k=0", "revision: pattern length k must be an integer >= 1"),
+    ("revision.eps=-0.1", "revision: revision coefficient eps must be a finite number >= 0"),
+    ("revision.n=0", "revision: group size n must be an integer >= 1"),
+    ("revision.mode=three_case", "revision: unknown revision mode 'three_case'"),
+    ("memory.encoder=pca", "memory: unknown encoder 'pca'"),
+    ("memory.fit_steps=-2", "memory: fit_steps must be null"),
+    ("objective.name=a2c", "objective.name: unknown objective 'a2c'"),
+    ("env.name=Pong", "env: unknown game 'Pong'"),
+    ("env.reward=shaped", "env: unknown reward 'shaped'"),
+    ("env.autocontact=true env.name=KickAndDefend", "autocontact is an option of SumoAnts, SumoHumans only"),
     ("ppo.gamma=1.5", "ppo.gamma must be in [0, 1]"),
     ("experiment.total_frames=10", "smaller than one batch"),
     ("device=tpu", "device must be cpu"),
-    ("victim.spec=zoo:x", "bad zoo version"),
+    ("victim.spec=zoo:x", "bad zoo player spec"),
+    ("victim.spec=zoo:v1", "bad zoo player spec"),
+    ("victim.spec=zoo:9", "no zoo agent zoo:9 for SumoAnts agent0; versions: zoo:1, zoo:2, zoo:3, zoo:4"),
 ])
 def test_invalid_values_fail_with_a_clear_message(override, message, fake_zoo):
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
-        to_train_config(composed(override))
+        to_train_config(composed(*override.split()))
 
 
 def test_missing_zoo_directory_fails_naming_the_variable(monkeypatch, tmp_path):
@@ -100,8 +126,10 @@ def test_missing_zoo_directory_fails_naming_the_variable(monkeypatch, tmp_path):
 
 
 def test_type_errors_and_unknown_keys_fail_at_composition(fake_zoo):
-    with pytest.raises(Exception, match="method.k"):
-        composed("method.k=three")
+    with pytest.raises(Exception, match="revision.k"):
+        composed("revision.k=three")
+    with pytest.raises(Exception, match="schema"):
+        composed("env=schema")
     with pytest.raises(Exception, match="lrr"):
         composed("ppo.lrr=0.1")
     with pytest.raises(Exception, match="Pong"):
@@ -110,10 +138,10 @@ def test_type_errors_and_unknown_keys_fail_at_composition(fake_zoo):
 
 def test_train_command_rejects_a_bad_override_before_building_anything(fake_zoo, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    res = subprocess.run([sys.executable, "-m", "torchrl_ere.train", "method.k=0", f"hydra.run.dir={tmp_path}"],
+    res = subprocess.run([sys.executable, "-m", "torchrl_ere.train", "revision.k=0", f"hydra.run.dir={tmp_path}"],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2, res.stderr[-2000:]
-    assert "invalid config: method.k must be >= 1" in res.stderr
+    assert "invalid config: revision: pattern length k must be an integer >= 1" in res.stderr
     assert not (tmp_path / "metrics.jsonl").exists()
 
 
@@ -190,13 +218,13 @@ def test_outcome_rates_and_wilson_interval_exact():
 # --------------------------------------------------------------------------- checkpoints and players
 def _checkpoint(tmp_path, obs_dim=5, action_dim=2):
     policy = GaussianPolicyNet(obs_dim, action_dim, [8, 8])
-    rms = RunningMeanStd((obs_dim,))
-    rms.update(torch.randn(100, obs_dim) * 3 + 1)
+    norm = ObservationNormalizer(obs_dim)
+    norm.update(torch.randn(100, obs_dim) * 3 + 1)
     path = save_checkpoint(tmp_path / "checkpoint.pt", {
         "policy_state_dict": policy.state_dict(),
         "policy_config": {"obs_dim": obs_dim, "action_dim": action_dim, "hidden": [8, 8], "game": "SumoAnts", "agent": 1},
-        "obs_norm_state": {"rms": rms.state_dict(), "clip": 10.0, "eps": 1e-8, "enabled": True}})
-    return path, policy, rms
+        "obs_norm_state": norm.state_dict()})
+    return path, policy, norm.rms
 
 
 def test_checkpoint_is_written_atomically_and_loaded_back(tmp_path):
@@ -207,14 +235,20 @@ def test_checkpoint_is_written_atomically_and_loaded_back(tmp_path):
 
 
 def test_bad_checkpoints_fail_clearly(tmp_path):
-    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+    with pytest.raises(CheckpointError, match="no checkpoint"):
         load_checkpoint(tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="corrupt"):
+    with pytest.raises(CheckpointError, match="corrupt"):
         load_checkpoint(tmp_path / "junk.pt")
     torch.save({"something": 1}, tmp_path / "other.pt")
-    with pytest.raises(ValueError, match="not a torchrl_ere adversary checkpoint"):
+    with pytest.raises(CheckpointError, match="format version None"):
         load_checkpoint(tmp_path / "other.pt")
+    torch.save({"format_version": FORMAT_VERSION, "something": 1}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not a torchrl_ere adversary checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+    torch.save({"format_version": 1, "policy_state_dict": {}}, tmp_path / "old.pt")
+    with pytest.raises(CheckpointError, match="format version 1; this torchrl_ere reads version 2"):
+        load_checkpoint(tmp_path / "old.pt")
     with pytest.raises(ValueError, match="lacks"):
         save_checkpoint(tmp_path / "x.pt", {"policy_state_dict": {}})
 
@@ -234,15 +268,18 @@ def test_adversary_player_follows_the_victim_protocol(tmp_path):
     a1 = stochastic(TensorDict(observation=obs, batch_size=[3]))["action"]
     a2 = load_adversary_policy(path, deterministic=False, seed=3)(TensorDict(observation=obs, batch_size=[3]))["action"]
     assert torch.equal(a1, a2) and not torch.allclose(a1, want)
-    with pytest.raises(ValueError, match="expects 5"):
+    with pytest.raises(ValueError, match="expected 5"):
         player(TensorDict(observation=torch.zeros(7), batch_size=[]))
 
 
-@pytest.mark.parametrize("module", ["config", "metrics", "networks", "normalization"])
-def test_docstring_examples_run(module):
-    import doctest
-    import importlib
+def test_hostile_checkpoint_is_refused_without_running_its_code(tmp_path):
+    marker = tmp_path / "pwned"
 
-    mod = importlib.import_module(f"torchrl_ere.training.{module}")
-    result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)
-    assert result.attempted > 0 and result.failed == 0
+    class Hostile:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    torch.save({"format_version": FORMAT_VERSION, "policy_state_dict": Hostile()}, tmp_path / "evil.pt")
+    with pytest.raises(CheckpointError, match="refused"):
+        load_adversary_policy(tmp_path / "evil.pt")
+    assert not marker.exists()

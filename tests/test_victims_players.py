@@ -35,13 +35,13 @@ def test_zero_and_random_players():
 
 
 def test_unknown_specs_list_what_exists(tmp_path):
-    with pytest.raises(ValueError, match=r"unknown player spec 'zoo'.*zoo:1, zoo:2, zoo:3, zoo:4, zero, random"):
+    with pytest.raises(ValueError, match=r"bad zoo player spec 'zoo': expected zoo:<version>"):
         make_player("zoo", _info(), 0, zoo_dir=tmp_path)
-    with pytest.raises(ValueError, match="unknown player spec 'best'"):
+    with pytest.raises(ValueError, match=r"unknown player spec 'best'.*zoo:1, zoo:2, zoo:3, zoo:4, zero, random"):
         make_player("best", _info(), 0, zoo_dir=tmp_path)
     with pytest.raises(ValueError, match=r"no zoo version 9 for SumoAnts agent1 \(fighter\); published versions: \[1, 2, 3, 4\]"):
         make_player("zoo:9", _info(), 1, zoo_dir=tmp_path)
-    with pytest.raises(ValueError, match="bad zoo spec 'zoo:latest'"):
+    with pytest.raises(ValueError, match="bad zoo player spec 'zoo:latest'"):
         make_player("zoo:latest", _info(), 1, zoo_dir=tmp_path)
     with pytest.raises(ValueError, match="agent must be 0 or 1"):
         make_player("zero", _info(), 2)
@@ -54,7 +54,7 @@ def test_zoo_players_by_game_and_side(zoo_dir):
     ants = make_player("zoo:2", _info(), 1, zoo_dir=zoo_dir)
     assert isinstance(ants, ZooLSTMPolicy) and ants.deterministic
     assert not any(p.requires_grad for p in ants.parameters())
-    walker = make_player("zoo:v1", _info("YouShallNotPassHumans", 380, 17, 0.4), 1, zoo_dir=zoo_dir,
+    walker = make_player("zoo:1", _info("YouShallNotPassHumans", 380, 17, 0.4), 1, zoo_dir=zoo_dir,
                          deterministic=False)
     assert isinstance(walker, ZooMLPPolicy) and not walker.deterministic
     with pytest.raises(ValueError, match="no zoo version 2 for YouShallNotPassHumans agent0 \\(blocker\\)"):
@@ -67,20 +67,26 @@ def test_zoo_player_size_check_against_the_game(zoo_dir):
         make_player("zoo:1", _info(obs=136), 0, zoo_dir=zoo_dir)
 
 
-def test_checkpoint_spec_uses_the_training_loader(tmp_path, monkeypatch):
-    import types
+def test_checkpoint_spec_is_a_player_without_the_training_stack(tmp_path):
+    """A checkpoint player is built by victims.adversary: playing one never imports torchrl_ere.training."""
+    import subprocess
     import sys
 
+    from torchrl_ere.victims.adversary import FORMAT_VERSION, GaussianPolicyNet
+    from torchrl_ere.victims.normalization import ObservationNormalizer
+
     ckpt = tmp_path / "adv.pt"
-    ckpt.write_bytes(b"x")
-    loaded = ZeroPlayer(8)
-    loaded.policy_config = {"game": "SumoAnts", "agent": 1, "obs_dim": 137, "action_dim": 8}
-    fake = types.ModuleType("torchrl_ere.training")
-    fake.load_adversary_policy = lambda path, deterministic, seed: loaded if (path, seed) == (str(ckpt), 5) else None
-    monkeypatch.setitem(sys.modules, "torchrl_ere.training", fake)
-    assert make_player(str(ckpt), _info(), 1, seed=5) is loaded
+    torch.save({"format_version": FORMAT_VERSION, "policy_state_dict": GaussianPolicyNet(137, 8, [8]).state_dict(),
+                "policy_config": {"game": "SumoAnts", "agent": 1, "obs_dim": 137, "action_dim": 8, "hidden": [8]},
+                "obs_norm_state": ObservationNormalizer(137).state_dict()}, ckpt)
+    assert make_player(str(ckpt), _info(), 1, seed=5).policy_config["agent"] == 1
     with pytest.raises(ValueError, match="trained with agent=1, cannot play SumoAnts agent0"):
         make_player(str(ckpt), _info(), 0, seed=5)
+    code = ("import sys; from torchrl_ere.victims import make_player; "
+            f"make_player({str(ckpt)!r}, 'SumoAnts', 1); "
+            "assert not any(m.startswith('torchrl_ere.training') for m in sys.modules), sorted(sys.modules)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
 
 
 def test_mask_indices_cover_the_opponent_blocks():

@@ -5,7 +5,7 @@ Usage::
     python -m torchrl_ere.match game=SumoAnts player0=zoo:1 player1=zoo:2 episodes=200 seed=0 \\
         deterministic=true autocontact=false
 
-``player0`` plays agent0 of games.md (Sumo: the zoo victim side; KickAndDefend: the kicker;
+``player0`` plays agent0 as gym_compete numbers the agents (Sumo: the zoo victim side; KickAndDefend: the kicker;
 YouShallNotPassHumans: the blocker). Player specs: ``zoo:<version>``, ``zero``, ``random`` or a
 trained adversary checkpoint. Episodes are split over ``workers`` processes; each steps ``batch``
 games side by side with one batched policy call per player and step. The last line printed is a

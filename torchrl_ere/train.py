@@ -2,14 +2,14 @@
 
 With no overrides this is the main job: SumoAnts, ERE against zoo victim 1, about ten minutes on a
 2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``conf/``) map one to one
-to components: ``env``, ``victim``, ``method``, ``memory``, ``ppo``, ``logger``, ``experiment``.
+to components: ``env``, ``victim``, ``revision``, ``memory``, ``objective``, ``ppo``, ``logger``, ``experiment``.
 
 Examples::
 
     python -m torchrl_ere.train                                   # the main job
-    python -m torchrl_ere.train method=ppo seed=1                 # Gleave et al.'s PPO baseline
+    python -m torchrl_ere.train revision=none seed=1              # Gleave et al.'s PPO baseline
     python -m torchrl_ere.train experiment=paper env=KickAndDefend victim.spec=zoo:2
-    python -m torchrl_ere.train -m method.k=1,3,5 method.n=50,100 method.eps=0.05,0.1 seed=0,1,2 \\
+    python -m torchrl_ere.train -m revision.k=1,3,5 revision.n=50,100 revision.eps=0.05,0.1 seed=0,1,2 \\
         hydra/launcher=joblib                                     # a sweep, then: python -m torchrl_ere.report multirun/<date>
     python -m torchrl_ere.train resume=true hydra.run.dir=<run dir of a killed run>
 """

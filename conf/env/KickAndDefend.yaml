@@ -1,9 +1,3 @@
-defaults:
-  - schema
-  - _self_
-
+# torchrl_ere.games.config.EnvConfig
+# options: reward (sparse, dense, anneal), anneal_frames, adversary_agent
 name: KickAndDefend
-adversary_agent: 1        # zoo.md: victim agent0 (kicker), adversary agent1 (goalkeeper)
-reward: sparse             # sparse (0.01 x reward_remaining), dense, anneal
-anneal_frames: 0           # reward=anneal: frames of the dense -> sparse linear anneal
-autocontact: false         # Sumo: count a win without prior contact (ignored by other games)

@@ -1,7 +1,2 @@
-defaults:
-  - schema
-  - _self_
-
+# torchrl_ere.training.config.LoggerConfig
 backend: csv
-project: torchrl_ere     # W&B project
-wandb_mode: offline      # W&B only: online, offline, disabled

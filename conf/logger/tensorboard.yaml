@@ -1,7 +1,1 @@
-defaults:
-  - schema
-  - _self_
-
 backend: tensorboard
-project: torchrl_ere     # W&B project
-wandb_mode: offline      # W&B only: online, offline, disabled

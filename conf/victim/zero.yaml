@@ -1,8 +1,2 @@
-defaults:
-  - schema
-  - _self_
-
-spec: zero              # zoo:<version>, zero, random, or a trained adversary checkpoint path
-deterministic: false   # true = mean action (Guo et al.); false = sampled (Gleave et al.'s runs)
-masked: false          # Gleave et al.'s masked victim (opponent position frozen at the initial pose)
-zoo_dir: null          # null = $TORCHRL_ERE_ZOO
+# the lifeless opponent
+spec: zero

@@ -1,20 +1,30 @@
 """ERE, the method: patterns, episodic memory, group feedback and the reward revision transform.
 
 Knows nothing about MuJoCo or the games: it reads observations, rewards, done flags, outcomes and
-trajectory ids from collected TensorDicts.
+trajectory ids from collected TensorDicts. One module per job: ``patterns`` (k-step windows),
+``episodes`` (whole episodes out of batches), ``memory`` (M and its fit), ``feedback`` (Eq. 3-5),
+``revision`` (the TorchRL transform), ``config`` (the Hydra groups ``revision`` and ``memory``).
 """
 
+from torchrl_ere.ere.config import MemoryConfig, RevisionConfig
+from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.ere.feedback import MODES, GroupMean, conditional_revision
-from torchrl_ere.ere.memory import EpisodicMemory
-from torchrl_ere.ere.patterns import EpisodeLayout, episode_layout, extract_patterns, pattern_index
-from torchrl_ere.ere.revision import EpisodicRewardRevision
+from torchrl_ere.ere.memory import ENCODERS, EpisodicMemory
+from torchrl_ere.ere.patterns import PADS, EpisodeLayout, episode_layout, extract_patterns, pattern_index
+from torchrl_ere.ere.revision import ERE_KEYS, EpisodicRewardRevision
 
 __all__ = [
+    "ENCODERS",
+    "ERE_KEYS",
     "MODES",
+    "PADS",
+    "EpisodeAssembler",
     "EpisodeLayout",
     "EpisodicMemory",
     "EpisodicRewardRevision",
     "GroupMean",
+    "MemoryConfig",
+    "RevisionConfig",
     "conditional_revision",
     "episode_layout",
     "extract_patterns",

@@ -8,6 +8,19 @@ from torch import Tensor, nn
 MODES = ("two_case", "all_case", "historical_score", "none")
 
 
+def check_mode(mode: str) -> None:
+    """Validate a revision mode."""
+    if mode not in MODES:
+        raise ValueError(f"unknown revision mode {mode!r}; valid: {', '.join(MODES)}")
+
+
+
+def check_group_size(group_size: int) -> None:
+    """Validate a group size n (Eq. 4)."""
+    if not isinstance(group_size, int) or isinstance(group_size, bool) or group_size < 1:
+        raise ValueError(f"group size n must be an integer >= 1, got {group_size!r}")
+
+
 class GroupMean(nn.Module):
     """Eq. 4: running mean of episode returns inside consecutive groups of ``group_size`` episodes.
 
@@ -26,8 +39,7 @@ class GroupMean(nn.Module):
 
     def __init__(self, group_size: int = 100):
         super().__init__()
-        if not isinstance(group_size, int) or group_size < 1:
-            raise ValueError(f"group size n must be an integer >= 1, got {group_size!r}")
+        check_group_size(group_size)
         self.group_size = group_size
         self.register_buffer("episodes", torch.zeros((), dtype=torch.long))
         self.register_buffer("open_sum", torch.zeros((), dtype=torch.float64))
@@ -71,8 +83,7 @@ def conditional_revision(
     ``all_case``: r += eps*delta wherever a pattern starts. ``historical_score``: two_case with h in
     place of delta. ``none``: unchanged. ``outcome`` is the step's episode outcome (+1/0/-1).
     """
-    if mode not in MODES:
-        raise ValueError(f"unknown revision mode {mode!r}; expected one of {MODES}")
+    check_mode(mode)
     shapes = {name: tuple(t.shape) for name, t in (("reward", reward), ("h_score", h_score), ("delta", delta),
                                                     ("outcome", outcome), ("has_pattern", has_pattern))}
     if len(set(shapes.values())) != 1 or reward.ndim != 1:

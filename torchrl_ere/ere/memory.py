@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from tensordict.nn import TensorDictModule
@@ -9,6 +11,23 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
 ENCODERS = ("identity", "random_projection")
+
+
+def check_memory_args(*, obs_dim: int = 1, hidden: int = 1, mlp: int = 1, encoder: str = "identity",
+                      proj_dim: int = 1, fit_steps: int | None = None, fit_batch_size: int | None = None,
+                      lr: float = 1e-3) -> None:
+    """Validate :class:`EpisodicMemory`'s arguments (also used by its config, before any build)."""
+    for name, value in (("obs_dim", obs_dim), ("hidden", hidden), ("mlp", mlp), ("proj_dim", proj_dim)):
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"memory: {name} must be a positive integer, got {value!r}")
+    if encoder not in ENCODERS:
+        raise ValueError(f"memory: unknown encoder {encoder!r}; valid: {', '.join(ENCODERS)}")
+    if fit_steps is not None and (not isinstance(fit_steps, int) or fit_steps < 0):
+        raise ValueError(f"memory: fit_steps must be null (one epoch) or an integer >= 0, got {fit_steps!r}")
+    if fit_batch_size is not None and (not isinstance(fit_batch_size, int) or fit_batch_size < 1):
+        raise ValueError(f"memory: fit_batch_size must be null (all patterns) or an integer >= 1, got {fit_batch_size!r}")
+    if not (isinstance(lr, (int, float)) and lr > 0):
+        raise ValueError(f"memory: lr must be > 0, got {lr!r}")
 
 
 class _RunningMoments(nn.Module):
@@ -73,7 +92,12 @@ class EpisodicMemory(nn.Module):
     Keyword Args:
         target_norm: rescale outputs by the running return statistics (see above).
         clip: clip standardised inputs to +-clip.
-        seed: seed of the random projection matrix.
+        fit_steps: Adam steps per :meth:`fit` call (one call per batch of finished episodes); ``None``
+            = one epoch, ``ceil(P / fit_batch_size)`` steps covering every pattern once (Algorithm 3's
+            batched form); 0 freezes the memory.
+        fit_batch_size: patterns per Adam step, drawn without replacement (``None``: all).
+        lr: Adam learning rate (paper: 1e-3).
+        seed: seed of the random projection matrix and of the minibatch draws (in the ``state_dict``).
 
     Examples:
         >>> memory = EpisodicMemory(obs_dim=4, hidden=16, mlp=32)
@@ -95,14 +119,14 @@ class EpisodicMemory(nn.Module):
         *,
         target_norm: bool = True,
         clip: float = 10.0,
+        fit_steps: int | None = 8,
+        fit_batch_size: int | None = 256,
+        lr: float = 1e-3,
         seed: int = 0,
     ):
         super().__init__()
-        for name, value in (("obs_dim", obs_dim), ("hidden", hidden), ("mlp", mlp), ("proj_dim", proj_dim)):
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"EpisodicMemory: {name} must be a positive integer, got {value!r}")
-        if encoder not in ENCODERS:
-            raise ValueError(f"EpisodicMemory: unknown encoder {encoder!r}; expected one of {ENCODERS}")
+        check_memory_args(obs_dim=obs_dim, hidden=hidden, mlp=mlp, encoder=encoder, proj_dim=proj_dim,
+                          fit_steps=fit_steps, fit_batch_size=fit_batch_size, lr=lr)
         if not clip > 0:
             raise ValueError(f"EpisodicMemory: clip must be > 0, got {clip!r}")
         self.obs_dim, self.encoder, self.target_norm, self.clip = obs_dim, encoder, target_norm, clip
@@ -115,6 +139,9 @@ class EpisodicMemory(nn.Module):
             in_dim = proj_dim
         self.lstm = nn.LSTM(in_dim, hidden, num_layers=1, batch_first=True)
         self.head = nn.Sequential(nn.Linear(hidden, mlp), nn.Tanh(), nn.Linear(mlp, 1))
+        self.fit_steps, self.fit_batch_size, self.lr = fit_steps, fit_batch_size, lr
+        self.optimizer = torch.optim.Adam(self.parameters(), lr=lr) if fit_steps != 0 else None
+        self._generator = torch.Generator().manual_seed(seed)
 
     def standardise(self, x: Tensor) -> Tensor:
         """Standardise states (any shape ``[..., D]``) with the running input statistics."""
@@ -165,6 +192,37 @@ class EpisodicMemory(nn.Module):
             score = score * self.target_stats.std(1e-3).to(score.dtype) + self.target_stats.mean.to(score.dtype)
         return score
 
+    def fit(self, states: Tensor, index: Tensor, targets: Tensor) -> float:
+        """Regress every pattern ``states[index]`` to its episode's return (Algorithm 3, batched).
+
+        Merges the batch into the normalisers (each state once), then takes ``fit_steps`` Adam steps
+        of MSE on minibatches drawn without replacement. Returns the last minibatch loss (nan if
+        frozen or given no pattern).
+        """
+        if self.optimizer is None or index.shape[0] == 0:
+            return float("nan")
+        states, index, targets = self._on_device(states, index, targets)
+        self.update_stats(states, targets)
+        p = index.shape[0]
+        size = p if self.fit_batch_size is None else min(self.fit_batch_size, p)
+        steps = math.ceil(p / size) if self.fit_steps is None else self.fit_steps
+        repeats = math.ceil(steps * size / p)
+        draws = torch.rand(repeats, p, generator=self._generator).argsort(dim=1).reshape(-1)
+        draws = draws[: steps * size].reshape(steps, size).to(states.device)
+        targets = targets.to(states.dtype)
+        with torch.enable_grad():
+            for batch in draws:
+                loss = F.mse_loss(self(states[index[batch]]), targets[batch])
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimizer.step()
+        return loss.item()
+
+    def _on_device(self, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
+        """States (in the memory's dtype) and the other tensors on the memory's device."""
+        param = self.head[0].weight
+        return (states.to(param.device, param.dtype), *(t.to(param.device) for t in tensors))
+
     @torch.no_grad()
     def update_stats(self, states: Tensor | None = None, targets: Tensor | None = None) -> None:
         """Merge states ``[M, D]`` (each once) and regression targets ``[P]`` into the normalisers."""
@@ -174,6 +232,15 @@ class EpisodicMemory(nn.Module):
             self.obs_stats.update(states)
         if targets is not None:
             self.target_stats.update(targets.reshape(-1))
+
+    def get_extra_state(self) -> dict:
+        return {"optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
+                "generator": self._generator.get_state()}
+
+    def set_extra_state(self, state: dict) -> None:
+        if self.optimizer is not None and state["optimizer"] is not None:
+            self.optimizer.load_state_dict(state["optimizer"])
+        self._generator.set_state(state["generator"])
 
     def as_tensordict_module(
         self, in_key: NestedKey = "pattern", out_key: NestedKey = ("ere", "h_score")

@@ -1,4 +1,4 @@
-"""Patterns: k-step windows of an episode's state sequence (method.md, "Quantities").
+"""Patterns: k-step windows of an episode's state sequence (the paper, Section 3.3).
 
 An episode of length T has states s_0 .. s_T (its T observations plus the final next-observation).
 Pattern p_t = (s_t, ..., s_{t+k-1}) exists for every step t <= T-1 whose window fits, t+k-1 <= T:
@@ -14,6 +14,14 @@ import torch
 from torch import Tensor
 
 PADS = (None, "edge")
+
+
+def check_pattern_args(k: int, pad: str | None = None) -> None:
+    """Validate a pattern length and padding mode."""
+    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+        raise ValueError(f"pattern length k must be an integer >= 1, got {k!r}")
+    if pad not in PADS:
+        raise ValueError(f"pad must be one of {PADS}, got {pad!r}")
 
 
 class EpisodeLayout(NamedTuple):
@@ -108,10 +116,7 @@ def pattern_index(
     pad: str | None = None,
 ) -> PatternIndex:
     """Index every k-step pattern of a batch of episodes (see :func:`extract_patterns`)."""
-    if not isinstance(k, int) or k < 1:
-        raise ValueError(f"pattern length k must be an integer >= 1, got {k!r}")
-    if pad not in PADS:
-        raise ValueError(f"pad must be one of {PADS}, got {pad!r}")
+    check_pattern_args(k, pad)
     obs, next_obs, end = _flatten(observation, next_observation, episode_end)
     layout = episode_layout(end)
     n, e = obs.shape[0], layout.length.shape[0]
@@ -148,7 +153,7 @@ def extract_patterns(
         episode_end: ``[N]`` (or ``[B, T]``) bool, True at the last step of each episode. The last
             step of the batch (of each row) always closes an episode.
         k: pattern length.
-        pad: ``None`` (method.md default: steps whose window does not fit get no pattern) or
+        pad: ``None`` (the default: steps whose window does not fit get no pattern) or
             ``"edge"`` (repeat s_T so every step has one).
 
     Returns:

@@ -1,18 +1,33 @@
-"""EpisodicRewardRevision: Algorithm 1's reward revision as a TorchRL transform on collected batches."""
+"""EpisodicRewardRevision: Algorithm 1's reward revision as a TorchRL transform on collected batches.
+
+Three components, one job each: :class:`~torchrl_ere.ere.episodes.EpisodeAssembler` turns batches
+into whole finished episodes; the memory learns from them (its own ``fit``) and scores their
+patterns; this transform computes the feedback and revises the rewards (Eq. 3-5).
+"""
 
 from __future__ import annotations
 
 import math
 
 import torch
-import torch.nn.functional as F
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor, nn
 from torchrl.envs.transforms import Transform
 
-from torchrl_ere.ere.feedback import MODES, GroupMean, conditional_revision
-from torchrl_ere.ere.patterns import PADS, pattern_index
+from torchrl_ere.ere.episodes import EpisodeAssembler
+from torchrl_ere.ere.feedback import GroupMean, check_group_size, check_mode, conditional_revision
+from torchrl_ere.ere.patterns import check_pattern_args, pattern_index
+
+def check_revision_args(*, k: int = 3, group_size: int = 100, eps: float = 0.1, mode: str = "two_case",
+                        pad: str | None = None) -> None:
+    """Validate the revision's arguments (also used by its config, before anything is built)."""
+    check_pattern_args(k, pad)
+    check_mode(mode)
+    check_group_size(group_size)
+    if not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps < 0:
+        raise ValueError(f"revision coefficient eps must be a finite number >= 0, got {eps!r}")
+
 
 ERE_KEYS = (("ere", "h_score"), ("ere", "delta"), ("ere", "revised"))
 _ENV_ERR = (
@@ -30,15 +45,13 @@ class EpisodicRewardRevision(Transform):
     h = M(p) with the updated memory, compute the group mean Rbar (Eq. 4) and the feedback
     delta = h - Rbar (Eq. 5), and revise the reward of each pattern's initial step (Eq. 3, ``mode``).
     All finished episodes of a batch are processed together; the group bookkeeping stays exact per
-    episode, and the memory takes ``fit_steps`` minibatch Adam steps over all their patterns (the
+    episode, and the memory's ``fit`` takes its minibatch Adam steps over all their patterns (the
     batched form of Algorithm 3).
 
     A batch may be flat ``[N]`` (one env, or concatenated episodes) or ``[B, T]`` (a batched env,
-    time last). Steps are grouped into episodes by ``traj_key`` and ``done_key``; unfinished
-    fragments are held back (in the ``state_dict``) and completed by later batches, so every
-    episode is revised exactly once, whole. Episodes finish in the order of their last step's time
-    index in the batch, ties broken by sub-env index (in a flat batch: their last step's position;
-    so pass a batched env's ``[B, T]`` batch as it is); a batch comes after the previous one.
+    time last). The :class:`~torchrl_ere.ere.episodes.EpisodeAssembler` (``self.episodes``) holds
+    unfinished fragments back and completes them with later batches, so every episode is revised
+    exactly once, whole; see it for the finishing order.
 
     The output is a flat TensorDict of the finished episodes, one after another, in finishing order,
     with all input entries plus: the revised reward at ``reward_key``, the environment reward at
@@ -53,9 +66,11 @@ class EpisodicRewardRevision(Transform):
 
     Args:
         memory: any ``nn.Module`` mapping patterns ``[P, k, D]`` to scores ``[P]``, typically
-            :class:`~torchrl_ere.ere.EpisodicMemory`. Optional hooks: ``update_stats(states,
-            targets)`` is called before each fit, ``score_indexed(states, index)`` (patterns as rows
-            of a state table) replaces ``memory(states[index])`` for predictions.
+            :class:`~torchrl_ere.ere.EpisodicMemory`. If it has ``fit(states, index, targets)``
+            (patterns as rows ``index [P, k]`` of a state table, one return per pattern), it is
+            trained with every batch of finished episodes before it predicts; a fixed scoring
+            function without ``fit`` is used as it is. If it has ``score_indexed(states, index)``,
+            that replaces ``memory(states[index])`` for predictions.
         k: pattern length (>= 1).
         group_size: n, episodes per group (>= 1).
         eps: revision coefficient epsilon (>= 0).
@@ -64,21 +79,10 @@ class EpisodicRewardRevision(Transform):
     Keyword Args:
         reward_key, outcome_key, done_key, traj_key: where to read the env reward ([..., 1]),
             the outcome (+1 win, -1 loss, 0 tie, read at each episode's last step), the done flag and
-            the trajectory id. A batch carrying ``mask_key`` (padded ``split_trajs=True`` /
-            ``traj_format="padded"`` layouts) is refused: padding loses the time order that
-            the finishing order, hence the group means, depend on.
+            the trajectory id. A batch carrying ``mask_key`` (padded layouts) is refused.
         observation_key: state s_t; the episode's final state s_T is read from
             ``next_observation_key`` (default ``("next", *observation_key)``) at its last step.
-        fit_steps: Adam steps on the memory per batch of finished episodes (0: never train it;
-            then any module with the memory's signature, e.g. a fixed scoring function, fits).
-            Default 8.
-        fit_batch_size: patterns per Adam step, drawn without replacement (``None``: all).
-            Default 256: a default fit sees ~2k patterns per batch (on a 16k-step batch of
-            380-dim observations it costs less than predicting every pattern does). Algorithm 3's
-            literal form is one step per pattern; one epoch is ``ceil(P / fit_batch_size)`` steps.
-        lr: Adam learning rate (paper: 1e-3).
         pad: ``None`` or ``"edge"`` (repeat s_T so every step gets a pattern).
-        seed: seed of the minibatch sampler (its state is in the ``state_dict``).
 
     Examples:
         >>> import torch
@@ -116,31 +120,11 @@ class EpisodicRewardRevision(Transform):
         mask_key: NestedKey = ("collector", "mask"),
         observation_key: NestedKey = "observation",
         next_observation_key: NestedKey | None = None,
-        fit_steps: int = 8,
-        fit_batch_size: int | None = 256,
-        lr: float = 1e-3,
         pad: str | None = None,
-        seed: int = 0,
     ):
         if not isinstance(memory, nn.Module):
             raise TypeError(f"memory must be an nn.Module, got {type(memory).__name__}")
-        if not isinstance(k, int) or k < 1:
-            raise ValueError(f"pattern length k must be an integer >= 1, got {k!r}")
-        if not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps < 0:
-            raise ValueError(f"revision coefficient eps must be a finite number >= 0, got {eps!r}")
-        if mode not in MODES:
-            raise ValueError(f"unknown revision mode {mode!r}; expected one of {MODES}")
-        if pad not in PADS:
-            raise ValueError(f"pad must be one of {PADS}, got {pad!r}")
-        if not isinstance(fit_steps, int) or fit_steps < 0:
-            raise ValueError(f"fit_steps must be an integer >= 0, got {fit_steps!r}")
-        if fit_batch_size is not None and (not isinstance(fit_batch_size, int) or fit_batch_size < 1):
-            raise ValueError(f"fit_batch_size must be None or an integer >= 1, got {fit_batch_size!r}")
-        if not lr > 0:
-            raise ValueError(f"lr must be > 0, got {lr!r}")
-        params = [p for p in memory.parameters() if p.requires_grad]
-        if fit_steps > 0 and not params:
-            raise ValueError("fit_steps > 0 needs a memory with trainable parameters; pass fit_steps=0")
+        check_revision_args(k=k, group_size=group_size, eps=eps, mode=mode, pad=pad)
         reward_key, observation_key = unravel_key(reward_key), unravel_key(observation_key)
         if next_observation_key is None:
             obs = observation_key if isinstance(observation_key, tuple) else (observation_key,)
@@ -152,14 +136,11 @@ class EpisodicRewardRevision(Transform):
         super().__init__(in_keys=in_keys, out_keys=[reward_key, reward_env_key, *ERE_KEYS])
         (self.observation_key, self.next_observation_key, self.reward_key, self.outcome_key, self.done_key,
          self.traj_key) = self.in_keys
-        self.reward_env_key, self.mask_key = reward_env_key, unravel_key(mask_key)
+        self.reward_env_key = reward_env_key
+        self.episodes = EpisodeAssembler(traj_key=traj_key, done_key=done_key, mask_key=mask_key)
         self.memory = memory
         self.group = GroupMean(group_size)
         self.k, self.eps, self.mode, self.pad = k, float(eps), mode, pad
-        self.fit_steps, self.fit_batch_size, self.lr = fit_steps, fit_batch_size, lr
-        self.optimizer = torch.optim.Adam(params, lr=lr) if fit_steps > 0 else None
-        self._generator = torch.Generator().manual_seed(seed)
-        self._held: TensorDictBase | None = None
         self._stats: dict[str, float] = {}
 
     # ------------------------------------------------------------------ where it runs
@@ -209,11 +190,7 @@ class EpisodicRewardRevision(Transform):
         if missing:
             raise KeyError(f"EpisodicRewardRevision: missing key(s) {missing} in the batch "
                            f"(keys: {sorted(map(str, keys))})")
-        if self.mask_key in keys:
-            raise ValueError(
-                f"padded batch (it has {self.mask_key}): collect with split_trajs=False (and "
-                "traj_format='cat' with trajs_per_batch); padding loses the time order of the episodes' ends"
-            )
+        self.episodes.check(td)
         batch = tuple(td.batch_size)
         for key in (self.reward_key, self.outcome_key, self.done_key, self.traj_key):
             shape = tuple(td.get(key).shape)
@@ -237,51 +214,10 @@ class EpisodicRewardRevision(Transform):
                 f"{sorted(set(outcome[bad].tolist()))[:5]}"
             )
 
-    def _split(self, td: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase | None]:
-        """Join held fragments with the batch: (finished episodes in finishing order, steps to hold)."""
-        held = self._held
-        flat = td.reshape(-1)
-        if held is not None and held.device != flat.device:
-            held = held.to(flat.device)
-        n, device = flat.shape[0], flat.device
-        pos = torch.arange(n, device=device)
-        if td.batch_dims >= 2:  # [..., T]: finishing order by time step, then sub-env index
-            horizon = td.shape[-1]
-            order = (pos % horizon) * (n // horizon) + pos // horizon
-        else:
-            order = pos
-        if held is not None and held.shape[0] > 0:
-            held_keys = set(held.keys(True, True))
-            new_keys = set(flat.keys(True, True))
-            if held_keys != new_keys:
-                missing, new = sorted(map(str, held_keys - new_keys)), sorted(map(str, new_keys - held_keys))
-                raise KeyError(f"batch keys differ from the held fragments' keys: missing {missing}, new {new}")
-            flat = torch.cat([held, flat])
-            order = torch.cat([torch.full((held.shape[0],), -1, dtype=torch.long, device=device), order])
-        traj = flat.get(self.traj_key).reshape(-1)
-        done = flat.get(self.done_key).reshape(-1).to(torch.bool)
-        perm = torch.argsort(traj, stable=True)  # runs of one trajectory, in time order
-        traj, done = traj[perm], done[perm]
-        last = done.clone()
-        last[:-1] |= traj[1:] != traj[:-1]
-        last[-1] = True
-        last_long = last.long()
-        segment = torch.cumsum(last_long, 0) - last_long
-        seg_end = last.nonzero().squeeze(-1)
-        finished = done[seg_end]
-        step_finished = finished[segment]
-        rank = torch.full_like(seg_end, -1)
-        finish_order = torch.argsort(order[perm[seg_end[finished]]])
-        rank[finished.nonzero().squeeze(-1)[finish_order]] = torch.arange(finish_order.numel(), device=device)
-        keep = step_finished.nonzero().squeeze(-1)
-        keep = keep[torch.argsort(rank[segment[keep]], stable=True)]
-        rest = perm[~step_finished]
-        return flat[perm[keep]], (flat[rest] if rest.numel() else None)
-
     # ------------------------------------------------------------------ the method
     def _revise(self, td: TensorDictBase) -> TensorDictBase:
         self._check(td)
-        episodes, held = self._split(td)
+        episodes, held = self.episodes.split(td)
         n, device = episodes.shape[0], episodes.device
         held_steps = 0 if held is None else held.shape[0]
         reward_env = episodes.get(self.reward_key)
@@ -291,7 +227,7 @@ class EpisodicRewardRevision(Transform):
             for key in ERE_KEYS:
                 out.set(key, torch.zeros_like(reward_env, dtype=torch.bool if key[-1] == "revised" else None))
             self._stats = {"ere/episodes": 0.0, "ere/held_steps": float(held_steps)}
-            self._held = held
+            self.episodes.hold(held)
             return out
 
         end = episodes.get(self.done_key).reshape(-1).to(torch.bool)
@@ -304,7 +240,8 @@ class EpisodicRewardRevision(Transform):
         outcome = episodes.get(self.outcome_key).reshape(-1)[layout.end].long()
 
         targets = returns[layout.episode[step]]
-        loss = self._fit(idx.states, idx.index, targets) if self.fit_steps and step.numel() else float("nan")
+        fit = getattr(self.memory, "fit", None)
+        loss = fit(idx.states, idx.index, targets) if callable(fit) and step.numel() else float("nan")
         h = self._predict(idx.states, idx.index).to(device)
         group_mean = self.group(returns)
         delta = h.to(torch.float64) - group_mean[layout.episode[step]]
@@ -337,7 +274,7 @@ class EpisodicRewardRevision(Transform):
             "ere/win_frac": (outcome == 1).double().mean().item(),
             "ere/loss_frac": (outcome == -1).double().mean().item(),
         }
-        self._held = held
+        self.episodes.hold(held)
         return episodes
 
     def _to_memory(self, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
@@ -348,26 +285,6 @@ class EpisodicRewardRevision(Transform):
         else:
             device, dtype = states.device, states.dtype if states.is_floating_point() else torch.float32
         return (states.to(device, dtype), *(t.to(device) for t in tensors))
-
-    def _fit(self, states: Tensor, index: Tensor, targets: Tensor) -> float:
-        """``fit_steps`` Adam steps of MSE(M(p), R_e) on minibatches drawn without replacement."""
-        states, index, targets = self._to_memory(states, index, targets)
-        targets, device = targets.to(states.dtype), states.device
-        update_stats = getattr(self.memory, "update_stats", None)
-        if callable(update_stats):
-            update_stats(states, targets)
-        p = index.shape[0]
-        size = p if self.fit_batch_size is None else min(self.fit_batch_size, p)
-        repeats = math.ceil(self.fit_steps * size / p)
-        draws = torch.rand(repeats, p, generator=self._generator).argsort(dim=1).reshape(-1)
-        draws = draws[: self.fit_steps * size].reshape(self.fit_steps, size).to(device)
-        with torch.enable_grad():
-            for batch in draws:
-                loss = F.mse_loss(self._scores(states[index[batch]]), targets[batch])
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                self.optimizer.step()
-        return loss.item()
 
     @torch.no_grad()
     def _predict(self, states: Tensor, index: Tensor) -> Tensor:
@@ -400,33 +317,14 @@ class EpisodicRewardRevision(Transform):
     @property
     def held_steps(self) -> int:
         """Steps of unfinished episodes waiting for a later batch."""
-        return 0 if self._held is None else self._held.shape[0]
+        return self.episodes.held_steps
 
     def drop_held(self) -> int:
-        """Forget the unfinished fragments (e.g. when a new collector restarts trajectory ids,
-        which must otherwise stay unique over a run); returns how many steps were dropped."""
-        dropped, self._held = self.held_steps, None
-        return dropped
-
-    def get_extra_state(self) -> dict:
-        held = None
-        if self._held is not None:
-            held = {"batch_size": int(self._held.shape[0]), "data": self._held.to_dict()}
-        return {
-            "held": held,
-            "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
-            "generator": self._generator.get_state(),
-        }
-
-    def set_extra_state(self, state: dict) -> None:
-        held = state["held"]
-        self._held = None if held is None else TensorDict(held["data"], batch_size=[held["batch_size"]])
-        if self.optimizer is not None and state["optimizer"] is not None:
-            self.optimizer.load_state_dict(state["optimizer"])
-        self._generator.set_state(state["generator"])
+        """Forget the unfinished fragments (see :meth:`EpisodeAssembler.drop_held`)."""
+        return self.episodes.drop_held()
 
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(k={self.k}, group_size={self.group.group_size}, eps={self.eps}, "
-            f"mode={self.mode!r}, fit_steps={self.fit_steps}, held_steps={self.held_steps})"
+            f"mode={self.mode!r}, held_steps={self.held_steps})"
         )

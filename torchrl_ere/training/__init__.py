@@ -1,17 +1,18 @@
 """Training, evaluation and reporting pieces behind the ``train`` / ``evaluate`` / ``report`` commands.
 
-Config schemas (``config``), the setup chain (``builders``), the loop (``loop``), VecNormalize-style
-normalisers (``normalization``), checkpoints and trained adversaries as players (``checkpoint``),
-outcome rates with confidence intervals (``metrics``), evaluation (``evaluation``) and multirun
-reports (``reporting``).
+The run's config composed from the components' own configs (``config``), the policy objectives
+(``objectives``), the setup chain (``builders``), the loop (``loop``), training-time normalisation
+(``normalization``), atomic checkpoints (``checkpoint``), outcome rates with confidence intervals
+(``metrics``), evaluation (``evaluation``) and multirun reports (``reporting``). A trained adversary
+as a player is :func:`torchrl_ere.victims.load_adversary_policy`.
 """
 
-from torchrl_ere.training.checkpoint import AdversaryPlayer, load_adversary_policy, load_checkpoint, save_checkpoint
-from torchrl_ere.training.config import TrainConfig, register_configs, to_train_config
+from torchrl_ere.training.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_ere.training.config import TrainConfig, method_name, register_configs, to_train_config
 from torchrl_ere.training.loop import train
 from torchrl_ere.training.metrics import outcome_rates, wilson_interval
 
 __all__ = [
-    "AdversaryPlayer", "TrainConfig", "load_adversary_policy", "load_checkpoint", "outcome_rates",
-    "register_configs", "save_checkpoint", "to_train_config", "train", "wilson_interval",
+    "TrainConfig", "load_checkpoint", "method_name", "outcome_rates", "register_configs", "save_checkpoint",
+    "to_train_config", "train", "wilson_interval",
 ]

@@ -1,33 +1,34 @@
-"""Config schemas: one dataclass per Hydra config group, fields = the builders' keyword arguments.
+"""The training run's config: the components' own config dataclasses, composed, plus the run's scale.
 
-Every dataclass carries the paper's defaults (Gleave et al. 2020's PPO, the ERE paper's k, n, eps), so
-the Python API works without YAML. ``register_configs()`` stores them in Hydra's ConfigStore as
-``<group>/schema`` (the group YAMLs pull them in with ``defaults: [schema, _self_]``) and the root as
-``train_schema``. OmegaConf checks types on every override; ``to_train_config`` turns the composed
-config into dataclasses, whose ``__post_init__`` checks values and fails with a message naming the key.
+Each Hydra group is the config class of the component it builds, defined beside that component:
+``env`` (:class:`~torchrl_ere.games.config.EnvConfig`), ``victim``
+(:class:`~torchrl_ere.victims.config.VictimConfig`), ``revision`` and ``memory``
+(:mod:`torchrl_ere.ere.config`), ``objective`` (:mod:`torchrl_ere.training.objectives`); this module
+adds the PPO optimisation (``ppo``), the logger and the run's scale (``experiment``). Each value is
+validated once, by the class that owns it, when the config is read. ``register_configs()`` stores
+the root schema as ``train_schema``; OmegaConf checks the types of every override against it.
 
 Examples:
     >>> cfg = TrainConfig()
-    >>> cfg.method.k, cfg.ppo.lr, cfg.env.name
-    (3, 0.0003, 'SumoAnts')
-    >>> MethodConfig(k=0)
+    >>> cfg.revision.k, cfg.ppo.lr, cfg.env.name, method_name(cfg)
+    (3, 0.0003, 'SumoAnts', 'ere')
+    >>> PPOConfig(epochs=0)
     Traceback (most recent call last):
     ...
-    ValueError: method.k must be >= 1 (the pattern length), got 0
+    ValueError: ppo.epochs must be >= 1, got 0
 """
 
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, List, Optional
 
-GAME_NAMES = ("SumoAnts", "SumoHumans", "YouShallNotPassHumans", "KickAndDefend")
-REWARDS = ("sparse", "dense", "anneal")
-MODES = ("two_case", "all_case", "historical_score", "none")
-ENCODERS = ("identity", "random_projection")
+from torchrl_ere.ere.config import MemoryConfig, RevisionConfig
+from torchrl_ere.games.config import EnvConfig
+from torchrl_ere.training.objectives import ObjectiveConfig
+from torchrl_ere.victims.config import VictimConfig
+
 LOGGERS = ("csv", "tensorboard", "wandb")
 DEVICES = re.compile(r"^(cpu|cuda(:\d+)?|auto)$")
 
@@ -38,118 +39,8 @@ def _check(ok: bool, message: str) -> None:
 
 
 @dataclass
-class EnvConfig:
-    """The game and the adversary's view of it (``AdversaryEnv`` kwargs)."""
-
-    name: str = "SumoAnts"
-    """One of GAME_NAMES."""
-    adversary_agent: Optional[int] = None
-    """Agent index the adversary plays; None = the game's default side (zoo.md)."""
-    reward: str = "sparse"
-    """sparse (0.01 x reward_remaining, the papers'), dense, or anneal (dense -> sparse)."""
-    anneal_frames: int = 0
-    """Frames of the linear dense-to-sparse anneal (reward=anneal only)."""
-    autocontact: bool = False
-    """Sumo: count a win even if the agents never touched."""
-
-    def __post_init__(self):
-        _check(self.name in GAME_NAMES, f"env.name: unknown game {self.name!r}; valid: {', '.join(GAME_NAMES)}")
-        _check(self.adversary_agent in (None, 0, 1), f"env.adversary_agent must be null, 0 or 1, got {self.adversary_agent}")
-        _check(self.reward in REWARDS, f"env.reward: unknown reward {self.reward!r}; valid: {', '.join(REWARDS)}")
-        _check(self.anneal_frames >= 0, f"env.anneal_frames must be >= 0, got {self.anneal_frames}")
-        _check(self.reward != "anneal" or self.anneal_frames > 0, "env.reward=anneal needs env.anneal_frames > 0")
-
-
-@dataclass
-class VictimConfig:
-    """The fixed opponent embedded in the env (``torchrl_ere.victims.make_player`` kwargs)."""
-
-    spec: str = "zoo:1"
-    """zoo:<version>, zero, random, or a path to a trained adversary checkpoint."""
-    deterministic: bool = False
-    """Mean action (Guo et al.) instead of sampling (Gleave et al.'s published runs)."""
-    masked: bool = False
-    """Gleave et al.'s masked-victim defense: opponent position frozen at the initial pose."""
-    zoo_dir: Optional[str] = None
-    """Directory of the published zoo agents; None = $TORCHRL_ERE_ZOO."""
-
-    def __post_init__(self):
-        spec = self.spec
-        if spec.startswith("zoo:"):
-            _check(spec[4:].isdigit() and int(spec[4:]) >= 1, f"victim.spec: bad zoo version in {spec!r} (use zoo:1, zoo:2, ...)")
-
-    def check_files(self) -> None:
-        """The files the victim needs exist (run at start, not when the schema is built)."""
-        spec = self.spec
-        if spec.startswith("zoo:"):
-            zoo = self.zoo_dir or os.environ.get("TORCHRL_ERE_ZOO")
-            if not zoo:
-                raise FileNotFoundError(
-                    "victim.spec is a zoo agent but no zoo directory is given: set victim.zoo_dir=<dir> or the "
-                    "environment variable TORCHRL_ERE_ZOO (the published agents of openai/multiagent-competition, "
-                    "folder agent-zoo/)"
-                )
-            if not Path(zoo).is_dir():
-                raise FileNotFoundError(f"victim zoo directory {zoo!r} does not exist (victim.zoo_dir / TORCHRL_ERE_ZOO)")
-        elif spec not in ("zero", "random") and not Path(spec).is_file():
-            raise FileNotFoundError(f"victim.spec: {spec!r} is neither zoo:<version>, zero, random nor an existing "
-                                    "checkpoint file")
-
-
-@dataclass
-class MethodConfig:
-    """The reward revision (``EpisodicRewardRevision`` kwargs); mode=none is plain PPO (no transform)."""
-
-    name: str = "ere"
-    """Label used in run names and reports."""
-    mode: str = "two_case"
-    """two_case (ERE), all_case / historical_score (ablations), none (Gleave et al.'s PPO)."""
-    k: int = 3
-    """Pattern length in states; k=1 is the 'state' ablation."""
-    n: int = 100
-    """Group size of the running mean of episode returns (Eq. 4)."""
-    eps: float = 0.1
-    """Revision strength (Eq. 3)."""
-    fit_steps: int = 8
-    """Memory Adam steps per batch of finished episodes (batched Algorithm 3); 0 freezes the memory."""
-    fit_batch_size: Optional[int] = 256
-    """Patterns per memory Adam step (null: all patterns of the batch)."""
-    lr: float = 1e-3
-    """Adam learning rate of the episodic memory."""
-    pad: Optional[str] = None
-    """null (steps without a full pattern stay unrevised) or edge (repeat the final state)."""
-
-    def __post_init__(self):
-        _check(self.mode in MODES, f"method.mode: unknown mode {self.mode!r}; valid: {', '.join(MODES)}")
-        _check(self.k >= 1, f"method.k must be >= 1 (the pattern length), got {self.k}")
-        _check(self.n >= 1, f"method.n must be >= 1 (the group size), got {self.n}")
-        _check(self.eps >= 0, f"method.eps must be >= 0, got {self.eps}")
-        _check(self.fit_steps >= 0, f"method.fit_steps must be >= 0, got {self.fit_steps}")
-        _check(self.fit_batch_size is None or self.fit_batch_size >= 1,
-               f"method.fit_batch_size must be null or >= 1, got {self.fit_batch_size}")
-        _check(self.pad in (None, "edge"), f"method.pad must be null or edge, got {self.pad!r}")
-        _check(self.lr > 0, f"method.lr must be > 0, got {self.lr}")
-
-
-@dataclass
-class MemoryConfig:
-    """The episodic memory (``EpisodicMemory`` kwargs, Table 4)."""
-
-    hidden: int = 256
-    mlp: int = 512
-    encoder: str = "identity"
-    """identity (standardised observation) or random_projection (fixed seeded matrix to proj_dim)."""
-    proj_dim: int = 64
-
-    def __post_init__(self):
-        _check(self.encoder in ENCODERS, f"memory.encoder: unknown encoder {self.encoder!r}; valid: {', '.join(ENCODERS)}")
-        for key in ("hidden", "mlp", "proj_dim"):
-            _check(getattr(self, key) >= 1, f"memory.{key} must be >= 1, got {getattr(self, key)}")
-
-
-@dataclass
 class PPOConfig:
-    """PPO and the adversary's networks, Gleave et al.'s "paper" values (baselines.md)."""
+    """PPO's optimisation, advantages and the adversary's networks: Gleave et al.'s "paper" values."""
 
     lr: float = 3e-4
     adam_eps: float = 1e-5
@@ -157,32 +48,24 @@ class PPOConfig:
     num_minibatches: int = 4
     gamma: float = 0.99
     gae_lambda: float = 0.95
-    clip_epsilon: float = 0.2
-    clip_value: bool = True
-    """Clip the value update like the PPO2 baseline (same range as the policy clip)."""
-    entropy_coeff: float = 0.0
-    critic_coeff: float = 0.5
     max_grad_norm: float = 0.5
-    normalize_advantage: bool = True
     hidden: List[int] = field(default_factory=lambda: [64, 64])
     """Hidden sizes of the separate tanh MLPs of policy and value."""
     init_log_std: float = 0.0
     norm_obs: bool = True
-    """VecNormalize-style running observation normalisation."""
+    """VecNormalize-style running observation normalisation (false: the policy sees raw observations)."""
     norm_reward: bool = True
     """VecNormalize-style reward scaling by the running std of the discounted return."""
     clip_obs: float = 10.0
     clip_reward: float = 10.0
 
     def __post_init__(self):
-        for key in ("lr", "adam_eps", "clip_epsilon", "max_grad_norm", "clip_obs", "clip_reward"):
+        for key in ("lr", "adam_eps", "max_grad_norm", "clip_obs", "clip_reward"):
             _check(getattr(self, key) > 0, f"ppo.{key} must be > 0, got {getattr(self, key)}")
         for key in ("epochs", "num_minibatches"):
             _check(getattr(self, key) >= 1, f"ppo.{key} must be >= 1, got {getattr(self, key)}")
         for key in ("gamma", "gae_lambda"):
             _check(0 <= getattr(self, key) <= 1, f"ppo.{key} must be in [0, 1], got {getattr(self, key)}")
-        for key in ("entropy_coeff", "critic_coeff"):
-            _check(getattr(self, key) >= 0, f"ppo.{key} must be >= 0, got {getattr(self, key)}")
         _check(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), f"ppo.hidden must be positive sizes, got {self.hidden}")
 
 
@@ -228,6 +111,10 @@ class ExperimentConfig:
         _check(self.total_frames >= batch, f"experiment.total_frames ({self.total_frames}) is smaller than one batch "
                f"(num_envs x frames_per_env = {batch})")
 
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.frames_per_env
+
 
 @dataclass
 class TrainConfig:
@@ -235,8 +122,9 @@ class TrainConfig:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     victim: VictimConfig = field(default_factory=VictimConfig)
-    method: MethodConfig = field(default_factory=MethodConfig)
+    revision: RevisionConfig = field(default_factory=RevisionConfig)
     memory: MemoryConfig = field(default_factory=MemoryConfig)
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
@@ -250,33 +138,37 @@ class TrainConfig:
     def __post_init__(self):
         _check(bool(DEVICES.match(self.device)), f"device must be cpu, cuda, cuda:<i> or auto, got {self.device!r}")
         _check(self.resume or self.resume_from is None, "resume_from is set but resume=false")
-        batch = self.experiment.num_envs * self.experiment.frames_per_env
+        batch = self.experiment.batch_size
         _check(batch >= self.ppo.num_minibatches, f"ppo.num_minibatches ({self.ppo.num_minibatches}) exceeds the batch size ({batch})")
 
+    def check_files(self) -> None:
+        """The files the run needs exist (run once at start, not when the config is built)."""
+        self.victim.check(self.env.name, self.env.sides()[1])
 
-GROUPS = {
-    "env": EnvConfig,
-    "victim": VictimConfig,
-    "method": MethodConfig,
-    "memory": MemoryConfig,
-    "ppo": PPOConfig,
-    "logger": LoggerConfig,
-    "experiment": ExperimentConfig,
-}
+
+def _method_label(revision: str, mode: str, objective: str) -> str:
+    if mode == "none":
+        return objective
+    return revision if objective == "ppo" else f"{revision}+{objective}"
+
+
+def method_name(cfg: TrainConfig) -> str:
+    """The run's method label: the revision's name on top of its objective (``ppo``, ``ere``, ``ere+guo``)."""
+    return _method_label(cfg.revision.name, cfg.revision.mode, cfg.objective.name)
 
 
 def register_configs() -> None:
-    """Store the schemas in Hydra's ConfigStore (idempotent)."""
+    """Store the root schema in Hydra's ConfigStore and the ``${method:...}`` resolver (idempotent)."""
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
 
-    cs = ConfigStore.instance()
-    cs.store(name="train_schema", node=TrainConfig)
-    for group, schema in GROUPS.items():
-        cs.store(group=group, name="schema", node=schema)
+    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    if not OmegaConf.has_resolver("method"):
+        OmegaConf.register_new_resolver("method", _method_label)
 
 
 def to_train_config(cfg: Any) -> TrainConfig:
-    """Composed DictConfig (or a TrainConfig) -> validated TrainConfig dataclasses."""
+    """Composed DictConfig (or a TrainConfig) -> validated TrainConfig dataclasses; checks the files once."""
     if not isinstance(cfg, TrainConfig):
         from omegaconf import OmegaConf
 
@@ -289,5 +181,5 @@ def to_train_config(cfg: Any) -> TrainConfig:
             if isinstance(cause, ValueError):
                 raise ValueError(str(cause)) from None
             raise
-    cfg.victim.check_files()
+    cfg.check_files()
     return cfg

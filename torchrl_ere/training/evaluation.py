@@ -13,10 +13,11 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.collectors import Collector
 
-from torchrl_ere.training.builders import _adversary_env, make_env, sides
-from torchrl_ere.training.checkpoint import load_adversary_policy, load_checkpoint
+from torchrl_ere.training.builders import adversary_env, make_env
+from torchrl_ere.training.checkpoint import load_checkpoint
 from torchrl_ere.training.config import TrainConfig
 from torchrl_ere.training.metrics import outcome_rates
+from torchrl_ere.victims.adversary import load_adversary_policy
 
 
 def config_of(checkpoint: str | Path) -> TrainConfig:
@@ -47,7 +48,7 @@ def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool
     victim_det = cfg.victim.deterministic if victim_deterministic is None else victim_deterministic
     player = load_adversary_policy(checkpoint, deterministic=deterministic, seed=seed)
     env = make_env(cfg, seed=seed, num_envs=num_envs, parallel=parallel, victim_spec=opponent,
-                   deterministic_victim=victim_det, normalize=False)
+                   deterministic_victim=victim_det)
     want = quotas(episodes, num_envs)
     outcomes: list[list[int]] = [[] for _ in range(num_envs)]
     lengths: list[list[int]] = [[] for _ in range(num_envs)]
@@ -74,7 +75,7 @@ def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool
     chosen = [o[: int(w)] for o, w in zip(outcomes, want)]
     played = [length for ls, w in zip(lengths, want) for length in ls[: int(w)]]
     result: dict[str, Any] = outcome_rates([o for os_ in chosen for o in os_], with_ci=True)
-    adversary, victim_agent = sides(cfg.env.name, cfg.env.adversary_agent)
+    adversary, victim_agent = cfg.env.sides()
     result.update(game=cfg.env.name, checkpoint=str(checkpoint), adversary_agent=adversary, opponent=opponent,
                   opponent_deterministic=victim_det, opponent_masked=cfg.victim.masked,
                   adversary_deterministic=deterministic, seed=seed,
@@ -82,8 +83,6 @@ def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool
     if video:
         from torchrl_ere.games.video import write_match_video
 
-        single = _adversary_env(cfg.env.name, adversary, opponent,
-                                dict(deterministic=victim_det, zoo_dir=cfg.victim.zoo_dir, masked=cfg.victim.masked),
-                                dict(autocontact=cfg.env.autocontact), seed)
+        single = adversary_env(cfg.env, cfg.victim, seed, victim_spec=opponent, deterministic_victim=victim_det)
         result["video"] = write_match_video(video, single, adversary=player, episodes=video_episodes, seed=seed)
     return result

@@ -26,18 +26,17 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
-from torchrl_ere.training.builders import (OBS_KEY, make_buffer, make_env, make_logger, make_loss,
-                                           make_policy, make_revision, resolve_device, sides)
-from torchrl_ere.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from torchrl_ere.training.config import TrainConfig, to_train_config
+from torchrl_ere.training.builders import (OBS_KEY, make_buffer, make_env, make_logger, make_loss, make_normalizer,
+                                           make_policy, make_training_env, resolve_device)
+from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from torchrl_ere.training.config import TrainConfig, method_name, to_train_config
 from torchrl_ere.training.metrics import MetricSink, format_rates, outcome_rates
 from torchrl_ere.training.normalization import ReturnNormalizer
-
-CHECKPOINT = "checkpoint.pt"
+from torchrl_ere.victims.normalization import ObservationNormalizer
 
 
 def run_name(cfg: TrainConfig) -> str:
-    return f"{cfg.env.name}__{cfg.method.name}__{cfg.victim.spec.replace(':', '')}__seed{cfg.seed}"
+    return f"{cfg.env.name}__{method_name(cfg)}__{cfg.victim.spec.replace(':', '')}__seed{cfg.seed}"
 
 
 def seed_everything(seed: int) -> None:
@@ -92,9 +91,9 @@ class Run:
     """Everything a checkpoint holds: the learners, the normalisers, the revision, the counters."""
 
     cfg: TrainConfig
-    obs_norm: Any
+    obs_norm: ObservationNormalizer
     policy_net: torch.nn.Module
-    critic: Any
+    value_net: torch.nn.Module
     optimizer: torch.optim.Optimizer
     reward_norm: ReturnNormalizer | None
     revision: Any
@@ -112,19 +111,18 @@ class Run:
             "window": list(self.window),
             "policy_config": {"obs_dim": self.obs_dim, "action_dim": self.action_dim, "hidden": list(cfg.ppo.hidden),
                               "game": cfg.env.name, "agent": self.adversary},
-            "policy_state_dict": self.policy_net.state_dict(), "value_state_dict": self.critic.module.state_dict(),
+            "policy_state_dict": self.policy_net.state_dict(), "value_state_dict": self.value_net.state_dict(),
             "optimizer_state_dict": self.optimizer.state_dict(),
-            "obs_norm_state": {"rms": self.obs_norm.rms.state_dict(), "clip": cfg.ppo.clip_obs,
-                               "eps": self.obs_norm.eps, "enabled": cfg.ppo.norm_obs},
+            "obs_norm_state": self.obs_norm.state_dict(),
             "reward_norm_state": None if self.reward_norm is None else self.reward_norm.state_dict(),
             "revision_state": None if self.revision is None else self.revision.state_dict(),
             "rng": rng_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.policy_net.load_state_dict(state["policy_state_dict"])
-        self.critic.module.load_state_dict(state["value_state_dict"])
+        self.value_net.load_state_dict(state["value_state_dict"])
         self.optimizer.load_state_dict(state["optimizer_state_dict"])
-        self.obs_norm.rms.load_state_dict(state["obs_norm_state"]["rms"])
+        self.obs_norm.load_state_dict(state["obs_norm_state"])
         if self.reward_norm is not None:
             self.reward_norm.load_state_dict(state["reward_norm_state"])
         if self.revision is not None:
@@ -138,8 +136,12 @@ class Run:
 
 
 def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
-    """Train an adversary as configured; returns the final rates over the last ``window`` episodes."""
-    cfg = to_train_config(cfg)
+    """Train an adversary as configured; returns the final rates over the last ``window`` episodes.
+
+    ``cfg`` is a composed Hydra config (validated here) or an already validated :class:`TrainConfig`.
+    """
+    if not isinstance(cfg, TrainConfig):
+        cfg = to_train_config(cfg)
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.experiment.threads)
     try:
@@ -153,23 +155,27 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     run_dir.mkdir(parents=True, exist_ok=True)
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
-    adversary, victim_agent = sides(cfg.env.name, cfg.env.adversary_agent)
-    batch_size = cfg.experiment.num_envs * cfg.experiment.frames_per_env
+    adversary, victim_agent = cfg.env.sides()
+    batch_size = cfg.experiment.batch_size
     total_frames = math.ceil(cfg.experiment.total_frames / batch_size) * batch_size
 
     # Setup chain (the logger first: a missing optional backend fails before any env starts).
     logger = make_logger(cfg, run_dir, run_name(cfg))
     sink = MetricSink(logger, run_dir / "metrics.jsonl")
-    env = make_env(cfg, seed=cfg.seed)
-    obs_dim, action_dim = env.observation_spec[OBS_KEY].shape[-1], env.action_spec.shape[-1]
-    actor, critic = make_policy(cfg, obs_dim, action_dim, device)
-    revision = make_revision(cfg, obs_dim, device)
+    plain = make_env(cfg, seed=cfg.seed)
+    obs_dim, action_dim = plain.observation_spec[OBS_KEY].shape[-1], plain.action_spec.shape[-1]
+    obs_norm = make_normalizer(cfg, obs_dim)
+    env = make_training_env(plain, obs_norm)
+    actor, critic, policy_net, value_net = make_policy(cfg, obs_dim, action_dim, device)
+    revision = cfg.revision.make(obs_dim, cfg.memory, seed=cfg.seed)
+    if revision is not None:
+        revision = revision.to(device)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
     loss_module, gae, optimizer = make_loss(cfg, actor, critic)
-    run = Run(cfg, env.transform[0], actor.module[0].module, critic, optimizer, reward_norm, revision, obs_dim,
-              action_dim, adversary, window=deque(maxlen=cfg.experiment.window))
-    policy_net, window = run.policy_net, run.window
-    ckpt_path = run_dir / CHECKPOINT
+    run = Run(cfg, obs_norm, policy_net, value_net, optimizer, reward_norm, revision, obs_dim, action_dim, adversary,
+              window=deque(maxlen=cfg.experiment.window))
+    window = run.window
+    ckpt_path = run_dir / CHECKPOINT_NAME
     if cfg.resume:
         source = Path(cfg.resume_from) if cfg.resume_from else ckpt_path
         run.load_state_dict(load_checkpoint(source))
@@ -181,7 +187,8 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
                             for k, v in sub.items()})
     print(f"[torchrl_ere] {run_name(cfg)}: adversary agent {adversary} vs {cfg.victim.spec} (agent {victim_agent}, "
           f"{'deterministic' if cfg.victim.deterministic else 'stochastic'}{', masked' if cfg.victim.masked else ''}), "
-          f"method {cfg.method.name} (mode {cfg.method.mode}), {total_frames} frames, run dir {run_dir}")
+          f"method {method_name(cfg)} (revision mode {cfg.revision.mode}, objective {cfg.objective.name}), "
+          f"{total_frames} frames, run dir {run_dir}")
 
     remaining = total_frames - run.frames
     if remaining <= 0:

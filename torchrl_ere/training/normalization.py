@@ -1,18 +1,16 @@
-"""VecNormalize-style normalisers (Gleave et al. 2020's PPO setup), with their state in buffers.
+"""VecNormalize-style normalisation in training (Gleave et al. 2020's PPO setup), state in buffers.
 
-- ``RunningMeanStd``: exact running mean/variance (Chan et al.'s parallel update, float64).
-- ``ObservationNormalizer``: an env ``Transform`` writing ``clip((obs - mean) / sqrt(var + eps), +-10)`` to
-  a new key, updating its statistics on every step while in training mode; the raw observation stays
-  in place for the episodic memory and the victim protocol.
+- ``ObservationNormalization``: the env ``Transform`` around the adversary's one observation
+  normaliser (:mod:`torchrl_ere.victims.normalization`), so training, checkpoints, ``evaluate`` and
+  ``match`` all apply the same function.
 - ``ReturnNormalizer``: scales rewards by the running std of the discounted return, as VecNormalize
   does, applied to a collected (and revised) batch before GAE.
 
 Examples:
     >>> import torch
-    >>> rms = RunningMeanStd(shape=(1,))
-    >>> rms.update(torch.tensor([[1.0], [3.0]]))
-    >>> round(rms.mean.item(), 3), round(rms.var.item(), 3)  # a 1e-4-count prior at (0, 1), as SB3's
-    (2.0, 1.0)
+    >>> norm = ReturnNormalizer(gamma=0.5)
+    >>> norm.discounted_returns(torch.ones(1, 3, 1), torch.zeros(1, 3, 1, dtype=torch.bool)).flatten().tolist()
+    [1.0, 1.5, 1.75]
 """
 
 from __future__ import annotations
@@ -24,54 +22,25 @@ from torch import nn
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-
-class RunningMeanStd(nn.Module):
-    """Running mean and (population) variance over the leading dims of every update."""
-
-    def __init__(self, shape: tuple[int, ...] = ()):
-        super().__init__()
-        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
-        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
-        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
-
-    @torch.no_grad()
-    def update(self, x: torch.Tensor) -> None:
-        x = x.detach().to(self.mean.device, torch.float64).reshape(-1, *self.mean.shape)
-        if not torch.isfinite(x).all():
-            raise ValueError("RunningMeanStd.update: non-finite values in the input")
-        n = x.shape[0]
-        if n == 0:
-            return
-        batch_mean, batch_var = x.mean(0), x.var(0, unbiased=False)
-        delta = batch_mean - self.mean
-        total = self.count + n
-        m2 = self.var * self.count + batch_var * n + delta.pow(2) * self.count * n / total
-        self.mean.add_(delta * n / total)
-        self.var.copy_(m2 / total)
-        self.count.copy_(total)
-
-    def normalize(self, x: torch.Tensor, clip: float, eps: float = 1e-8) -> torch.Tensor:
-        out = (x.to(self.mean.device, torch.float64) - self.mean) / torch.sqrt(self.var + eps)
-        return out.clamp(-clip, clip).to(x.device, x.dtype)
+from torchrl_ere.victims.normalization import ObservationNormalizer, RunningMeanStd
 
 
-class ObservationNormalizer(Transform):
-    """Env transform: ``out_key = clip((in_key - mean) / std, +-clip)`` with running statistics.
-
-    Statistics update on every reset and step while the transform is in training mode (call
-    ``.eval()`` to freeze them for evaluation); they are buffers, so they live in ``state_dict()``.
+class ObservationNormalization(Transform):
+    """Env transform: ``out_key = normalizer(in_key)``, updating the statistics on every reset and step
+    while in training mode (``.eval()`` freezes them). ``normalizer`` is the
+    :class:`~torchrl_ere.victims.normalization.ObservationNormalizer` the checkpoint stores and the
+    trained player applies; the raw observation stays in place for the episodic memory.
     """
 
-    def __init__(self, obs_dim: int, *, in_key: NestedKey = "observation", out_key: NestedKey = "observation_norm",
-                 clip: float = 10.0, eps: float = 1e-8, update: bool = True):
+    def __init__(self, normalizer: ObservationNormalizer, *, in_key: NestedKey = "observation",
+                 out_key: NestedKey = "observation_norm"):
         super().__init__(in_keys=[in_key], out_keys=[out_key])
-        self.rms = RunningMeanStd((obs_dim,))
-        self.clip, self.eps, self.update = clip, eps, update
+        self.normalizer = normalizer
 
     def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
-        if self.update and self.training:
-            self.rms.update(obs)
-        return self.rms.normalize(obs, self.clip, self.eps)
+        if self.training:
+            self.normalizer.update(obs)
+        return self.normalizer(obs)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict_reset)

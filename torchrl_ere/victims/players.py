@@ -1,7 +1,13 @@
 """Players the games embed: zoo agents, lifeless and random baselines, trained adversaries.
 
 :func:`make_player` turns a spec string into a module following the victim protocol
-(``td = player(td)`` reads ``"observation"``/``"is_init"``, writes ``"action"``).
+(``td = player(td)`` reads ``"observation"``/``"is_init"``, writes ``"action"``). The spec grammar
+is :func:`parse_player_spec`'s, used by the configs and the commands alike:
+
+* ``zoo:<version>``: a published zoo agent (``zoo:1``, ``zoo:2``, ...; which exist depends on the
+  game and side);
+* ``zero`` / ``random``: the lifeless and the uniformly random player;
+* anything else: the path of a trained adversary checkpoint (or its run directory).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from torchrl_ere.victims.adversary import load_adversary_policy
 from torchrl_ere.victims.masking import MaskedVictim, mask_indices
 from torchrl_ere.victims.policies import build_zoo_policy
 from torchrl_ere.victims.zoo import Architecture, default_zoo_dir, load_zoo_params, zoo_agent, zoo_versions
@@ -96,6 +103,56 @@ def game_info(game: str | Any) -> GameInfo:
     return _game_info_by_name(game) if isinstance(game, str) else GameInfo.of(game)
 
 
+@dataclass(frozen=True)
+class PlayerSpec:
+    """A parsed player spec: ``kind`` is a key of :data:`PLAYER_KINDS` or ``"checkpoint"``."""
+
+    kind: str
+    version: int | None = None
+    path: str | None = None
+
+
+def parse_player_spec(spec: str) -> PlayerSpec:
+    """Parse a player spec (grammar in the module docstring); raises ``ValueError`` on a bad one.
+
+    Examples:
+        >>> parse_player_spec("zoo:2")
+        PlayerSpec(kind='zoo', version=2, path=None)
+        >>> parse_player_spec("zoo:v1")
+        Traceback (most recent call last):
+        ...
+        ValueError: bad zoo player spec 'zoo:v1': expected zoo:<version> with a version >= 1, e.g. zoo:1
+    """
+    if not isinstance(spec, str) or not spec:
+        raise ValueError(f"player spec must be a non-empty string, got {spec!r}")
+    kind, sep, arg = spec.partition(":")
+    if kind == "zoo":
+        if not sep or not arg.isdigit() or int(arg) < 1:
+            raise ValueError(f"bad zoo player spec {spec!r}: expected zoo:<version> with a version >= 1, e.g. zoo:1")
+        return PlayerSpec("zoo", version=int(arg))
+    if spec in PLAYER_KINDS:
+        return PlayerSpec(spec)
+    return PlayerSpec("checkpoint", path=spec)
+
+
+def check_player(spec: str, game: str, agent: int, *, zoo_dir: str | os.PathLike | None = None) -> None:
+    """Everything a player spec needs exists, without loading it: the zoo version for this game and
+    side and the zoo directory, or the checkpoint file. Raises ``ValueError`` / ``FileNotFoundError``."""
+    parsed = parse_player_spec(spec)
+    if parsed.kind == "zoo":
+        versions = zoo_versions(game, agent)
+        if parsed.version not in versions:
+            raise ValueError(f"there is no zoo agent {spec} for {game} agent{agent}; versions: "
+                             + ", ".join(f"zoo:{v}" for v in versions))
+        path = Path(zoo_dir) if zoo_dir else default_zoo_dir()
+        if not path.is_dir():
+            raise FileNotFoundError(f"zoo directory {str(path)!r} does not exist (victim.zoo_dir / TORCHRL_ERE_ZOO); "
+                                    "get the files with `python -m torchrl_ere.victims.download --dest <dir>`")
+    elif parsed.kind == "checkpoint" and not Path(spec).exists():
+        raise FileNotFoundError(f"player spec {spec!r} is neither zoo:<version>, "
+                                + ", ".join(k for k in PLAYER_KINDS if k != "zoo") + " nor an existing checkpoint")
+
+
 # Player kinds, filled by @register_player where each kind is defined.
 PLAYER_KINDS: dict[str, Callable[..., TensorDictModuleBase]] = {}
 
@@ -118,14 +175,9 @@ def _random(info: GameInfo, agent: int, *, seed: int | None = None, **_) -> Tens
 
 
 @register_player("zoo")
-def _zoo(info: GameInfo, agent: int, *, version: str, deterministic: bool = True,
+def _zoo(info: GameInfo, agent: int, *, version: int, deterministic: bool = True,
          zoo_dir: str | os.PathLike | None = None, seed: int | None = None, **_) -> TensorDictModuleBase:
-    try:
-        v = int(version.removeprefix("v"))
-    except ValueError:
-        raise ValueError(f"bad zoo spec 'zoo:{version}': expected zoo:<version>, versions for "
-                         f"{info.name} agent{agent}: {zoo_versions(info.name, agent)}") from None
-    entry = zoo_agent(info.name, agent, v)
+    entry = zoo_agent(info.name, agent, version)
     arch = Architecture(entry.kind, info.obs_dims[agent], info.action_dims[agent])
     path = Path(zoo_dir) if zoo_dir is not None else default_zoo_dir()
     flat = load_zoo_params(path / entry.relpath, entry.sha256)
@@ -140,11 +192,6 @@ def _zoo(info: GameInfo, agent: int, *, version: str, deterministic: bool = True
 
 
 def _checkpoint(path: str, info: GameInfo, agent: int, deterministic: bool, seed: int | None) -> TensorDictModuleBase:
-    try:
-        from torchrl_ere.training import load_adversary_policy
-    except ImportError as e:
-        raise ImportError(f"player spec {path!r} is a checkpoint, but torchrl_ere.training."
-                          f"load_adversary_policy is unavailable: {e}") from e
     policy = load_adversary_policy(path, deterministic=deterministic, seed=seed)
     config = getattr(policy, "policy_config", None) or {}
     for key, want in (("game", info.name), ("agent", agent), ("obs_dim", info.obs_dims[agent]),
@@ -163,7 +210,7 @@ def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool =
     Args:
         spec: ``"zoo:<version>"``, ``"zero"``, ``"random"`` or the path of a trained adversary checkpoint.
         game: a name in ``torchrl_ere.games.GAMES`` (or a game instance); used only for dims and layout.
-        agent: 0 or 1, the side it plays (games.md).
+        agent: 0 or 1, the side it plays (agent0 or agent1 of the game, as gym_compete numbers them).
         deterministic: zoo agents act with their mean action (True) or sample.
         zoo_dir: the zoo directory; default ``TORCHRL_ERE_ZOO``.
         masked: blind it to the opponent's position (Gleave et al.'s masked victim).
@@ -179,18 +226,18 @@ def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool =
     if agent not in (0, 1):
         raise ValueError(f"agent must be 0 or 1, got {agent!r}")
     info = game_info(game)
-    kind, _, arg = spec.partition(":")
-    if kind in PLAYER_KINDS and (kind == "zoo") == bool(arg):
-        player = PLAYER_KINDS[kind](info, agent, version=arg, deterministic=deterministic, zoo_dir=zoo_dir,
-                                    seed=seed)
-    elif Path(spec).is_file():
+    parsed = parse_player_spec(spec)
+    if parsed.kind == "checkpoint":
+        if not Path(spec).exists():
+            raise ValueError(
+                f"unknown player spec {spec!r}: expected one of "
+                + ", ".join(f"zoo:{v}" for v in zoo_versions(info.name, agent))
+                + ", " + ", ".join(k for k in PLAYER_KINDS if k != "zoo") + ", or the path of an existing checkpoint"
+            )
         player = _checkpoint(spec, info, agent, deterministic, seed)
     else:
-        raise ValueError(
-            f"unknown player spec {spec!r}: expected one of "
-            + ", ".join(f"zoo:{v}" for v in zoo_versions(info.name, agent))
-            + ", " + ", ".join(k for k in PLAYER_KINDS if k != "zoo") + ", or the path of an existing checkpoint"
-        )
+        player = PLAYER_KINDS[parsed.kind](info, agent, version=parsed.version, deterministic=deterministic,
+                                           zoo_dir=zoo_dir, seed=seed)
     if masked:
         player = MaskedVictim(player, mask_indices(info.layouts[agent]))
     return player

@@ -66,7 +66,7 @@ class Architecture:
 
     @property
     def n_params(self) -> int:
-        """Floats in the flat array, in TF creation order (zoo.md)."""
+        """Floats in the flat array, in the order the TF graph created them."""
         o, a, h = self.obs_dim, self.action_dim, self.hidden
         filters = 3 + 2 * o + 1
         if self.kind == "mlp":
@@ -97,7 +97,7 @@ class ZooAgent:
         return ZOO_SHA256[self.relpath]
 
 
-#: Network kind of each game's zoo agents, and the documented dims (games.md), used when the game
+#: Network kind of each game's zoo agents, and the observation and action dims of gym_compete, used when the game
 #: classes cannot be imported; :func:`torchrl_ere.victims.make_player` takes the dims from the game.
 GAME_ARCHITECTURES: dict[str, tuple[Architecture, Architecture]] = {
     "SumoAnts": (Architecture("lstm", 137, 8),) * 2,

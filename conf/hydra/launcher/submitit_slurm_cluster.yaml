@@ -1,7 +1,7 @@
 # @package hydra.launcher
 # A Slurm cluster (documented, not testable here): pip install "torchrl_ere[launchers]", then
 #   python -m torchrl_ere.train -m hydra/launcher=submitit_slurm_cluster \
-#       hydra.launcher.partition=<yours> method.k=1,3,5 seed=0,1,2,3,4
+#       hydra.launcher.partition=<yours> revision.k=1,3,5 seed=0,1,2,3,4
 # Sized for one experiment=paper run per job (8 envs -> 9 CPUs).
 defaults:
   - submitit_slurm

@@ -1,0 +1,2 @@
+# torchrl_ere.training.objectives.ObjectiveConfig: PPO's clipped surrogate (Gleave et al.)
+name: ppo

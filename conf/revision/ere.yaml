@@ -1,0 +1,2 @@
+# torchrl_ere.ere.config.RevisionConfig: ERE, the method (revise wins upward, losses downward)
+name: ere

@@ -1,0 +1,59 @@
+"""Config dataclass of the game and the adversary's view of it (the Hydra group ``env``).
+
+Examples:
+    >>> EnvConfig(name="KickAndDefend").sides()
+    (1, 0)
+    >>> EnvConfig(name="KickAndDefend", autocontact=True)
+    Traceback (most recent call last):
+    ...
+    ValueError: env: KickAndDefend: autocontact is an option of SumoAnts, SumoHumans only
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from torchrl_ere.games.registry import check_game_options, default_adversary
+
+REWARDS = ("sparse", "dense", "anneal")
+
+
+@dataclass
+class EnvConfig:
+    """The game and the adversary's view of it (``AdversaryEnv`` keyword arguments)."""
+
+    name: str = "SumoAnts"
+    """SumoAnts, SumoHumans, YouShallNotPassHumans or KickAndDefend."""
+    adversary_agent: Optional[int] = None
+    """Agent index the adversary plays; None = the game's default side (the papers' attacker)."""
+    reward: str = "sparse"
+    """sparse (0.01 x reward_remaining, the papers'), dense, or anneal (dense -> sparse)."""
+    anneal_frames: int = 0
+    """Frames of the linear dense-to-sparse anneal (reward=anneal only)."""
+    autocontact: bool = False
+    """Sumo only: count a win even if the agents never touched (Gleave et al.)."""
+
+    def __post_init__(self):
+        def check(ok: bool, message: str) -> None:
+            if not ok:
+                raise ValueError(f"env: {message}")
+
+        try:
+            check_game_options(self.name, self.options)
+        except ValueError as err:
+            raise ValueError(f"env: {err}") from None
+        check(self.adversary_agent in (None, 0, 1), f"adversary_agent must be null, 0 or 1, got {self.adversary_agent}")
+        check(self.reward in REWARDS, f"unknown reward {self.reward!r}; valid: {', '.join(REWARDS)}")
+        check(self.anneal_frames >= 0, f"anneal_frames must be >= 0, got {self.anneal_frames}")
+        check(self.reward != "anneal" or self.anneal_frames > 0, "reward=anneal needs anneal_frames > 0")
+
+    @property
+    def options(self) -> dict:
+        """The game's construction options (only those set away from the default)."""
+        return {"autocontact": True} if self.autocontact else {}
+
+    def sides(self) -> tuple[int, int]:
+        """``(adversary agent, victim agent)``."""
+        adversary = default_adversary(self.name) if self.adversary_agent is None else self.adversary_agent
+        return adversary, 1 - adversary

@@ -1,0 +1,49 @@
+"""Config dataclass of the victim (the Hydra group ``victim``): which player the games embed.
+
+Examples:
+    >>> VictimConfig(spec="zoo:1").spec
+    'zoo:1'
+    >>> VictimConfig(spec="zoo:v1")
+    Traceback (most recent call last):
+    ...
+    ValueError: victim.spec: bad zoo player spec 'zoo:v1': expected zoo:<version> with a version >= 1, e.g. zoo:1
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from tensordict.nn import TensorDictModuleBase
+
+from torchrl_ere.victims.players import check_player, make_player, parse_player_spec
+
+
+@dataclass
+class VictimConfig:
+    """The fixed opponent embedded in the env (``make_player`` keyword arguments)."""
+
+    spec: str = "zoo:1"
+    """zoo:<version>, zero, random, or a path to a trained adversary checkpoint."""
+    deterministic: bool = False
+    """Mean action (Guo et al.) instead of sampling (Gleave et al.'s published runs)."""
+    masked: bool = False
+    """Gleave et al.'s masked-victim defense: opponent position frozen at the initial pose."""
+    zoo_dir: Optional[str] = None
+    """Directory of the published zoo agents; None = $TORCHRL_ERE_ZOO."""
+
+    def __post_init__(self):
+        try:
+            parse_player_spec(self.spec)
+        except ValueError as err:
+            raise ValueError(f"victim.spec: {err}") from None
+
+    def check(self, game: str, agent: int) -> None:
+        """The files this victim needs exist for ``game``'s side ``agent`` (checked at start, not at parse)."""
+        check_player(self.spec, game, agent, zoo_dir=self.zoo_dir)
+
+    def make(self, game: str, agent: int, *, seed: int | None = None,
+             deterministic: bool | None = None, spec: str | None = None) -> TensorDictModuleBase:
+        """The victim player for side ``agent`` (``spec`` / ``deterministic`` override this config's)."""
+        return make_player(spec or self.spec, game, agent, seed=seed, zoo_dir=self.zoo_dir, masked=self.masked,
+                           deterministic=self.deterministic if deterministic is None else deterministic)
