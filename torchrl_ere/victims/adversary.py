@@ -28,6 +28,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from torchrl_ere.victims.batching import RNG_KEY, blocked, counter_normal
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 #: Version of the checkpoint layout; files of another version are refused with a clear message.
@@ -120,9 +121,20 @@ class AdversaryPlayer(TensorDictModuleBase):
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        loc, scale = self.policy(self.normalizer(tensordict.get("observation")))
+        obs = self.normalizer(tensordict.get("observation"))
+        batch = obs.shape[:-1]
+        (loc,) = blocked(lambda o: (self.policy(o)[0],), obs.reshape(-1, obs.shape[-1]))
+        loc = loc.reshape(*batch, -1)
         if not self.deterministic:
-            loc = loc + scale * torch.randn(loc.shape, generator=self.generator, dtype=loc.dtype)
+            scale = self.policy.log_std.exp()
+            rng = tensordict.get(RNG_KEY, None)
+            if rng is None:
+                noise = torch.randn(loc.shape, generator=self.generator, dtype=loc.dtype)
+            else:  # the game's own stream (victim protocol)
+                noise, rng = blocked(lambda r: counter_normal(r, loc.shape[-1]), rng.reshape(-1, 2))
+                noise = noise.reshape(loc.shape)
+                tensordict.set(RNG_KEY, rng.reshape(*batch, 2))
+            loc = loc + scale * noise
         tensordict.set("action", loc)
         return tensordict
 

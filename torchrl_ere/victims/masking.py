@@ -78,7 +78,8 @@ class MaskedVictim(TensorDictModuleBase):
         inner = td.clone(recurse=False)
         inner.set("observation", masked)
         inner = self.player(inner)
-        for key in self.player.out_keys:
-            td.set(key, inner.get(key))
+        for key in inner.keys():  # the action and everything the player carries (recurrent state, "rng")
+            if key != "observation":
+                td.set(key, inner.get(key))
         td.set(self.state_key, frozen)
         return td

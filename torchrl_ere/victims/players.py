@@ -25,6 +25,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from torchrl_ere.victims.adversary import load_adversary_policy
+from torchrl_ere.victims.batching import RNG_KEY, counter_uniform
 from torchrl_ere.victims.masking import MaskedVictim, mask_indices
 from torchrl_ere.victims.policies import build_zoo_policy
 from torchrl_ere.victims.zoo import Architecture, default_zoo_dir, load_zoo_params, zoo_agent, zoo_versions
@@ -62,8 +63,14 @@ class RandomPlayer(TensorDictModuleBase):
         self.generator = torch.Generator().manual_seed(int(seed))
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        shape = (*td.get("observation").shape[:-1], self.low.numel())
-        u = torch.rand(shape, generator=self.generator)
+        batch = td.get("observation").shape[:-1]
+        rng = td.get(RNG_KEY, None)
+        if rng is None:
+            u = torch.rand((*batch, self.low.numel()), generator=self.generator)
+        else:  # the game's own stream (victim protocol): independent of the batch it is drawn in
+            u, rng = counter_uniform(rng.reshape(-1, 2), self.low.numel())
+            u = u.to(torch.float32).reshape(*batch, -1)
+            td.set(RNG_KEY, rng.reshape(*batch, 2))
         td.set("action", self.low + (self.high - self.low) * u)
         return td
 

@@ -3,7 +3,9 @@
 Both follow the victim protocol: ``td = policy(td)`` reads ``"observation"`` and ``"is_init"`` and
 writes ``"action"``; the LSTM keeps its ``(c, h)`` state in the same tensordict (keys
 ``"zoo_policy_c"``/``"zoo_policy_h"``), zeroed wherever ``is_init`` is True. Batch dims ``[]`` and
-``[B]`` (or more) are supported.
+``[B]`` (or more) are supported, and each row's action is independent of the batch it is computed in
+(:mod:`torchrl_ere.victims.batching`): sampled actions draw from the row's ``"rng"`` stream when the
+tensordict carries one (an env seeds one per game), else from the policy's private generator.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from torchrl_ere.victims.batching import RNG_KEY, blocked, counter_normal
 from torchrl_ere.victims.zoo import Architecture
 
 
@@ -129,10 +132,15 @@ class ZooPolicy(TensorDictModuleBase):
         obz = self.obs_filter.normalize(obs.to(torch.float32).reshape(-1, self.arch.obs_dim))
         return obz, is_init.reshape(-1, 1), obs.shape[:-1]
 
-    def _act(self, mean: torch.Tensor) -> torch.Tensor:
+    def _act(self, mean: torch.Tensor, td: TensorDictBase, batch: torch.Size) -> torch.Tensor:
         if self.deterministic:
             return mean
-        noise = torch.randn(mean.shape, generator=self.generator, dtype=mean.dtype)
+        rng = td.get(RNG_KEY, None)
+        if rng is None:
+            noise = torch.randn(mean.shape, generator=self.generator, dtype=mean.dtype)
+        else:
+            noise, rng = blocked(lambda r: counter_normal(r, mean.shape[-1]), rng.reshape(-1, 2))
+            td.set(RNG_KEY, rng.reshape(*batch, 2))
         return mean + self.logstd.exp() * noise
 
     @staticmethod
@@ -164,9 +172,12 @@ class ZooMLPPolicy(ZooPolicy):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         obz, _, batch = self._observation(td)
-        self._write(td, "action", self._act(self.policy_net(obz)), batch)
         if self.compute_value:
-            self._write(td, "state_value", self.ret_filter.denormalize(self.value_net(obz)), batch)
+            mean, value = blocked(lambda o: (self.policy_net(o), self.value_net(o)), obz)
+            self._write(td, "state_value", self.ret_filter.denormalize(value), batch)
+        else:
+            (mean,) = blocked(lambda o: (self.policy_net(o),), obz)
+        self._write(td, "action", self._act(mean, td, batch), batch)
         return td
 
 
@@ -220,12 +231,14 @@ class ZooLSTMPolicy(ZooPolicy):
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         obz, is_init, batch = self._observation(td)
         keep = (~is_init.to(torch.bool)).to(obz.dtype)
-        mean, c, h = self.policy_tower(obz, self._state(td, "zoo_policy_c", keep), self._state(td, "zoo_policy_h", keep))
-        self._write(td, "action", self._act(mean), batch)
+        mean, c, h = blocked(self.policy_tower, obz, self._state(td, "zoo_policy_c", keep),
+                             self._state(td, "zoo_policy_h", keep))
+        self._write(td, "action", self._act(mean, td, batch), batch)
         self._write(td, "zoo_policy_c", c, batch)
         self._write(td, "zoo_policy_h", h, batch)
         if self.compute_value:
-            v, vc, vh = self.value_tower(obz, self._state(td, "zoo_value_c", keep), self._state(td, "zoo_value_h", keep))
+            v, vc, vh = blocked(self.value_tower, obz, self._state(td, "zoo_value_c", keep),
+                                self._state(td, "zoo_value_h", keep))
             self._write(td, "state_value", self.ret_filter.denormalize(v), batch)
             self._write(td, "zoo_value_c", vc, batch)
             self._write(td, "zoo_value_h", vh, batch)
