@@ -1,11 +1,11 @@
 """ERE benchmark: batched memory update vs a literal Algorithm 3, and the whole revision step.
 
 1. Patterns per second of the memory update on the same patterns: the batched update
-   (``EpisodicRewardRevision._fit``, minibatch Adam steps, one epoch over all patterns) versus a
+   (``EpisodicMemory.fit``, minibatch Adam steps, one epoch over all patterns) versus a
    literal Algorithm 3 (one forward, one backward and one Adam step per pattern). The literal loop
    is timed on a subset of the patterns and its per-pattern time extrapolated, as reported.
-2. Wall time of one whole revision step (``revision(batch)``: split, patterns, fit with the default
-   fit_steps / fit_batch_size, predict, group means, revise) on a 16,384-step ``[8, 2048]`` batch
+2. Wall time of one whole revision step (``revision(batch)``: assemble, patterns, fit (default: one
+   epoch over every pattern), predict, group means, revise), and its split, on a 16,384-step ``[8, 2048]`` batch
    of 500-step episodes with 380-dim observations, in steady state (held fragments from the
    previous batch completed by this one); median of several batches.
 
@@ -28,7 +28,7 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision, pattern_index
+from torchrl_ere.ere import EpisodeAssembler, EpisodicMemory, EpisodicRewardRevision, pattern_index
 
 
 def stream_batch(index: int, envs: int, horizon: int, episode_len: int, obs_dim: int, gen: torch.Generator):
@@ -46,6 +46,27 @@ def stream_batch(index: int, envs: int, horizon: int, episode_len: int, obs_dim:
         "next": {"observation": torch.randn(envs, horizon, obs_dim, generator=gen), "reward": reward,
                  "done": done, "terminated": done, "outcome": outcome.long()},
     }, batch_size=[envs, horizon])
+
+
+def _instrument(revision: EpisodicRewardRevision) -> dict[str, list[float]]:
+    """Time the revision's components on every call (episode assembly, patterns, fit, predict)."""
+    import torchrl_ere.ere.revision as module
+
+    phases: dict[str, list[float]] = {"assemble": [], "patterns": [], "fit": [], "predict": []}
+
+    def timed(name, fn):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            out = fn(*a, **k)
+            phases[name].append(time.perf_counter() - t0)
+            return out
+        return wrapper
+
+    revision.episodes.split = timed("assemble", revision.episodes.split)
+    revision.memory.fit = timed("fit", revision.memory.fit)
+    revision._predict = timed("predict", revision._predict)
+    module.pattern_index = timed("patterns", module.pattern_index)
+    return phases
 
 
 def literal_algorithm_3(memory, optimizer, patterns, targets) -> float:
@@ -83,54 +104,55 @@ def main() -> None:
 
     # ---- 1. memory update: batched vs literal Algorithm 3, on the same patterns
     torch.manual_seed(0)
-    revision = EpisodicRewardRevision(EpisodicMemory(args.obs_dim), k=args.k)
-    _, revision._held = revision._split(stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
-    episodes, _ = revision._split(stream_batch(1, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
-    revision._held = None  # episodes: the finished 500-step episodes of one steady-state batch, flat
+    assembler = EpisodeAssembler()
+    assembler(stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
+    episodes = assembler(stream_batch(1, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))
+    # episodes: the finished 500-step episodes of one steady-state batch, flat
     end = episodes["next", "done"].reshape(-1)
     idx = pattern_index(episodes["observation"], episodes["next", "observation"], end, args.k)
     returns = torch.zeros(idx.layout.length.numel(), dtype=torch.float64)
     returns.index_add_(0, idx.layout.episode, episodes["next", "reward"].reshape(-1).double())
     patterns, targets = idx.patterns(), returns[idx.layout.episode[idx.step]]
     n_patterns = patterns.shape[0]  # the literal loop gets them materialised, [P, k, D]
-    size = revision.fit_batch_size
-    revision.fit_steps = 2
-    revision._fit(idx.states, idx.index, targets)  # warm-up
-    revision.fit_steps = -(-n_patterns // size)  # one epoch over all patterns
+    memory = EpisodicMemory(args.obs_dim, fit_steps=2)
+    memory.fit(idx.states, idx.index, targets)  # warm-up
+    memory.fit_steps = None  # the default: one epoch over all patterns
     start = time.perf_counter()
-    revision._fit(idx.states, idx.index, targets)
+    memory.fit(idx.states, idx.index, targets)
     batched_s = time.perf_counter() - start
-    batched_rate = revision.fit_steps * size / batched_s
+    size = memory.fit_batch_size
+    adam_steps = -(-n_patterns // size)
+    batched_rate = n_patterns / batched_s
 
-    memory = EpisodicMemory(args.obs_dim)
-    memory.update_stats(idx.states, targets)
-    optimizer = torch.optim.Adam(memory.parameters(), lr=1e-3)
+    literal = EpisodicMemory(args.obs_dim)
+    literal.update_stats(idx.states, targets)
+    optimizer = torch.optim.Adam(literal.parameters(), lr=1e-3)
     subset = torch.randperm(n_patterns, generator=gen)[: args.literal_subset]
-    literal_algorithm_3(memory, optimizer, patterns[subset[:20]], targets[subset[:20]].float())  # warm-up
-    literal_s = literal_algorithm_3(memory, optimizer, patterns[subset], targets[subset].float())
+    literal_algorithm_3(literal, optimizer, patterns[subset[:20]], targets[subset[:20]].float())  # warm-up
+    literal_s = literal_algorithm_3(literal, optimizer, patterns[subset], targets[subset].float())
     literal_rate = subset.numel() / literal_s
     memory_update = {
         "patterns": n_patterns,
-        "batched": {"minibatch": size, "adam_steps": revision.fit_steps, "seconds": batched_s,
-                    "patterns_per_s": batched_rate},
+        "batched": {"minibatch": size, "adam_steps": adam_steps, "seconds": batched_s, "patterns_per_s": batched_rate},
         "literal_algorithm_3": {"timed_patterns": subset.numel(), "seconds_timed": literal_s,
                                 "patterns_per_s": literal_rate,
                                 "extrapolated_seconds_all_patterns": n_patterns / literal_rate},
         "speedup": batched_rate / literal_rate,
     }
     print(f"memory update on {n_patterns} patterns ({args.k} x {args.obs_dim}):")
-    print(f"  batched  (minibatch {size}, {revision.fit_steps} Adam steps = 1 epoch): {batched_s:.2f} s, "
+    print(f"  batched  (minibatch {size}, {adam_steps} Adam steps = 1 epoch): {batched_s:.2f} s, "
           f"{batched_rate:,.0f} patterns/s")
     print(f"  literal Algorithm 3 (1 forward+backward+step per pattern), {subset.numel()} patterns timed: "
           f"{literal_rate:,.0f} patterns/s, extrapolated {n_patterns / literal_rate:.1f} s for all")
     print(f"  speedup: {batched_rate / literal_rate:.1f}x")
 
-    # ---- 2. whole revision step, steady state, default settings
+    # ---- 2. whole revision step, steady state, default settings (full-epoch fit), with its phases
     results = {}
     for encoder in ("identity", "random_projection"):
         torch.manual_seed(0)
         revision = EpisodicRewardRevision(EpisodicMemory(args.obs_dim, encoder=encoder), k=args.k)
         revision(stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))  # warm-up
+        phases = _instrument(revision)
         times, finished = [], []
         for i in range(1, args.repeats + 1):
             batch = stream_batch(i, args.envs, args.horizon, args.episode_len, args.obs_dim, gen)
@@ -138,13 +160,17 @@ def main() -> None:
             out = revision(batch)
             times.append(time.perf_counter() - start)
             finished.append(int(out["next", "done"].sum()))
-        results[encoder] = {"median_s": statistics.median(times), "times_s": times,
+        split = {name: statistics.median(ts) for name, ts in phases.items()}
+        split["rest"] = statistics.median(times) - sum(split.values())
+        results[encoder] = {"median_s": statistics.median(times), "times_s": times, "phases_median_s": split,
+                            "us_per_frame": 1e6 * statistics.median(times) / steps,
                             "finished_episodes": finished, "steps_out": out.shape[0],
-                            "fit_steps": revision.fit_steps, "fit_batch_size": revision.fit_batch_size,
-                            "held_steps": revision.held_steps}
+                            "fit_steps": "one epoch" if revision.memory.fit_steps is None else revision.memory.fit_steps,
+                            "fit_batch_size": revision.memory.fit_batch_size, "held_steps": revision.held_steps}
         print(f"revision step, {steps} steps [{args.envs}, {args.horizon}], {args.episode_len}-step episodes, "
               f"encoder={encoder}: median {statistics.median(times):.2f} s over {args.repeats} "
-              f"(~{statistics.median(finished)} episodes finished per batch)")
+              f"({1e6 * statistics.median(times) / steps:.0f} us/frame; ~{statistics.median(finished)} episodes "
+              f"finished per batch); phases: " + ", ".join(f"{k} {v:.3f} s" for k, v in split.items()))
 
     machine["load_average_1min_at_end"] = os.getloadavg()[0]
     report = {"command": command, "machine": machine, "obs_dim": args.obs_dim, "k": args.k,

@@ -29,7 +29,7 @@ def checkpoint(tmp_path_factory) -> Path:
     register_configs()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=["experiment=smoke", "experiment.total_frames=500",
-                                           "experiment.frames_per_env=250", "revision=none", "victim=zero"])
+                                           "experiment.frames_per_batch=500", "revision=none", "victim=zero"])
     train(to_train_config(cfg), run)
     return run / "checkpoint.pt"
 
@@ -39,13 +39,13 @@ def test_quotas_split_episodes_evenly():
 
 
 def test_evaluate_plays_exactly_n_episodes_with_intervals(checkpoint):
-    result = evaluate(checkpoint, episodes=3, num_envs=2, parallel=False, seed=1, deterministic=True)
+    result = evaluate(checkpoint, episodes=3, games=2, seed=1, deterministic=True)
     assert result["episodes"] == 3 and result["opponent"] == "zero" and result["game"] == "SumoAnts"
     assert result["win_rate"] + result["tie_rate"] + result["loss_rate"] == pytest.approx(1.0)
     for name in ("win", "tie", "loss", "non_loss"):
         assert result[f"{name}_ci_low"] <= result[f"{name}_rate"] <= result[f"{name}_ci_high"]
     assert 1 <= result["mean_length"] <= 500
-    again = evaluate(checkpoint, episodes=3, num_envs=2, parallel=False, seed=1, deterministic=True)
+    again = evaluate(checkpoint, episodes=3, games=2, seed=1, deterministic=True)
     assert again == result  # same seed, same episodes
 
 
@@ -53,7 +53,7 @@ def test_evaluate_command_prints_json_last(checkpoint, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
     out = tmp_path / "result.json"
     res = subprocess.run([sys.executable, "-m", "torchrl_ere.evaluate", f"checkpoint={checkpoint}", "episodes=2",
-                          "parallel=false", "opponent=random", f"out={out}"], env=env, capture_output=True, text=True,
+                          "games=2", "opponent=random", f"out={out}"], env=env, capture_output=True, text=True,
                          timeout=180)
     assert res.returncode == 0, res.stderr[-3000:]
     result = json.loads(res.stdout.strip().splitlines()[-1])

@@ -21,7 +21,7 @@ def config(*overrides: str):
     register_configs()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
         return to_train_config(compose("config", overrides=["experiment=smoke", "experiment.total_frames=1000",
-                                                            "experiment.frames_per_env=250", "victim=zero",
+                                                            "experiment.frames_per_batch=500", "victim=zero",
                                                             *overrides]))
 
 

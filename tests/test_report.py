@@ -62,7 +62,7 @@ def test_joblib_multirun_then_report(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
     sweep = tmp_path / "multirun"
     cmd = [sys.executable, "-m", "torchrl_ere.train", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
-           f"hydra.sweep.dir={sweep}", "experiment=smoke", "experiment.total_frames=1000", "experiment.frames_per_env=250",
+           f"hydra.sweep.dir={sweep}", "experiment=smoke", "experiment.total_frames=1000", "experiment.frames_per_batch=500",
            "victim=zero", "revision=ere,none"]
     res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 
-TINY = ["experiment=smoke", "experiment.total_frames=1000", "experiment.frames_per_env=250"]  # 2 batches of 500
+TINY = ["experiment=smoke", "experiment.total_frames=1000", "experiment.frames_per_batch=500"]  # 2 batches of 500
 
 
 def config(*overrides: str):
@@ -77,7 +77,7 @@ def test_same_seed_same_frames_identical_metrics(zoo_dir, tmp_path):
 
 @pytest.mark.zoo
 def test_resume_continues_to_the_same_frame_count_with_the_revision_state(zoo_dir, tmp_path):
-    overrides = ("experiment=smoke", "experiment.total_frames=1500", "experiment.frames_per_env=250",
+    overrides = ("experiment=smoke", "experiment.total_frames=1500", "experiment.frames_per_batch=500",
                  f"victim.zoo_dir={zoo_dir}", "experiment.checkpoint_every=100")
     first = train(config(*overrides, "experiment.stop_after=1"), tmp_path)
     assert first["stopped"] and first["frames"] == 500

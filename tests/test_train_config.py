@@ -71,7 +71,7 @@ def test_option_files_hold_only_what_differs_from_the_schema():
 
 def test_paper_preset_is_gleave_et_al_scale(fake_zoo):
     e = to_train_config(composed("experiment=paper")).experiment
-    assert (e.total_frames, e.num_envs, e.frames_per_env, e.num_envs * e.frames_per_env) == (20_000_000, 8, 2048, 16_384)
+    assert (e.total_frames, e.frames_per_batch) == (20_000_000, 16_384) and e.frames_per_batch % e.games == 0
 
 
 @pytest.mark.parametrize("group", sorted(set(GROUPS) - {"experiment"}) + ["experiment"])

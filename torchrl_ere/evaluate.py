@@ -1,7 +1,7 @@
 """Evaluate a trained adversary: ``python -m torchrl_ere.evaluate checkpoint=<path> [key=value ...]``.
 
 Plays ``episodes`` episodes against the victim it was trained on (or ``opponent=<spec>``: any player
-the match command accepts: zoo:<v>, zero, random, a checkpoint), in parallel sub-envs, and prints
+the match command accepts: zoo:<v>, zero, random, a checkpoint), many games at once, and prints
 win/tie/loss and non-loss rates with 95% Wilson intervals; the last line is a JSON object.
 
 Examples::
@@ -32,8 +32,10 @@ class EvalConfig:
     """Player spec of the opponent; null = the victim of the training run."""
     victim_deterministic: Optional[bool] = None
     """null = as in training."""
-    num_envs: int = 2
-    parallel: bool = True
+    games: int = 16
+    """Games played at once in each worker."""
+    workers: int = 1
+    """Worker processes (ParallelEnv) when > 1."""
     seed: int = 0
     video: Optional[str] = None
     """Path of an mp4 of the first video_episodes episodes (needs MUJOCO_GL=egl)."""
@@ -68,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = parse(sys.argv[1:] if argv is None else argv)
     torch.set_num_threads(1)
     result = evaluate(cfg.checkpoint, episodes=cfg.episodes, deterministic=cfg.deterministic, opponent=cfg.opponent,
-                      victim_deterministic=cfg.victim_deterministic, num_envs=cfg.num_envs, parallel=cfg.parallel,
+                      victim_deterministic=cfg.victim_deterministic, games=cfg.games, workers=cfg.workers,
                       seed=cfg.seed, video=cfg.video, video_episodes=cfg.video_episodes)
     print(f"{result['game']}: adversary (agent {result['adversary_agent']}, "
           f"{'deterministic' if cfg.deterministic else 'stochastic'}) vs {result['opponent']} "

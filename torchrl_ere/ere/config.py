@@ -45,9 +45,9 @@ class MemoryConfig:
     encoder: str = "identity"
     """identity (standardised observation) or random_projection (fixed seeded matrix to proj_dim)."""
     proj_dim: int = 64
-    fit_steps: Optional[int] = 8
+    fit_steps: Optional[int] = None
     """Adam steps per batch of finished episodes; null = one epoch over every pattern; 0 freezes it."""
-    fit_batch_size: Optional[int] = 256
+    fit_batch_size: Optional[int] = 1024
     """Patterns per Adam step (null: all patterns of the batch)."""
     lr: float = 1e-3
     """Adam learning rate of the memory (paper: 1e-3)."""

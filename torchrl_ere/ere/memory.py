@@ -93,9 +93,10 @@ class EpisodicMemory(nn.Module):
         target_norm: rescale outputs by the running return statistics (see above).
         clip: clip standardised inputs to +-clip.
         fit_steps: Adam steps per :meth:`fit` call (one call per batch of finished episodes); ``None``
-            = one epoch, ``ceil(P / fit_batch_size)`` steps covering every pattern once (Algorithm 3's
-            batched form); 0 freezes the memory.
-        fit_batch_size: patterns per Adam step, drawn without replacement (``None``: all).
+            (default) = one epoch, ``ceil(P / fit_batch_size)`` steps covering every pattern once
+            (Algorithm 3's batched form); 0 freezes the memory.
+        fit_batch_size: patterns per Adam step, drawn without replacement (``None``: all). Default
+            1024, the fastest per pattern of 256 / 1024 / 4096 on 16k-pattern batches here.
         lr: Adam learning rate (paper: 1e-3).
         seed: seed of the random projection matrix and of the minibatch draws (in the ``state_dict``).
 
@@ -119,8 +120,8 @@ class EpisodicMemory(nn.Module):
         *,
         target_norm: bool = True,
         clip: float = 10.0,
-        fit_steps: int | None = 8,
-        fit_batch_size: int | None = 256,
+        fit_steps: int | None = None,
+        fit_batch_size: int | None = 1024,
         lr: float = 1e-3,
         seed: int = 0,
     ):

@@ -12,7 +12,7 @@ from typing import Any, NamedTuple
 import torch
 from tensordict.nn import TensorDictModule
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
-from torchrl.envs import Compose, EnvBase, ParallelEnv, RewardSum, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs import Compose, EnvBase, ParallelEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from torchrl_ere.games.config import EnvConfig
@@ -35,9 +35,11 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def adversary_env(env_cfg: EnvConfig, victim_cfg: VictimConfig, seed: int, *, victim_spec: str | None = None,
-                  deterministic_victim: bool | None = None, anneal_frames: int | None = None) -> EnvBase:
-    """One adversary view with its own victim (built inside the worker process)."""
+def adversary_env(env_cfg: EnvConfig, victim_cfg: VictimConfig, seed: int, *, num_games: int | None = None,
+                  threads: int = 1, victim_spec: str | None = None, deterministic_victim: bool | None = None,
+                  anneal_frames: int | None = None) -> EnvBase:
+    """``num_games`` adversary views (None: one, ``batch_size=[]``) with their victim, game ``i`` seeded
+    ``seed + i``; built inside the worker process."""
     from torchrl_ere.games import AdversaryEnv
 
     adversary, victim_agent = env_cfg.sides()
@@ -45,19 +47,24 @@ def adversary_env(env_cfg: EnvConfig, victim_cfg: VictimConfig, seed: int, *, vi
     kwargs = dict(reward=env_cfg.reward, **env_cfg.options)
     if env_cfg.reward == "anneal":
         kwargs["anneal_frames"] = anneal_frames or env_cfg.anneal_frames
-    return AdversaryEnv(env_cfg.name, victim, adversary_agent=adversary, seed=seed, **kwargs)
+    return AdversaryEnv(env_cfg.name, victim, adversary_agent=adversary, num_games=num_games, threads=threads,
+                        seed=seed, **kwargs)
 
 
-def make_env(cfg: TrainConfig, *, seed: int, num_envs: int | None = None, parallel: bool | None = None,
+def make_env(cfg: TrainConfig, *, seed: int, workers: int | None = None, games_per_worker: int | None = None,
              victim_spec: str | None = None, deterministic_victim: bool | None = None) -> EnvBase:
-    """Batched adversary views, sub-env ``i`` seeded ``seed + i`` (game and victim)."""
-    num_envs = cfg.experiment.num_envs if num_envs is None else num_envs
-    parallel = cfg.experiment.parallel if parallel is None else parallel
-    anneal = max(1, cfg.env.anneal_frames // num_envs) if cfg.env.reward == "anneal" else None  # per worker
-    makers = [functools.partial(adversary_env, cfg.env, cfg.victim, seed + i, victim_spec=victim_spec,
-                                deterministic_victim=deterministic_victim, anneal_frames=anneal)
-              for i in range(num_envs)]
-    return (ParallelEnv if parallel and num_envs > 1 else SerialEnv)(num_envs, makers)
+    """The adversary's games, ``batch_size=[games]`` in one process or ``[workers, games_per_worker]`` in a
+    ``ParallelEnv``; game ``g`` (in worker-major order) is seeded ``seed + g``, its victim too."""
+    e = cfg.experiment
+    workers = e.num_workers if workers is None else workers
+    games = e.games_per_worker if games_per_worker is None else games_per_worker
+    # The env's reward schedule counts its own frames (all its games): split the anneal over the workers.
+    anneal = max(1, cfg.env.anneal_frames // workers) if cfg.env.reward == "anneal" else None
+    maker = functools.partial(adversary_env, cfg.env, cfg.victim, num_games=games, threads=e.threads_per_worker,
+                              victim_spec=victim_spec, deterministic_victim=deterministic_victim, anneal_frames=anneal)
+    if workers == 1:
+        return maker(seed)
+    return ParallelEnv(workers, [functools.partial(maker, seed + w * games) for w in range(workers)])
 
 
 def make_training_env(env: EnvBase, normalizer: ObservationNormalizer) -> TransformedEnv:

@@ -20,6 +20,7 @@ Examples:
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass, field
 from typing import Any, List, Optional
@@ -85,14 +86,24 @@ class LoggerConfig:
 
 @dataclass
 class ExperimentConfig:
-    """Scale of a run: how much data, how many envs, how often to checkpoint."""
+    """Scale and layout of a run: how much data, how many games in how many processes, checkpoints.
+
+    The adversary plays ``workers x games_per_worker`` games at once: each worker process steps its
+    games together (one batched env, physics on ``threads_per_worker`` threads, the victim called once
+    per step for all of them); ``workers > 1`` runs the workers as a TorchRL ``ParallelEnv``. A batch
+    is ``frames_per_batch`` frames (rounded up to a multiple of the number of games), the same number
+    of consecutive frames of every game.
+    """
 
     total_frames: int = 163_840
-    num_envs: int = 2
-    frames_per_env: int = 2048
-    """Frames per sub-env per collected batch (batch = num_envs x frames_per_env)."""
-    parallel: bool = False
-    """ParallelEnv (one process per sub-env) instead of SerialEnv; worth it with cores to spare."""
+    frames_per_batch: int = 4096
+    """Frames per collected batch (the paper: 16,384)."""
+    workers: Optional[int] = 1
+    """Env processes; 1 = in the training process; null = one per threads_per_worker cores."""
+    games_per_worker: int = 32
+    """Games stepped together by each worker."""
+    threads_per_worker: int = 2
+    """Physics threads of each worker (results do not depend on it)."""
     checkpoint_every: int = 10
     """Iterations between checkpoints (one is always written at the end)."""
     stop_after: Optional[int] = None
@@ -101,19 +112,37 @@ class ExperimentConfig:
     """Finished episodes in the rolling win/tie/loss rates and the final print."""
     progress_bar: bool = True
     threads: int = 1
-    """torch intra-op threads of the training process (small networks: more threads only contend)."""
+    """torch intra-op threads of the training process (the memory and PPO updates)."""
 
     def __post_init__(self):
-        for key in ("total_frames", "num_envs", "frames_per_env", "checkpoint_every", "window", "threads"):
+        for key in ("total_frames", "frames_per_batch", "games_per_worker", "threads_per_worker", "checkpoint_every",
+                    "window", "threads"):
             _check(getattr(self, key) >= 1, f"experiment.{key} must be >= 1, got {getattr(self, key)}")
+        _check(self.workers is None or self.workers >= 1, f"experiment.workers must be null or >= 1, got {self.workers}")
         _check(self.stop_after is None or self.stop_after >= 1, f"experiment.stop_after must be null or >= 1, got {self.stop_after}")
-        batch = self.num_envs * self.frames_per_env
-        _check(self.total_frames >= batch, f"experiment.total_frames ({self.total_frames}) is smaller than one batch "
-               f"(num_envs x frames_per_env = {batch})")
+        _check(self.total_frames >= self.frames_per_batch, f"experiment.total_frames ({self.total_frames}) is smaller "
+               f"than one batch (frames_per_batch = {self.frames_per_batch})")
+
+    @property
+    def num_workers(self) -> int:
+        """``workers``, with null resolved from this machine's core count."""
+        if self.workers is not None:
+            return self.workers
+        return max(1, (os.cpu_count() or 1) // self.threads_per_worker)
+
+    @property
+    def games(self) -> int:
+        return self.num_workers * self.games_per_worker
+
+    @property
+    def frames_per_game(self) -> int:
+        """Consecutive frames of each game in one batch."""
+        return -(-self.frames_per_batch // self.games)
 
     @property
     def batch_size(self) -> int:
-        return self.num_envs * self.frames_per_env
+        """Frames per batch: ``frames_per_batch`` rounded up to a multiple of the number of games."""
+        return self.frames_per_game * self.games
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """Evaluate a trained adversary: N episodes against its victim (or any player), rates with 95% CIs.
 
-Episodes are played by ``num_envs`` sub-envs in parallel; sub-env ``i`` contributes its first
-``m_i`` finished episodes (the quotas sum to N), so short episodes are not over-represented.
+Episodes are played by ``workers x games`` games at once; game ``i`` contributes its first ``m_i``
+finished episodes (the quotas sum to N), so short episodes are not over-represented.
 """
 
 from __future__ import annotations
@@ -28,26 +28,27 @@ def config_of(checkpoint: str | Path) -> TrainConfig:
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
 
 
-def quotas(episodes: int, num_envs: int) -> torch.Tensor:
-    """Episodes per sub-env, as even as possible, summing to ``episodes``."""
-    base = torch.full((num_envs,), episodes // num_envs, dtype=torch.long)
-    base[: episodes % num_envs] += 1
+def quotas(episodes: int, games: int) -> torch.Tensor:
+    """Episodes per game, as even as possible, summing to ``episodes``."""
+    base = torch.full((games,), episodes // games, dtype=torch.long)
+    base[: episodes % games] += 1
     return base
 
 
 @torch.no_grad()
 def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool = False, opponent: str | None = None,
-             victim_deterministic: bool | None = None, num_envs: int = 2, parallel: bool = True, seed: int = 0,
+             victim_deterministic: bool | None = None, games: int = 16, workers: int = 1, seed: int = 0,
              video: str | None = None, video_episodes: int = 2) -> dict[str, Any]:
     """Play ``episodes`` episodes of the checkpoint's adversary; returns rates with Wilson 95% CIs."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    num_envs = max(1, min(num_envs, episodes))
+    games = max(1, min(games, -(-episodes // workers)))
+    num_envs = workers * games
     cfg = config_of(checkpoint)
     opponent = opponent or cfg.victim.spec
     victim_det = cfg.victim.deterministic if victim_deterministic is None else victim_deterministic
     player = load_adversary_policy(checkpoint, deterministic=deterministic, seed=seed)
-    env = make_env(cfg, seed=seed, num_envs=num_envs, parallel=parallel, victim_spec=opponent,
+    env = make_env(cfg, seed=seed, workers=workers, games_per_worker=games, victim_spec=opponent,
                    deterministic_victim=victim_det)
     want = quotas(episodes, num_envs)
     outcomes: list[list[int]] = [[] for _ in range(num_envs)]
@@ -55,9 +56,9 @@ def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool
     steps = torch.zeros(num_envs, dtype=torch.long)
     collector = Collector(env, player, frames_per_batch=num_envs * 500, total_frames=-1, split_trajs=False,
                           auto_register_policy_transforms=False)
-    for batch in collector:  # [num_envs, T]
-        done = batch["next", "done"].squeeze(-1)
-        outcome = batch["next", "outcome"].squeeze(-1)
+    for batch in collector:  # [games, T] or [workers, games, T]
+        done = batch["next", "done"].reshape(num_envs, -1)
+        outcome = batch["next", "outcome"].reshape(num_envs, -1)
         for i in range(num_envs):  # per sub-env bookkeeping, once per batch
             ends = done[i].nonzero().squeeze(-1)
             prev = -1

@@ -1,7 +1,7 @@
 """The training loop: Collector -> ERE revision -> reward scaling -> GAE -> buffer -> ClipPPOLoss.
 
 Read top to bottom: seeding, setup chain, (resume), then one iteration per collected batch:
-1. collect ``num_envs x frames_per_env`` frames with the current policy;
+1. collect ``frames_per_batch`` frames of all games with the current policy;
 2. revise: the ERE transform returns the batch's finished episodes with revised rewards (unfinished
    fragments wait for a later batch); plain PPO uses the batch as collected;
 3. scale rewards VecNormalize-style, then GAE on the revised, scaled rewards;
