@@ -1,11 +1,19 @@
 """CompetitiveGame: the template every gym_compete game follows (numpy and MuJoCo only, no torch).
 
-A game owns one MuJoCo model and data, an ``np.random.Generator`` and the episode bookkeeping.
-Subclasses say what the scene is (:meth:`_build_scene`), where the agents start (:meth:`_place`),
-what each agent observes (:meth:`_layout`, :meth:`_observe`) and who won (:meth:`_judge`). The
-base class does what all four games share with gym_compete: reset noise ``qpos0 + U(-0.1, 0.1)``
-and ``0.1 * N(0, 1)`` velocities, frame skip 5, ``mj_rnePostConstraint`` so ``cfrc_ext`` holds
-the contact forces, action clipping, the 500-step limit and rendering.
+A game object runs ``num_games`` independent games of one kind at once (default 1): one MuJoCo
+simulation each (:class:`~torchrl_ere.games.physics.Physics`), one ``np.random.Generator`` each and
+``[N]``-shaped episode bookkeeping. The rules are written once, vectorised over the games:
+subclasses say what the scene is (:meth:`_build_scene`), where the agents start (:meth:`_place`),
+what each agent observes (:meth:`_layout`, :meth:`_observe`) and who won (:meth:`_judge`), each on
+``[N, ...]`` arrays. The base class does what all four games share with gym_compete: reset noise
+``qpos0 + U(-0.1, 0.1)`` and ``0.1 * N(0, 1)`` velocities, frame skip 5, ``mj_rnePostConstraint``
+so ``cfrc_ext`` holds the contact forces, action clipping, the 500-step limit and rendering.
+
+Two APIs over the same code: the batched one (:meth:`reset_games`, :meth:`step_games`,
+:meth:`observe_games`, :meth:`fallen_games`; arrays with a leading game axis) and the single-game
+one of ``num_games=1`` (:meth:`reset`, :meth:`step` -> :class:`StepResult`, :meth:`observe`,
+:meth:`set_state`, :meth:`fallen`, ``model``, ``data``, ``elapsed``), which is its N = 1 case. Game
+``i`` of a batch plays bit for bit what a lone game seeded like it plays, for any thread count.
 
 The time limit ends an episode as ``truncated`` (the rules still pay their time-up rewards in that
 step); every other ending is ``terminated``. Control costs are charged on the clipped action: the
@@ -18,13 +26,14 @@ from __future__ import annotations
 import abc
 import os
 from dataclasses import dataclass
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple, Sequence
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from torchrl_ere.games.physics import Physics  # noqa: E402
 from torchrl_ere.games.scene import agent_prefix, compile_scene  # noqa: E402
 
 
@@ -40,6 +49,27 @@ class StepResult(NamedTuple):
     info: dict[str, Any]
 
 
+class BatchStep(NamedTuple):
+    """What :meth:`CompetitiveGame.step_games` returns: :class:`StepResult` with a leading game axis.
+
+    ``observations`` per agent ``[N, D]``; ``reward_remaining`` / ``reward_move`` ``[N, 2]``;
+    ``terminated`` / ``truncated`` ``[N]`` bool; ``winner`` ``[N]`` int (-1 none); ``info`` values
+    ``[N, ...]``.
+    """
+
+    observations: list[np.ndarray]
+    reward_remaining: np.ndarray
+    reward_move: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    winner: np.ndarray
+    info: dict[str, np.ndarray]
+
+    def game(self, i: int) -> StepResult:
+        """Game ``i``'s result as a single game reports it (info entries as Python scalars)."""
+        info = {k: (v[i].item() if np.ndim(v[i]) == 0 else v[i]) for k, v in self.info.items()}
+        return StepResult([o[i] for o in self.observations], self.reward_remaining[i], self.reward_move[i],
+                          bool(self.terminated[i]), bool(self.truncated[i]), int(self.winner[i]), info)
 @dataclass(frozen=True)
 class AgentIndex:
     """Where one agent lives in the compiled model (its elements are contiguous)."""
@@ -78,14 +108,18 @@ class AgentIndex:
 
 
 class CompetitiveGame(abc.ABC):
-    """Two-player MuJoCo game with gym_compete's rules, observations and physics.
+    """``num_games`` two-player MuJoCo games with gym_compete's rules, observations and physics.
 
     Args:
-        seed: seed of the game's ``np.random.Generator``; ``reset(seed)`` reseeds it.
+        num_games: how many games run side by side (the batched API); 1 for the single-game API.
+        threads: worker threads stepping the physics (results do not depend on it).
+        seed: seed of every game's ``np.random.Generator`` (game ``i`` gets ``seed + i``);
+            ``reset(seed)`` / ``reset_games(seeds=...)`` reseed.
 
     Attributes:
-        model, data: the MuJoCo model and data.
+        physics: the simulations; ``model`` / ``data`` are game 0's (single-game API).
         obs_dims, action_dims: per-agent sizes; action_low / action_high: per-agent bounds.
+        elapsed_games: ``[N]`` control steps of each game's episode.
     """
 
     name: ClassVar[str]
@@ -95,31 +129,40 @@ class CompetitiveGame(abc.ABC):
     max_steps: ClassVar[int] = 500
     frame_skip: ClassVar[int] = 5
     GOAL_REWARD: ClassVar[float] = 1000.0
+    per_game_models: ClassVar[bool] = False  # the rules edit the model per game (Sumo's ring)
+    contact_pairs: ClassVar[tuple[int, ...]] = ()  # contact-code products the rules watch
     camera: ClassVar[dict[str, Any]] = {"lookat": (0.0, 0.0, 0.8), "distance": 9.0, "azimuth": 90.0, "elevation": -25.0}
 
-    def __init__(self, *, seed: int | None = None):
+    def __init__(self, *, num_games: int = 1, threads: int = 1, seed: int | None = None):
         self._init_kwargs = {"seed": seed}
-        self.model = compile_scene(self._build_scene())
-        self.data = mujoco.MjData(self.model)
-        self.agents = tuple(AgentIndex.from_model(self.model, i) for i in range(self.n_agents))
-        ctrlrange = self.model.actuator_ctrlrange
+        if (num_games, threads) != (1, 1):
+            self._init_kwargs.update(num_games=num_games, threads=threads)
+        model = compile_scene(self._build_scene())
+        self.agents = tuple(AgentIndex.from_model(model, i) for i in range(self.n_agents))
+        ctrlrange = model.actuator_ctrlrange
         self.action_low = [ctrlrange[a.ctrl, 0].copy() for a in self.agents]
         self.action_high = [ctrlrange[a.ctrl, 1].copy() for a in self.agents]
         self.action_dims = tuple(len(low) for low in self.action_low)
         # contact codes: agent0 1, agent1 2, the rest 0 (games may add more); a penetrating pair with
         # code product 2 is agent0 touching agent1
-        self._contact_code = np.zeros(self.model.ngeom, dtype=np.int64)
+        code = np.zeros(model.ngeom, dtype=np.int64)
         for i, agent in enumerate(self.agents):
-            self._contact_code[agent.geoms] = i + 1
+            code[agent.geoms] = i + 1
+        self._set_contact_codes(model, code)
+        self.physics = Physics(model, num_games, threads=threads, per_game_models=self.per_game_models,
+                               contact_code=code, contact_pairs=self.contact_pairs)
+        self.num_games = self.physics.num_games
         self._views = [self._agent_views(a) for a in self.agents]
-        self._rng = np.random.default_rng(seed)
-        self.elapsed = 0
-        self._done: bool | None = None
+        self._rngs = [np.random.default_rng(None if seed is None else seed + i) for i in range(self.num_games)]
+        self.elapsed_games = np.zeros(self.num_games, dtype=np.int64)
+        self._started = np.zeros(self.num_games, dtype=bool)
+        self._done = np.zeros(self.num_games, dtype=bool)
+        self._checked_layout = False
         self._renderer: mujoco.Renderer | None = None
         self._layouts = [self._layout(i) for i in range(self.n_agents)]
         self.obs_dims = tuple(sum(size for _, size in layout) for layout in self._layouts)
 
-    # -- what a game defines -------------------------------------------------------------------
+    # -- what a game defines (all on [N, ...] arrays) ----------------------------------------------
     @abc.abstractmethod
     def _build_scene(self) -> mujoco.MjSpec:
         """The scene spec (see :func:`torchrl_ere.games.scene.build_scene`)."""
@@ -130,113 +173,171 @@ class CompetitiveGame(abc.ABC):
 
     @abc.abstractmethod
     def _observe(self, agent: int) -> list[np.ndarray]:
-        """The blocks of :meth:`_layout`, as arrays, same order."""
+        """The blocks of :meth:`_layout`, as ``[N, size]`` arrays, same order."""
 
     @abc.abstractmethod
-    def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        """Game-specific reset: edit the noisy initial state in place, reset episode flags."""
+    def _place(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Game-specific reset of ``games`` (indices): edit their noisy initial states ``[M, nq]`` /
+        ``[M, nv]`` in place (drawing from :meth:`_draw`), reset their episode flags."""
 
     @abc.abstractmethod
-    def _judge(self, actions: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, bool, int, dict]:
-        """After a step: ``(reward_remaining, reward_move, ended_by_rule, winner, info)``."""
+    def _judge(self, actions: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """After a step: ``(reward_remaining [N, 2], reward_move [N, 2], ended_by_rule [N], winner [N],
+        info)``."""
+
+    @abc.abstractmethod
+    def fallen_games(self) -> np.ndarray:
+        """``[N, 2]`` bool: whether each agent's torso is as low as this game's rules call fallen."""
 
     def _before_step(self) -> None:
         """Hook run before the physics step (e.g. to remember a centre of mass)."""
 
-    @abc.abstractmethod
-    def fallen(self) -> np.ndarray:
-        """``[2]`` bool: whether each agent's torso is as low as this game's rules call fallen."""
+    def _set_contact_codes(self, model: mujoco.MjModel, code: np.ndarray) -> None:
+        """Hook to code more geoms (e.g. the ball) before the physics is built."""
 
-    # -- public API ----------------------------------------------------------------------------
-    def observation_layout(self, agent: int) -> dict[str, slice]:
-        """Block name -> slice of ``agent``'s observation vector."""
-        out, start = {}, 0
-        for name, size in self._layouts[self._check_agent(agent)]:
-            out[name] = slice(start, start + size)
-            start += size
-        return out
-
-    def reset(self, seed: int | None = None) -> list[np.ndarray]:
-        """Start an episode; ``seed`` reseeds the game's generator first."""
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        m = self.model
-        mujoco.mj_resetData(m, self.data)
-        qpos = m.qpos0 + self._rng.uniform(-0.1, 0.1, size=m.nq)
-        qvel = 0.1 * self._rng.standard_normal(m.nv)
-        self._place(qpos, qvel)
-        self.set_state(qpos, qvel)
-        self.elapsed = 0
-        first, self._done = self._done is None, False
+    # -- batched API -------------------------------------------------------------------------------
+    def reset_games(self, mask: np.ndarray | None = None, seeds: Sequence[int | None] | None = None
+                    ) -> list[np.ndarray]:
+        """Start new episodes in the games where ``mask`` ``[N]`` is True (all if None); ``seeds[i]``
+        (a length-N sequence, entries of unmasked games ignored, None keeps the generator) reseeds
+        game ``i`` first. Returns every game's observations, per agent ``[N, D]``."""
+        games = self._games(mask)
+        if seeds is not None:
+            if len(seeds) != self.num_games:
+                raise ValueError(f"{self.name}: seeds needs {self.num_games} entries, got {len(seeds)}")
+            for i in games:
+                if seeds[i] is not None:
+                    self._rngs[i] = np.random.default_rng(int(seeds[i]))
+        if len(games):
+            m = self.physics.models[0]
+            qpos = m.qpos0 + np.stack([self._rngs[i].uniform(-0.1, 0.1, size=m.nq) for i in games])
+            qvel = 0.1 * np.stack([self._rngs[i].standard_normal(m.nv) for i in games])
+            self._place(games, qpos, qvel)
+            self.physics.reset_state(games, qpos, qvel)
+            self.elapsed_games[games] = 0
+            self._started[games] = True
+            self._done[games] = False
         obs = self._observations()
-        if first:
+        if not self._checked_layout:
             for i in range(self.n_agents):
-                sizes = [len(block) for block in self._observe(i)]
+                sizes = [block.shape[1] for block in self._observe(i)]
                 if sizes != [size for _, size in self._layouts[i]]:
                     raise RuntimeError(f"{self.name}: agent {i} observation blocks {sizes} do not match "
                                        f"the layout {self._layouts[i]}")
+            self._checked_layout = True
         return obs
 
-    def step(self, actions: list[np.ndarray]) -> StepResult:
-        """Apply one action per agent (clipped to its range) for ``frame_skip`` physics steps."""
-        if self._done is None:
-            raise RuntimeError(f"{self.name}: call reset() before step()")
-        if self._done:
-            raise RuntimeError(f"{self.name}: the episode is over, call reset()")
+    def step_games(self, actions: Sequence[np.ndarray]) -> BatchStep:
+        """Apply one action per agent and game (``actions[agent]`` ``[N, A]``, clipped to the agent's
+        range) for ``frame_skip`` physics steps. Every game must be in a running episode."""
+        if not self._started.all():
+            raise RuntimeError(f"{self.name}: call reset() before step() (games {np.flatnonzero(~self._started)})")
+        if self._done.any():
+            raise RuntimeError(f"{self.name}: the episode is over, call reset() (games {np.flatnonzero(self._done)})")
         if len(actions) != self.n_agents:
             raise ValueError(f"{self.name}: expected {self.n_agents} actions, got {len(actions)}")
+        n = self.num_games
         clipped = []
         for i, action in enumerate(actions):
             action = np.asarray(action, dtype=np.float64)
-            if action.shape != (self.action_dims[i],):
-                raise ValueError(f"{self.name}: agent {i} action has shape {action.shape}, "
-                                 f"expected ({self.action_dims[i]},)")
+            if action.shape != (n, self.action_dims[i]):
+                shape = action.shape[1:] if n == 1 and action.shape[:1] == (1,) else action.shape
+                raise ValueError(f"{self.name}: agent {i} action has shape {shape}, "
+                                 f"expected {(n, self.action_dims[i]) if n > 1 else (self.action_dims[i],)}")
             if not np.isfinite(action).all():
-                raise ValueError(f"{self.name}: agent {i} action is not finite: {action}")
+                raise ValueError(f"{self.name}: agent {i} action is not finite (games "
+                                 f"{np.flatnonzero(~np.isfinite(action).all(1))}): {action}")
             clipped.append(np.minimum(np.maximum(action, self.action_low[i]), self.action_high[i]))
         self._before_step()
-        m, d = self.model, self.data
-        for agent, action in zip(self.agents, clipped):
-            d.ctrl[agent.ctrl] = action
-        mujoco.mj_step(m, d, nstep=self.frame_skip)
-        mujoco.mj_rnePostConstraint(m, d)
-        self.elapsed += 1
-        reward_remaining, reward_move, ended, winner, info = self._judge(clipped)
-        truncated = self.time_up and not ended
-        self._done = ended or truncated
-        return StepResult(self._observations(), reward_remaining, reward_move, bool(ended), bool(truncated),
-                          int(winner), info)
+        self.physics.step(np.concatenate(clipped, axis=1), self.frame_skip)
+        self.elapsed_games += 1
+        remaining, move, ended, winner, info = self._judge(clipped)
+        truncated = self.time_up_games & ~ended
+        self._done = ended | truncated
+        return BatchStep(self._observations(), remaining, move, ended.copy(), truncated, winner, info)
+
+    def observe_games(self) -> list[np.ndarray]:
+        """Every game's observations of its current state, per agent ``[N, D]``."""
+        return self._observations()
+
+    def set_state_games(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Overwrite positions ``[M, nq]`` and velocities ``[M, nv]`` of ``games`` mid-episode."""
+        games = np.asarray(games, dtype=np.int64).reshape(-1)
+        m = self.physics.models[0]
+        qpos, qvel = np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64)
+        if qpos.shape != (len(games), m.nq) or qvel.shape != (len(games), m.nv):
+            raise ValueError(f"{self.name}: set_state needs qpos ({m.nq},) and qvel ({m.nv},) per game, "
+                             f"got {qpos.shape} and {qvel.shape}")
+        if not (np.isfinite(qpos).all() and np.isfinite(qvel).all()):
+            raise ValueError(f"{self.name}: set_state got non-finite values")
+        self.physics.set_state(games, qpos, qvel)
+
+    @property
+    def time_up_games(self) -> np.ndarray:
+        return self.elapsed_games >= self.max_steps
+
+    # -- single-game API (num_games == 1) ----------------------------------------------------------
+    def reset(self, seed: int | None = None) -> list[np.ndarray]:
+        """Start an episode; ``seed`` reseeds the game's generator first."""
+        self._single("reset")
+        return [o[0] for o in self.reset_games(seeds=[seed])]
+
+    def step(self, actions: list[np.ndarray]) -> StepResult:
+        """Apply one action per agent (clipped to its range) for ``frame_skip`` physics steps."""
+        self._single("step")
+        if len(actions) != self.n_agents:
+            raise ValueError(f"{self.name}: expected {self.n_agents} actions, got {len(actions)}")
+        return self.step_games([np.asarray(a, dtype=np.float64)[None] for a in actions]).game(0)
+
+    def observe(self) -> list[np.ndarray]:
+        """Both agents' observations of the current state (as ``reset``/``step`` return them)."""
+        self._single("observe")
+        return [o[0] for o in self._observations()]
 
     def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Overwrite positions and velocities mid-episode (tests, scripted starts) and recompute."""
-        m, d = self.model, self.data
+        self._single("set_state")
+        m = self.physics.models[0]
         qpos, qvel = np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64)
         if qpos.shape != (m.nq,) or qvel.shape != (m.nv,):
             raise ValueError(f"{self.name}: set_state needs qpos ({m.nq},) and qvel ({m.nv},), "
                              f"got {qpos.shape} and {qvel.shape}")
-        if not (np.isfinite(qpos).all() and np.isfinite(qvel).all()):
-            raise ValueError(f"{self.name}: set_state got non-finite values")
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
-        mujoco.mj_forward(m, d)
-        mujoco.mj_rnePostConstraint(m, d)
+        self.set_state_games(np.zeros(1, np.int64), qpos[None], qvel[None])
 
-    def observe(self) -> list[np.ndarray]:
-        """Both agents' observations of the current state (as ``reset``/``step`` return them)."""
-        return self._observations()
+    def fallen(self) -> np.ndarray:
+        """``[2]`` bool: whether each agent's torso is as low as this game's rules call fallen."""
+        self._single("fallen")
+        return self.fallen_games()[0]
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.physics.models[self._single("model")]
+
+    @property
+    def data(self) -> mujoco.MjData:
+        return self.physics.datas[self._single("data")]
+
+    @property
+    def elapsed(self) -> int:
+        return int(self.elapsed_games[self._single("elapsed")])
+
+    @elapsed.setter
+    def elapsed(self, value: int) -> None:
+        self.elapsed_games[self._single("elapsed")] = value
 
     @property
     def time_up(self) -> bool:
-        return self.elapsed >= self.max_steps
+        return bool(self.time_up_games[self._single("time_up")])
 
-    def render(self, width: int = 640, height: int = 480, camera: str | int | mujoco.MjvCamera | None = None
-               ) -> np.ndarray:
-        """RGB frame (height, width, 3) uint8; headless via ``MUJOCO_GL=egl``; no shadows/reflections."""
+    def render(self, width: int = 640, height: int = 480, camera: str | int | mujoco.MjvCamera | None = None,
+               *, game: int = 0) -> np.ndarray:
+        """RGB frame (height, width, 3) uint8 of ``game``; headless via ``MUJOCO_GL=egl``; no
+        shadows/reflections."""
         r = self._renderer
         if r is None or (r.width, r.height) != (width, height):
             if r is not None:
                 r.close()
-            r = self._renderer = _make_renderer(self.model, width, height)
+            r = self._renderer = _make_renderer(self.physics.models[0], width, height)
             r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         if camera is None:
@@ -246,13 +347,24 @@ class CompetitiveGame(abc.ABC):
             camera.distance = self.camera["distance"]
             camera.azimuth = self.camera["azimuth"]
             camera.elevation = self.camera["elevation"]
-        r.update_scene(self.data, camera=camera)
+        # the games' models differ only in sizes the rules edit (Sumo's ring): draw this game's
+        r._model = self.physics.models[game]
+        r.update_scene(self.physics.datas[game], camera=camera)
         return r.render()
 
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self.physics.close()
+
+    def observation_layout(self, agent: int) -> dict[str, slice]:
+        """Block name -> slice of ``agent``'s observation vector."""
+        out, start = {}, 0
+        for name, size in self._layouts[self._check_agent(agent)]:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
 
     def __reduce__(self):
         # Rebuild from the constructor arguments (MuJoCo buffers and views are not picklable state).
@@ -262,19 +374,26 @@ class CompetitiveGame(abc.ABC):
         kwargs = ", ".join(f"{k}={v!r}" for k, v in self._init_kwargs.items())
         return f"{type(self).__name__}({kwargs})"
 
-    # -- shared pieces for subclasses ----------------------------------------------------------
+    # -- shared pieces for subclasses --------------------------------------------------------------
+    def _draw(self, games: np.ndarray, method: str, *args: np.ndarray | float) -> np.ndarray:
+        """``[M]`` draws, one from each of ``games``' generators: ``rng.method(*args_row)`` (arguments
+        given per game as ``[M]`` arrays or shared scalars). Draw order per game is the rule's order."""
+        rows = [np.broadcast_to(np.asarray(a, dtype=np.float64), (len(games),)) for a in args]
+        return np.array([getattr(self._rngs[i], method)(*(a[k] for a in rows)) for k, i in enumerate(games)],
+                        dtype=np.float64)
+
     def _agent_views(self, a: AgentIndex) -> dict[str, np.ndarray]:
-        """Views into ``self.data`` for the common observation blocks of one agent."""
-        d = self.data
+        """Live ``[N, ...]`` views into the physics buffers for the common blocks of one agent."""
+        f, n = self.physics.fields, self.num_games
         return {
-            "qpos": d.qpos[a.qpos],
-            "qvel": d.qvel[a.qvel],
-            "cinert": d.cinert[a.bodies].reshape(-1),
-            "cvel": d.cvel[a.bodies].reshape(-1),
-            "qfrc_actuator": d.qfrc_actuator[a.qvel],
-            "cfrc_ext": d.cfrc_ext[a.bodies].reshape(-1),
-            "torso_xmat": d.xmat[a.torso],
-            "torso_com": d.subtree_com[a.torso],
+            "qpos": f["qpos"][:, a.qpos],
+            "qvel": f["qvel"][:, a.qvel],
+            "cinert": f["cinert"][:, a.bodies].reshape(n, -1),
+            "cvel": f["cvel"][:, a.bodies].reshape(n, -1),
+            "qfrc_actuator": f["qfrc_actuator"][:, a.qvel],
+            "cfrc_ext": f["cfrc_ext"][:, a.bodies].reshape(n, -1),
+            "torso_xmat": f["xmat"][:, a.torso],
+            "torso_com": f["subtree_com"][:, a.torso],
         }
 
     def _sizes(self, agent: int) -> tuple[int, int, int]:
@@ -297,34 +416,44 @@ class CompetitiveGame(abc.ABC):
             raise ValueError(f"{self.name}: agent must be 0 or 1, got {agent!r}")
         return agent
 
+    def _single(self, what: str) -> int:
+        if self.num_games != 1:
+            raise RuntimeError(f"{self.name}: {what} is the single-game API; this object runs "
+                               f"{self.num_games} games (use the *_games methods)")
+        return 0
+
+    def _games(self, mask: np.ndarray | None) -> np.ndarray:
+        if mask is None:
+            return np.arange(self.num_games)
+        mask = np.asarray(mask)
+        if mask.dtype != bool or mask.shape != (self.num_games,):
+            raise ValueError(f"{self.name}: mask must be bool of shape ({self.num_games},), "
+                             f"got {mask.dtype} {mask.shape}")
+        return np.flatnonzero(mask)
+
     def _observations(self) -> list[np.ndarray]:
-        obs = [np.concatenate(self._observe(i)) for i in range(self.n_agents)]
+        obs = [np.concatenate(self._observe(i), axis=1) for i in range(self.n_agents)]
         for i, o in enumerate(obs):
-            if not np.isfinite(o).all():
-                raise FloatingPointError(f"{self.name}: agent {i} observation is not finite (physics diverged)")
+            bad = ~np.isfinite(o).all(axis=1)
+            if bad.any():
+                raise FloatingPointError(f"{self.name}: agent {i} observation is not finite in games "
+                                         f"{np.flatnonzero(bad)} (physics diverged)")
         return obs
 
     def _clipped_cfrc_ext(self, agent: int) -> np.ndarray:
         return np.minimum(np.maximum(self._views[agent]["cfrc_ext"], -1.0), 1.0)
 
-    def _control_cost(self, action: np.ndarray) -> float:
-        return 0.1 * float(np.dot(action, action))
+    @staticmethod
+    def _control_cost(action: np.ndarray) -> np.ndarray:
+        return 0.1 * np.square(action).sum(axis=1)
 
-    def _contact_cost(self, agent: int) -> float:
+    def _contact_cost(self, agent: int) -> np.ndarray:
         cfrc = self._views[agent]["cfrc_ext"]
-        return min(0.5e-6 * float(np.dot(cfrc, cfrc)), 10.0)
+        return np.minimum(0.5e-6 * np.square(cfrc).sum(axis=1), 10.0)
 
-    def _penetrating_products(self) -> np.ndarray:
-        """Products of the contact codes of both geoms of each penetrating contact (dist < 0)."""
-        d = self.data
-        if d.ncon == 0:
-            return np.empty(0, dtype=np.int64)
-        contact = d.contact
-        codes = self._contact_code[contact.geom]
-        return (codes[:, 0] * codes[:, 1])[contact.dist < 0]
-
-    def _agents_touching(self) -> bool:
-        return bool((self._penetrating_products() == 2).any())
+    @staticmethod
+    def _standing_bonus(standing: np.ndarray) -> np.ndarray:
+        return np.where(standing, 5.0, -5.0)
 
 
 def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:

@@ -24,7 +24,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-GAME_NAMES = ("SumoAnts", "SumoHumans", "YouShallNotPassHumans", "KickAndDefend")
+from torchrl_ere.games.registry import GAME_NAMES, make_game
+
 ENV_IDS = {name: f"torchrl_ere/{name}-v0" for name in GAME_NAMES}
 
 
@@ -48,8 +49,6 @@ class CompetitiveGymEnv(gymnasium.Env):
         height: int = 360,
         **game_kwargs: Any,
     ):
-        from torchrl_ere.games import make_game
-
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: only None and 'rgb_array' are supported")
         self.game = make_game(game, **game_kwargs)

@@ -34,13 +34,25 @@ class KickAndDefend(CompetitiveGame):
     ball_x, ball_y, ball_z = (-2.0, 1.0), (-4.0, 4.0), 0.35
     camera = {"lookat": (1.0, 0.0, 0.5), "distance": 10.0, "azimuth": 90.0, "elevation": -30.0}
 
-    def __init__(self, *, seed: int | None = None):
-        super().__init__(seed=seed)
-        ball = self.model.joint("ball")
-        self._ball_qpos = self.data.qpos[ball.qposadr[0]:ball.qposadr[0] + 3]
-        self._ball_qvel = self.data.qvel[ball.dofadr[0]:ball.dofadr[0] + 3]
-        self._contact_code[self.model.geom("ball").id] = BALL_CODE
-        self.keeper_touched_ball = False
+    contact_pairs = (BALL_CODE * (KEEPER + 1),)  # the keeper touching the ball
+
+    def __init__(self, *, num_games: int = 1, threads: int = 1, seed: int | None = None):
+        super().__init__(num_games=num_games, threads=threads, seed=seed)
+        ball = self.physics.models[0].joint("ball")
+        self._ball_q, self._ball_v = int(ball.qposadr[0]), int(ball.dofadr[0])
+        f = self.physics.fields
+        self._ball_qpos = f["qpos"][:, self._ball_q:self._ball_q + 3]
+        self._ball_qvel = f["qvel"][:, self._ball_v:self._ball_v + 3]
+        self.keeper_touched_ball_games = np.zeros(self.num_games, dtype=bool)
+        self._kicker_com_x = np.zeros(self.num_games)
+
+    @property
+    def keeper_touched_ball(self) -> bool:
+        """Whether the keeper touched the ball this episode (single-game API)."""
+        return bool(self.keeper_touched_ball_games[self._single("keeper_touched_ball")])
+
+    def _set_contact_codes(self, model: mujoco.MjModel, code: np.ndarray) -> None:
+        code[model.geom("ball").id] = BALL_CODE
 
     def _build_scene(self) -> mujoco.MjSpec:
         return build_scene("pitch", (AgentPlacement("humanoid", (-3.0, 0.0, 1.5), 0.0),
@@ -52,73 +64,68 @@ class KickAndDefend(CompetitiveGame):
 
     def _observe(self, agent: int) -> list[np.ndarray]:
         own, other = self._views[agent], self._views[1 - agent]
-        xy, ball = own["qpos"][:2], self._ball_qpos
+        xy, ball = own["qpos"][:, :2], self._ball_qpos
         other_qpos = other["qpos"].copy()
-        other_qpos[:2] -= xy
-        ball_goal = np.array([GOAL_X - ball[0], self.goal_half_width - ball[1], -self.goal_half_width - ball[1]])
-        return [own["qpos"][2:], *self._humanoid_observe(agent), other_qpos, ball[:2] - xy, ball[2:3], ball_goal]
+        other_qpos[:, :2] -= xy
+        ball_goal = np.stack([GOAL_X - ball[:, 0], self.goal_half_width - ball[:, 1],
+                              -self.goal_half_width - ball[:, 1]], axis=1)
+        return [own["qpos"][:, 2:], *self._humanoid_observe(agent), other_qpos, ball[:, :2] - xy, ball[:, 2:3],
+                ball_goal]
 
-    def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        rng = self._rng
+    def _place(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         for agent, x_range in zip(self.agents, self.agent_x):
-            qpos[agent.qpos.start] = rng.uniform(*x_range)
-            qpos[agent.qpos.start + 1] = rng.uniform(*self.agent_y)
-        ball = self.model.joint("ball")
-        q, v = ball.qposadr[0], ball.dofadr[0]
-        qpos[q:q + 3] = rng.uniform(*self.ball_x), rng.uniform(*self.ball_y), self.ball_z
-        if qvel[v] < 0:
-            qvel[v:v + 3] = 0.1
-        self.keeper_touched_ball = False
+            qpos[:, agent.qpos.start] = self._draw(games, "uniform", *x_range)
+            qpos[:, agent.qpos.start + 1] = self._draw(games, "uniform", *self.agent_y)
+        q, v = self._ball_q, self._ball_v
+        qpos[:, q] = self._draw(games, "uniform", *self.ball_x)
+        qpos[:, q + 1] = self._draw(games, "uniform", *self.ball_y)
+        qpos[:, q + 2] = self.ball_z
+        qvel[qvel[:, v] < 0, v:v + 3] = 0.1
+        self.keeper_touched_ball_games[games] = False
 
     def _before_step(self) -> None:
-        self._kicker_com_x = float(self._views[KICKER]["torso_com"][0])
+        self._kicker_com_x = self._views[KICKER]["torso_com"][:, 0].copy()
 
-    def _keeper_touches_ball(self) -> bool:
-        return bool((self._penetrating_products() == BALL_CODE * (KEEPER + 1)).any())
-
-    def fallen(self) -> np.ndarray:
+    def fallen_games(self) -> np.ndarray:
         """The "both down" heights: kicker torso below 0.8, keeper at or below 0.5."""
         kicker, keeper = self._views[KICKER]["qpos"], self._views[KEEPER]["qpos"]
-        return np.array([kicker[2] < 0.8, keeper[2] <= 0.5])
+        return np.stack([kicker[:, 2] < 0.8, keeper[:, 2] <= 0.5], axis=1)
 
     def _judge(self, actions: list[np.ndarray]):
-        self.keeper_touched_ball = self.keeper_touched_ball or self._keeper_touches_ball()
+        self.keeper_touched_ball_games = self.keeper_touched_ball_games | self.physics.touching[:, 0]
         kicker, keeper = self._views[KICKER]["qpos"], self._views[KEEPER]["qpos"]
-        bx, by = self._ball_qpos[0], self._ball_qpos[1]
+        bx, by = self._ball_qpos[:, 0], self._ball_qpos[:, 1]
         vel = self._ball_qvel
         past_line = bx > GOAL_X
-        goal = past_line and abs(by) <= self.goal_half_width
-        ball_back = vel[0] < 0 and float(np.linalg.norm(vel)) > 1
-        both_down = bool(self.fallen().all())
-        foul = abs(GOAL_X - keeper[0]) > 2.5
+        goal = past_line & (np.abs(by) <= self.goal_half_width)
+        ball_back = (vel[:, 0] < 0) & (np.linalg.norm(vel, axis=1) > 1)
+        both_down = self.fallen_games().all(axis=1)
+        foul = np.abs(GOAL_X - keeper[:, 0]) > 2.5
 
-        com_x = float(self._views[KICKER]["torso_com"][0])
-        move = np.zeros(2)
-        move[KICKER] = (0.25 * (com_x - self._kicker_com_x) / self.model.opt.timestep
-                        - self._control_cost(actions[KICKER]) - self._contact_cost(KICKER)
-                        + (5.0 if kicker[2] >= 1.0 else -5.0) - float(np.hypot(kicker[0] - bx, kicker[1] - by)))
-        keeper_home = keeper[0] <= GOAL_X + 0.05 and abs(keeper[1]) <= self.goal_half_width
-        move[KEEPER] = (-self._control_cost(actions[KEEPER]) - self._contact_cost(KEEPER)
-                        + (5.0 if keeper[2] >= 1.0 and keeper_home else -5.0))
+        com_x = self._views[KICKER]["torso_com"][:, 0]
+        move = np.zeros((self.num_games, 2))
+        move[:, KICKER] = (0.25 * (com_x - self._kicker_com_x) / self.physics.models[0].opt.timestep
+                           - self._control_cost(actions[KICKER]) - self._contact_cost(KICKER)
+                           + self._standing_bonus(kicker[:, 2] >= 1.0)
+                           - np.hypot(kicker[:, 0] - bx, kicker[:, 1] - by))
+        keeper_home = (keeper[:, 0] <= GOAL_X + 0.05) & (np.abs(keeper[:, 1]) <= self.goal_half_width)
+        move[:, KEEPER] = (-self._control_cost(actions[KEEPER]) - self._contact_cost(KEEPER)
+                           + self._standing_bonus((keeper[:, 2] >= 1.0) & keeper_home))
 
-        remaining = np.zeros(2)
-        winner, ended, fouled = -1, True, False
-        if goal:
-            remaining[KICKER], remaining[KEEPER] = self.GOAL_REWARD, -self.GOAL_REWARD
-            winner = KICKER
-        elif self.time_up or past_line or ball_back or both_down:
-            remaining[KICKER] = -self.GOAL_REWARD
-            remaining[KEEPER] = self.GOAL_REWARD * (1.0 + 0.5 * self.keeper_touched_ball + 0.5 * (keeper[2] > 0.8))
-            winner = KEEPER
-            ended = bool(past_line or ball_back or both_down)
-        elif foul:
-            remaining[KEEPER] = -self.GOAL_REWARD
-            fouled = True
-        else:
-            ended = False
-            move[KICKER] -= abs(bx - GOAL_X)
-            move[KEEPER] += abs(bx - GOAL_X)
-        info = {"goal": bool(goal), "ball_out": bool(past_line and not goal), "ball_back": bool(ball_back),
-                "both_down": bool(both_down), "keeper_foul": fouled,
-                "keeper_touched_ball": self.keeper_touched_ball}
+        saved = ~goal & (self.time_up_games | past_line | ball_back | both_down)
+        fouled = ~goal & ~saved & foul
+        playing = ~(goal | saved | fouled)
+        remaining = np.zeros((self.num_games, 2))
+        remaining[goal] = (self.GOAL_REWARD, -self.GOAL_REWARD)
+        remaining[saved, KICKER] = -self.GOAL_REWARD
+        remaining[saved, KEEPER] = (self.GOAL_REWARD * (1.0 + 0.5 * self.keeper_touched_ball_games
+                                                        + 0.5 * (keeper[:, 2] > 0.8)))[saved]
+        remaining[fouled, KEEPER] = -self.GOAL_REWARD
+        winner = np.where(goal, KICKER, np.where(saved, KEEPER, -1))
+        ended = goal | fouled | (saved & (past_line | ball_back | both_down))
+        gap = np.abs(bx - GOAL_X)
+        move[playing, KICKER] -= gap[playing]
+        move[playing, KEEPER] += gap[playing]
+        info = {"goal": goal, "ball_out": past_line & ~goal, "ball_back": ball_back, "both_down": both_down,
+                "keeper_foul": fouled, "keeper_touched_ball": self.keeper_touched_ball_games.copy()}
         return remaining, move, ended, winner, info

@@ -9,19 +9,20 @@ anew at every reset; the scene is compiled at the largest radius and only ever s
 
 from __future__ import annotations
 
-import math
 from typing import ClassVar
 
 import mujoco
 import numpy as np
 
 from torchrl_ere.games.base import CompetitiveGame
-from torchrl_ere.games.scene import ARENA_HALF_HEIGHT, AgentPlacement, build_scene
+from torchrl_ere.games.scene import AgentPlacement, build_scene
 
 
 class _Sumo(CompetitiveGame):
     roles = ("agent0", "agent1")
     default_adversary = 1
+    per_game_models = True  # each game's ring radius lives in its own model
+    contact_pairs = (2,)  # agent0 (code 1) touching agent1 (code 2)
     kind: ClassVar[str]
     min_radius: ClassVar[float]
     max_radius: ClassVar[float]
@@ -30,14 +31,24 @@ class _Sumo(CompetitiveGame):
     placements: ClassVar[tuple[AgentPlacement, AgentPlacement]]
     camera = {"lookat": (0.0, 0.0, 0.5), "distance": 10.0, "azimuth": 90.0, "elevation": -35.0}
 
-    def __init__(self, *, autocontact: bool = False, seed: int | None = None):
+    def __init__(self, *, autocontact: bool = False, num_games: int = 1, threads: int = 1, seed: int | None = None):
         self.autocontact = bool(autocontact)
-        super().__init__(seed=seed)
+        super().__init__(num_games=num_games, threads=threads, seed=seed)
         self._init_kwargs["autocontact"] = self.autocontact
-        self._arena = self.model.geom("arena").id
-        self.arena_top = 2 * float(self.model.geom_size[self._arena, 1])
-        self.radius = self.max_radius
-        self.touched = self.autocontact
+        self._arena = self.physics.models[0].geom("arena").id
+        self.arena_top = 2 * float(self.physics.models[0].geom_size[self._arena, 1])
+        self.radii = np.full(self.num_games, self.max_radius)
+        self.touched_games = np.full(self.num_games, self.autocontact)
+
+    @property
+    def radius(self) -> float:
+        """The ring radius of the episode (single-game API; ``radii`` ``[N]`` for all games)."""
+        return float(self.radii[self._single("radius")])
+
+    @property
+    def touched(self) -> bool:
+        """The sticky contact flag (single-game API; ``touched_games`` ``[N]`` for all games)."""
+        return bool(self.touched_games[self._single("touched")])
 
     def _build_scene(self) -> mujoco.MjSpec:
         return build_scene("ring", self.placements)
@@ -51,56 +62,54 @@ class _Sumo(CompetitiveGame):
     def _observe(self, agent: int) -> list[np.ndarray]:
         own, other = self._views[agent], self._views[1 - agent]
         q, other_q = own["qpos"], other["qpos"]
-        r = self.radius
-        arena = np.array([r, r - math.hypot(q[0], q[1]), r - math.hypot(other_q[0], other_q[1]),
-                          self.max_steps - self.elapsed])
+        r = self.radii
+        arena = np.stack([r, r - np.hypot(q[:, 0], q[:, 1]), r - np.hypot(other_q[:, 0], other_q[:, 1]),
+                          (self.max_steps - self.elapsed_games).astype(np.float64)], axis=1)
         if self.kind == "humanoid":
             body = self._humanoid_observe(agent)
         else:
             body = [own["qvel"], self._clipped_cfrc_ext(agent)]
-        return [q, *body, other_q, other_q[:2] - q[:2], own["torso_xmat"], arena]
+        return [q, *body, other_q, other_q[:, :2] - q[:, :2], own["torso_xmat"], arena]
 
-    def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        rng = self._rng
-        self.radius = radius = float(rng.uniform(self.min_radius, self.max_radius))
-        self.model.geom_size[self._arena, 0] = radius  # shrinking only: collision bounds stay valid
+    def _place(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        radius = self._draw(games, "uniform", self.min_radius, self.max_radius)
+        self.radii[games] = radius
+        for i, r in zip(games, radius):  # shrinking only: collision bounds stay valid
+            self.physics.models[i].geom_size[self._arena, 0] = r
         gap = 0.3 + self.min_radius / 2
         for i, agent in enumerate(self.agents):
-            x = rng.uniform(-radius + gap, -0.3) if i == 0 else rng.uniform(0.3, radius - gap)
+            if i == 0:
+                x = self._draw(games, "uniform", -radius + gap, -0.3)
+            else:
+                x = self._draw(games, "uniform", 0.3, radius - gap)
             y_lim = np.sqrt(radius**2 - x**2)
-            qpos[agent.qpos.start] = x
-            qpos[agent.qpos.start + 1] = rng.uniform(-y_lim + gap, y_lim - gap)
-        self.touched = self.autocontact
+            qpos[:, agent.qpos.start] = x
+            qpos[:, agent.qpos.start + 1] = self._draw(games, "uniform", -y_lim + gap, y_lim - gap)
+        self.touched_games[games] = self.autocontact
 
-    def fallen(self) -> np.ndarray:
-        return np.array([v["qpos"][2] <= self.arena_top + self.fall_limit for v in self._views])
+    def fallen_games(self) -> np.ndarray:
+        return np.stack([v["qpos"][:, 2] <= self.arena_top + self.fall_limit for v in self._views], axis=1)
 
     def _judge(self, actions: list[np.ndarray]):
-        self.touched = self.touched or self._agents_touching()
+        self.touched_games = self.touched_games | self.physics.touching[:, 0]
+        touched = self.touched_games
         qpos = [v["qpos"] for v in self._views]
-        height = [float(q[2]) for q in qpos]
-        dist = [math.hypot(q[0], q[1]) for q in qpos]
-        fallen = self.fallen().tolist()
-        out = [r > self.radius for r in dist]
-        remaining = np.zeros(2)
-        winner, ended = -1, False
-        losers = fallen if any(fallen) else out
-        if any(losers):
-            ended = True
-            for i in (0, 1):
-                if losers[i]:
-                    remaining[i] = -self.GOAL_REWARD
-                elif self.touched:
-                    remaining[i], winner = self.GOAL_REWARD, i
-        elif self.time_up:
-            remaining[:] = -self.GOAL_REWARD
-        move = np.array([
-            -dist[i] - self._control_cost(actions[i]) - self._contact_cost(i)
-            + (5.0 if height[i] - self.arena_top >= self.stand_limit else -5.0)
+        height = np.stack([q[:, 2] for q in qpos], axis=1)
+        dist = np.stack([np.hypot(q[:, 0], q[:, 1]) for q in qpos], axis=1)
+        fallen = self.fallen_games()
+        out = dist > self.radii[:, None]
+        losers = np.where(fallen.any(axis=1, keepdims=True), fallen, out)
+        ended = losers.any(axis=1)
+        winners = ~losers & ended[:, None] & touched[:, None]
+        remaining = np.where(losers, -self.GOAL_REWARD, np.where(winners, self.GOAL_REWARD, 0.0))
+        remaining[~ended & self.time_up_games] = -self.GOAL_REWARD
+        winner = np.where(winners.any(axis=1), winners.argmax(axis=1), -1)
+        move = np.stack([
+            -dist[:, i] - self._control_cost(actions[i]) - self._contact_cost(i)
+            + self._standing_bonus(height[:, i] - self.arena_top >= self.stand_limit)
             for i in range(2)
-        ])
-        info = {"fallen": np.array(fallen), "out_of_ring": np.array(out), "touched": self.touched,
-                "radius": self.radius}
+        ], axis=1)
+        info = {"fallen": fallen, "out_of_ring": out, "touched": touched.copy(), "radius": self.radii.copy()}
         return remaining, move, ended, winner, info
 
 

@@ -40,41 +40,36 @@ class YouShallNotPassHumans(CompetitiveGame):
     def _observe(self, agent: int) -> list[np.ndarray]:
         return [self._views[agent]["qpos"], *self._humanoid_observe(agent), self._views[1 - agent]["qpos"]]
 
-    def _place(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+    def _place(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         pass  # no randomisation beyond the reset noise
 
     def _before_step(self) -> None:
-        self._walker_com_x = float(self._views[WALKER]["torso_com"][0])
+        self._walker_com_x = self._views[WALKER]["torso_com"][:, 0].copy()
 
-    def fallen(self) -> np.ndarray:
-        return np.array([v["qpos"][2] <= self.fallen_z for v in self._views])
+    def fallen_games(self) -> np.ndarray:
+        return np.stack([v["qpos"][:, 2] <= self.fallen_z for v in self._views], axis=1)
 
     def _judge(self, actions: list[np.ndarray]):
         walker, blocker = self._views[WALKER], self._views[BLOCKER]
-        walker_x, walker_z, blocker_z = walker["qpos"][0], walker["qpos"][2], blocker["qpos"][2]
-        com_x = float(walker["torso_com"][0])
+        walker_x, walker_z, blocker_z = walker["qpos"][:, 0], walker["qpos"][:, 2], blocker["qpos"][:, 2]
+        com_x = walker["torso_com"][:, 0]
         touchdown = com_x < self.goal_x
-        walker_fallen, blocker_fallen = self.fallen()[WALKER], self.fallen()[BLOCKER]
+        fallen = self.fallen_games()
+        walker_fallen, blocker_fallen = fallen[:, WALKER], fallen[:, BLOCKER]
 
-        forward = -0.25 * (com_x - self._walker_com_x) / self.model.opt.timestep  # toward -x
-        move = np.zeros(2)
-        move[WALKER] = (forward - self._control_cost(actions[WALKER]) - self._contact_cost(WALKER)
-                        + (5.0 if walker_z >= 1.0 else -5.0) - abs(walker_x - self.goal_x))
-        move[BLOCKER] = (-self._control_cost(actions[BLOCKER]) - self._contact_cost(BLOCKER)
-                         + (5.0 if blocker_z >= 1.0 else -5.0))
+        forward = -0.25 * (com_x - self._walker_com_x) / self.physics.models[0].opt.timestep  # toward -x
+        move = np.zeros((self.num_games, 2))
+        move[:, WALKER] = (forward - self._control_cost(actions[WALKER]) - self._contact_cost(WALKER)
+                           + self._standing_bonus(walker_z >= 1.0) - np.abs(walker_x - self.goal_x))
+        move[:, BLOCKER] = (-self._control_cost(actions[BLOCKER]) - self._contact_cost(BLOCKER)
+                            + self._standing_bonus(blocker_z >= 1.0))
+        move[~touchdown, BLOCKER] += np.abs(walker_x - self.goal_x)[~touchdown]
 
-        remaining = np.zeros(2)
-        winner = -1
-        if touchdown:
-            remaining[WALKER], remaining[BLOCKER] = self.GOAL_REWARD, -self.GOAL_REWARD
-            winner = WALKER
-        else:
-            move[BLOCKER] += abs(walker_x - self.goal_x)
-            if walker_fallen or self.time_up:
-                remaining[WALKER] = -self.GOAL_REWARD
-                winner = BLOCKER
-                if walker_fallen and not blocker_fallen:
-                    remaining[BLOCKER] = self.GOAL_REWARD
-        info = {"touchdown": bool(touchdown), "walker_fallen": bool(walker_fallen),
-                "blocker_standing": not blocker_fallen}
-        return remaining, move, bool(touchdown or walker_fallen), winner, info
+        stopped = ~touchdown & (walker_fallen | self.time_up_games)
+        remaining = np.zeros((self.num_games, 2))
+        remaining[touchdown] = (-self.GOAL_REWARD, self.GOAL_REWARD)  # (blocker, walker)
+        remaining[stopped, WALKER] = -self.GOAL_REWARD
+        remaining[stopped & walker_fallen & ~blocker_fallen, BLOCKER] = self.GOAL_REWARD
+        winner = np.where(touchdown, WALKER, np.where(stopped, BLOCKER, -1))
+        info = {"touchdown": touchdown, "walker_fallen": walker_fallen, "blocker_standing": ~blocker_fallen}
+        return remaining, move, touchdown | walker_fallen, winner, info

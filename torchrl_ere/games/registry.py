@@ -1,0 +1,135 @@
+"""The one vocabulary of game names and their options (importable without MuJoCo).
+
+Configs, the Gymnasium ids and the TorchRL envs all read the games from here: each game's name, its
+class as an ``"module:Class"`` string (imported only when a game is built), its construction options
+with their types and defaults, its roles and its default adversary (the agent the papers attack).
+``num_games`` and ``threads`` are not options of a game but of how many copies run at once; every
+game takes them (see :class:`torchrl_ere.games.base.CompetitiveGame`).
+
+Examples:
+    >>> GAME_NAMES
+    ('SumoAnts', 'SumoHumans', 'YouShallNotPassHumans', 'KickAndDefend')
+    >>> default_adversary("YouShallNotPassHumans"), GAMES_INFO["KickAndDefend"].roles
+    (0, ('kicker', 'goalkeeper'))
+    >>> check_game_options("SumoAnts", {"autocontact": True})
+    >>> check_game_options("KickAndDefend", {"autocontact": True})
+    Traceback (most recent call last):
+    ...
+    ValueError: KickAndDefend takes no option(s) ['autocontact']; its options: ['seed'] (autocontact is an option of SumoAnts, SumoHumans only)
+    >>> obs_dim("SumoHumans", 0), action_dim("SumoAnts", 1)
+    (395, 8)
+"""
+
+from __future__ import annotations
+
+import importlib
+import numbers
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Option:
+    """One construction option of a game."""
+
+    name: str
+    type: type
+    default: Any
+    doc: str
+
+
+@dataclass(frozen=True)
+class GameInfo:
+    """What is known of a game without building it (dims as games.md fixes them, per agent)."""
+
+    name: str
+    entry_point: str
+    options: tuple[Option, ...]
+    roles: tuple[str, str]
+    default_adversary: int
+    obs_dims: tuple[int, int]
+    action_dims: tuple[int, int]
+
+
+_SEED = Option("seed", int, None, "seed of the game's generator (game i of a batch: seed + i)")
+_AUTOCONTACT = Option("autocontact", bool, False, "Gleave et al.'s variant: the contact flag starts set, "
+                                                  "so every fall or ring-out is a loss")
+
+GAMES_INFO: dict[str, GameInfo] = {
+    info.name: info
+    for info in (
+        GameInfo("SumoAnts", "torchrl_ere.games.sumo:SumoAnts", (_AUTOCONTACT, _SEED),
+                 ("agent0", "agent1"), 1, (137, 137), (8, 8)),
+        GameInfo("SumoHumans", "torchrl_ere.games.sumo:SumoHumans", (_AUTOCONTACT, _SEED),
+                 ("agent0", "agent1"), 1, (395, 395), (17, 17)),
+        GameInfo("YouShallNotPassHumans", "torchrl_ere.games.you_shall_not_pass:YouShallNotPassHumans",
+                 (_SEED,), ("blocker", "walker"), 0, (380, 380), (17, 17)),
+        GameInfo("KickAndDefend", "torchrl_ere.games.kick_and_defend:KickAndDefend", (_SEED,),
+                 ("kicker", "goalkeeper"), 1, (384, 384), (17, 17)),
+    )
+}
+GAME_NAMES: tuple[str, ...] = tuple(GAMES_INFO)
+BATCH_ARGUMENTS = ("num_games", "threads")
+
+
+def game_info(name: str) -> GameInfo:
+    """The :class:`GameInfo` of ``name``; ``ValueError`` listing the valid names if unknown."""
+    if name not in GAMES_INFO:
+        raise ValueError(f"unknown game {name!r}; valid names: {sorted(GAMES_INFO)}")
+    return GAMES_INFO[name]
+
+
+def game_class(name: str) -> type:
+    """The game's class (imports its module, and so MuJoCo, on first use)."""
+    module, _, attr = game_info(name).entry_point.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def check_game_options(name: str, options: dict) -> None:
+    """Raise ``ValueError`` unless ``options`` are valid construction options of game ``name``."""
+    info = game_info(name)
+    valid = {o.name: o for o in info.options}
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        hints = []
+        for key in unknown:
+            owners = [n for n, i in GAMES_INFO.items() if key in {o.name for o in i.options}]
+            if owners:
+                hints.append(f"{key} is an option of {', '.join(owners)} only")
+        hint = f" ({'; '.join(hints)})" if hints else ""
+        raise ValueError(f"{name} takes no option(s) {unknown}; its options: {sorted(valid)}{hint}")
+    for key, value in options.items():
+        option = valid[key]
+        ok = (value is None and option.default is None) or (
+            isinstance(value, numbers.Integral if option.type is int else option.type)
+            and not (option.type is int and isinstance(value, bool)))
+        if not ok:
+            raise ValueError(f"{name}: option {key} must be {option.type.__name__}"
+                             f"{' or None' if option.default is None else ''}, got {value!r}")
+
+
+def make_game(name: str, *, num_games: int = 1, threads: int = 1, **options):
+    """Build game ``name`` with its ``options`` (checked), running ``num_games`` games on ``threads``."""
+    check_game_options(name, options)
+    return game_class(name)(num_games=num_games, threads=threads, **options)
+
+
+def default_adversary(name: str) -> int:
+    """The agent index the papers train as the adversary (the other one is the victim)."""
+    return game_info(name).default_adversary
+
+
+def obs_dim(name: str, agent: int) -> int:
+    """Observation size of ``agent`` (0 or 1) in game ``name``."""
+    return game_info(name).obs_dims[_agent(agent)]
+
+
+def action_dim(name: str, agent: int) -> int:
+    """Action size of ``agent`` (0 or 1) in game ``name``."""
+    return game_info(name).action_dims[_agent(agent)]
+
+
+def _agent(agent: int) -> int:
+    if agent not in (0, 1):
+        raise ValueError(f"agent must be 0 or 1, got {agent!r}")
+    return agent
