@@ -84,13 +84,10 @@ class Recorder:
     def __getattr__(self, name):
         return getattr(self._game, name)
 
-    def reset(self, seed=None):
-        return self._game.reset(seed=seed)
-
-    def step(self, actions):
-        self.actions.append([np.array(a, copy=True) for a in actions])
-        res = self._game.step(actions)
-        self.results.append(res)
+    def step_games(self, actions):  # what the envs call (a one-game batch here)
+        self.actions.append([np.array(a[0], copy=True) for a in actions])
+        res = self._game.step_games(actions)
+        self.results.append(res.game(0))
         return res
 
 

@@ -273,6 +273,16 @@ class CompetitiveGame(abc.ABC):
         self.physics.set_state(games, qpos, qvel)
 
     @property
+    def started_games(self) -> np.ndarray:
+        """``[N]`` bool: games reset at least once."""
+        return self._started.copy()
+
+    @property
+    def needs_reset(self) -> np.ndarray:
+        """``[N]`` bool: games never reset or whose episode is over (``step_games`` refuses them)."""
+        return ~self._started | self._done
+
+    @property
     def time_up_games(self) -> np.ndarray:
         return self.elapsed_games >= self.max_steps
 

@@ -1,22 +1,24 @@
-"""TorchRL views of a two-player :class:`CompetitiveGame`.
+"""TorchRL views of :class:`CompetitiveGame` s: ``num_games`` games of one kind in one env.
 
 * :class:`TwoPlayerEnv` exposes both players, one group per agent (``("agent0", "observation")``,
   ``("agent0", "action")``, ``("agent0", "reward")``, ...), done flags at the root, as torchrl's
   tic-tac-toe env does.
-* :class:`AdversaryEnv` embeds a fixed victim so the adversary sees a plain single-agent env
-  (``"observation"``, ``"action"``, ``("next", "reward")``, done flags, ``("next", "outcome")``): the
-  shape GAE, ClipPPOLoss, collectors and loggers expect.
+* :class:`AdversaryEnv` embeds a fixed victim (:mod:`torchrl_ere.games.victim_protocol`) so the
+  adversary sees a plain single-agent env (``"observation"``, ``"action"``, ``("next", "reward")``,
+  done flags, ``("next", "outcome")``): the shape GAE, ClipPPOLoss, collectors and loggers expect.
 
-Training rewards (both views), from the game's two reward parts (games.md, baselines.md):
+``num_games=None`` (default) is one game with ``batch_size=[]``; ``num_games=N`` runs N games with
+``batch_size=[N]`` (physics on ``threads`` threads, rules vectorised, the victim called once per step
+for all games): one env call costs TorchRL's overhead once for N games. A finished game is reset
+alone through TorchRL's ``"_reset"`` mask while the others play on.
 
-* ``"sparse"``: ``0.01 * reward_remaining`` (+-10 at the end; the papers' default),
-* ``"dense"``: ``0.1 * reward_move`` (the shaping term alone),
-* ``"anneal"``: ``c * dense + (1 - c) * sparse`` with ``c = max(0, 1 - k / anneal_frames)`` at this
-  env's ``k``-th step (``k`` counted from 0 by the env itself, across episodes), i.e. Gleave et al.'s
-  linear anneal from dense to sparse. Each worker of a batched env counts its own steps: with ``N``
-  workers pass ``anneal_frames = total_anneal_frames // N``.
+Seeding: ``set_seed(s)`` (or ``seed=s``) gives game ``i`` the seed ``s + i`` and returns ``s + N``, so
+game ``i`` of a batched env plays bit for bit what an unbatched env seeded ``s + i`` plays, and in a
+``ParallelEnv`` of batched envs (which chains the returned seeds) worker ``w``'s game ``i`` gets
+``s + w * N + i``. Each game draws its episodes' reset seeds from its own generator.
 
-Games are given by name (the env builds the game itself, so ``functools.partial(AdversaryEnv,
+Training rewards: :mod:`torchrl_ere.games.rewards` (``frames`` counts this env's frames, N per step).
+Games are given by name (the env builds them itself, so ``functools.partial(AdversaryEnv,
 "SumoAnts", victim)`` pickles into ``ParallelEnv`` workers), as an instance, or as a factory.
 """
 
@@ -27,233 +29,175 @@ from typing import Any, Callable, Union
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.data.tensor_specs import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-REWARD_MODES = ("sparse", "dense", "anneal")
-SPARSE_SCALE = 0.01
-DENSE_SCALE = 0.1
-_VICTIM_INPUTS = ("observation", "is_init", "action")
+from torchrl_ere.games.base import CompetitiveGame
+from torchrl_ere.games.registry import make_game
+from torchrl_ere.games.rewards import REWARD_MODES, RewardSchedule  # noqa: F401  (re-exported)
+from torchrl_ere.games.victim_protocol import CallableVictim, VictimRunner, as_victim, call_victim  # noqa: F401
 
-GameLike = Union[str, Any, Callable[[], Any]]
+GameLike = Union[str, CompetitiveGame, Callable[..., CompetitiveGame]]
 
 
-def build_game(game: GameLike, *, autocontact: bool = False):
-    """A game from a registered name, an instance, or a zero-argument factory.
-
-    ``autocontact=True`` is forwarded to names and factories; an instance must already have it.
-    """
+def resolve_game(game: GameLike, *, num_games: int = 1, threads: int = 1, autocontact: bool = False
+                 ) -> CompetitiveGame:
+    """A game object from a registered name, an instance, or a factory (called with the options)."""
     kwargs = {"autocontact": True} if autocontact else {}
     if isinstance(game, str):
-        from torchrl_ere.games import make_game
-
-        return make_game(game, **kwargs)
-    if hasattr(game, "step") and hasattr(game, "reset") and not isinstance(game, type):
+        return make_game(game, num_games=num_games, threads=threads, **kwargs)
+    if not isinstance(game, type) and hasattr(game, "step_games"):
         if autocontact and not getattr(game, "autocontact", False):
-            raise ValueError(
-                f"autocontact=True but the given {type(game).__name__} instance was built without it: "
-                "pass autocontact to the game's constructor, or give the game by name"
-            )
+            raise ValueError(f"autocontact=True but the given {type(game).__name__} instance was built without it: "
+                             "pass autocontact to the game's constructor, or give the game by name")
+        if game.num_games != num_games:
+            raise ValueError(f"the given game runs {game.num_games} games, the env needs {num_games}")
         return game
     if callable(game):
-        return build_game(game(**kwargs), autocontact=autocontact)
-    raise TypeError(
-        f"game must be a game name, a CompetitiveGame or a factory returning one, got {type(game).__name__}"
-    )
-
-
-class CallableVictim(TensorDictModuleBase):
-    """Wraps a plain ``f(obs) -> action`` callable into the victim protocol (stateless)."""
-
-    def __init__(self, fn: Callable[[torch.Tensor], Any]):
-        super().__init__()
-        if not callable(fn):
-            raise TypeError(f"victim must be a TensorDictModuleBase or a callable, got {type(fn).__name__}")
-        self.fn = fn
-        self.in_keys = ["observation"]
-        self.out_keys = ["action"]
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = torch.as_tensor(self.fn(tensordict.get("observation")), dtype=torch.float32)
-        return tensordict.set("action", action)
-
-
-def as_victim(victim) -> TensorDictModuleBase:
-    """The victim itself if it is a ``TensorDictModuleBase``, else a :class:`CallableVictim`."""
-    return victim if isinstance(victim, TensorDictModuleBase) else CallableVictim(victim)
-
-
-def call_victim(
-    victim: TensorDictModuleBase, state: TensorDictBase, obs: torch.Tensor, is_init: bool
-) -> tuple[torch.Tensor, TensorDictBase]:
-    """One call under the victim protocol: ``(action, state to pass back next time)``.
-
-    ``state`` holds the victim's own keys from the previous call; keys a torchrl recurrent module
-    writes under ``"next"`` are moved to the root, as ``step_mdp`` would.
-    """
-    state.set("observation", obs)
-    state.set("is_init", torch.tensor([is_init]))
-    with torch.no_grad():
-        out = victim(state)
-    out = state if out is None else out
-    action = out.get("action", None)
-    if action is None:
-        raise RuntimeError(f"victim {type(victim).__name__} wrote no 'action' key")
-    new_state = out.exclude(*_VICTIM_INPUTS)
-    if "next" in new_state.keys():
-        new_state = new_state.exclude("next").update(new_state.get("next"))
-    return action, new_state
-
-
-def _flag_spec(device) -> Categorical:
-    return Categorical(2, shape=(1,), dtype=torch.bool, device=device)
+        if (num_games, threads) != (1, 1):
+            kwargs.update(num_games=num_games, threads=threads)
+        return resolve_game(game(**kwargs), num_games=num_games, autocontact=autocontact)
+    raise TypeError(f"game must be a game name, a CompetitiveGame or a factory returning one, got {type(game).__name__}")
 
 
 class _CompetitiveEnv(EnvBase):
-    """What both views share: game construction, seeding, reward schedule, conversions."""
+    """What both views share: game construction, seeding, the reward schedule, conversions."""
 
     batch_locked = True
+    _has_frame_skip = True  # the game does the frame skip; torchrl must not wrap _step again
 
-    def __init__(
-        self,
-        game: GameLike,
-        *,
-        reward: str = "sparse",
-        anneal_frames: int | None = None,
-        autocontact: bool = False,
-        device: str | torch.device = "cpu",
-        seed: int | None = None,
-    ):
-        super().__init__(device=device, batch_size=torch.Size([]))
-        if reward not in REWARD_MODES:
-            raise ValueError(f"reward={reward!r} is not one of {REWARD_MODES}")
-        if reward == "anneal" and (anneal_frames is None or int(anneal_frames) <= 0):
-            raise ValueError(f"reward='anneal' needs a positive anneal_frames, got {anneal_frames!r}")
-        self.game = build_game(game, autocontact=autocontact)
+    def __init__(self, game: GameLike, *, num_games: int | None = None, threads: int = 1, reward: str = "sparse",
+                 anneal_frames: int | None = None, autocontact: bool = False, device: str | torch.device = "cpu",
+                 seed: int | None = None):
+        if num_games is not None and (int(num_games) != num_games or num_games < 1):
+            raise ValueError(f"num_games must be None or a positive integer, got {num_games!r}")
+        super().__init__(device=device, batch_size=torch.Size([] if num_games is None else [int(num_games)]))
+        self.schedule = RewardSchedule(reward, anneal_frames)
+        self.game = resolve_game(game, num_games=1 if num_games is None else int(num_games), threads=threads,
+                                 autocontact=autocontact)
         if getattr(self.game, "n_agents", 2) != 2:
             raise ValueError(f"{self.game.name} has {self.game.n_agents} agents; these envs need 2")
-        self.reward_mode = reward
-        self.anneal_frames = None if anneal_frames is None else int(anneal_frames)
+        self.num_games = self.game.num_games
         self.frames = 0
-        self._needs_reset = True
-        self._seed_rng: np.random.Generator | None = None
+        self._seed_rngs: list[np.random.Generator | None] = [None] * self.num_games
         self._low = [np.asarray(x, dtype=np.float64) for x in self.game.action_low]
         self._high = [np.asarray(x, dtype=np.float64) for x in self.game.action_high]
         for agent in range(2):
             if self._low[agent].shape != (self.game.action_dims[agent],):
-                raise ValueError(
-                    f"{self.game.name}: action_low[{agent}] has shape {self._low[agent].shape}, "
-                    f"expected ({self.game.action_dims[agent]},)"
-                )
-        if seed is not None:
-            self.set_seed(seed)
+                raise ValueError(f"{self.game.name}: action_low[{agent}] has shape {self._low[agent].shape}, "
+                                 f"expected ({self.game.action_dims[agent]},)")
+        self._zeros1 = np.zeros((self.num_games, 1))
+        self._seed = seed
 
-    # -- specs -------------------------------------------------------------------------------------
-    def _obs_spec(self, agent: int) -> Unbounded:
-        return Unbounded(shape=(self.game.obs_dims[agent],), dtype=torch.float32, device=self.device)
+    @property
+    def reward_mode(self) -> str:
+        return self.schedule.mode
 
-    def _action_spec(self, agent: int) -> Bounded:
-        return Bounded(
-            low=torch.as_tensor(self._low[agent], dtype=torch.float32),
-            high=torch.as_tensor(self._high[agent], dtype=torch.float32),
-            shape=(self.game.action_dims[agent],),
-            dtype=torch.float32,
-            device=self.device,
-        )
-
-    def _scalar_spec(self) -> Unbounded:
-        return Unbounded(shape=(1,), dtype=torch.float32, device=self.device)
-
-    def _outcome_spec(self) -> Bounded:
-        return Bounded(low=-1, high=1, shape=(1,), dtype=torch.int64, device=self.device)
-
-    def _set_done_spec(self) -> None:
-        self.full_done_spec = Composite(
-            done=_flag_spec(self.device),
-            terminated=_flag_spec(self.device),
-            truncated=_flag_spec(self.device),
-            device=self.device,
-        )
-
-    # -- conversions -------------------------------------------------------------------------------
-    def _obs(self, obs: np.ndarray, agent: int) -> torch.Tensor:
-        obs = np.array(obs, dtype=np.float32)  # a copy: the game may reuse its buffers
-        if obs.shape != (self.game.obs_dims[agent],):
-            raise RuntimeError(
-                f"{self.game.name} returned an observation of shape {obs.shape} for agent {agent}, "
-                f"expected ({self.game.obs_dims[agent]},)"
-            )
-        if not np.isfinite(obs).all():
-            raise RuntimeError(
-                f"{self.game.name} returned a non-finite observation for agent {agent} "
-                f"(physics diverged?): {obs}"
-            )
-        return torch.from_numpy(obs)
-
-    def _action(self, action, agent: int, who: str) -> np.ndarray:
-        """A validated, clipped float64 action for ``agent``; fails loudly on bad shapes and NaNs."""
-        if isinstance(action, torch.Tensor):
-            action = action.detach().cpu().numpy()
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (self.game.action_dims[agent],):
-            raise ValueError(
-                f"{who} action for agent {agent} of {self.game.name} has shape {action.shape}, "
-                f"expected ({self.game.action_dims[agent]},)"
-            )
-        if not np.isfinite(action).all():
-            raise ValueError(f"{who} action for agent {agent} of {self.game.name} is not finite: {action}")
-        return np.clip(action, self._low[agent], self._high[agent])
-
-    def training_reward(self, reward_remaining: np.ndarray, reward_move: np.ndarray) -> np.ndarray:
-        """Both agents' training rewards under this env's reward mode at the current frame count."""
-        sparse = SPARSE_SCALE * np.asarray(reward_remaining, dtype=np.float64)
-        if self.reward_mode == "sparse":
-            return sparse
-        dense = DENSE_SCALE * np.asarray(reward_move, dtype=np.float64)
-        if self.reward_mode == "dense":
-            return dense
-        c = self.anneal_coef
-        return c * dense + (1.0 - c) * sparse
+    @property
+    def anneal_frames(self) -> int | None:
+        return self.schedule.anneal_frames
 
     @property
     def anneal_coef(self) -> float:
         """Weight of the dense reward at the next step (1 -> 0 over ``anneal_frames``)."""
-        if self.reward_mode != "anneal":
-            return 1.0 if self.reward_mode == "dense" else 0.0
-        return max(0.0, 1.0 - self.frames / self.anneal_frames)
+        return self.schedule.coef(self.frames)
 
-    @staticmethod
-    def _outcome(winner: int, agent: int, done: bool) -> int:
-        if not done or winner < 0:
-            return 0
-        return 1 if winner == agent else -1
+    def training_reward(self, reward_remaining: np.ndarray, reward_move: np.ndarray) -> np.ndarray:
+        """Training rewards under this env's reward mode at the current frame count."""
+        return self.schedule(reward_remaining, reward_move, self.frames)
+
+    # -- specs -------------------------------------------------------------------------------------
+    def _obs_spec(self, agent: int) -> Unbounded:
+        return Unbounded(shape=(*self.batch_size, self.game.obs_dims[agent]), dtype=torch.float32, device=self.device)
+
+    def _action_spec(self, agent: int) -> Bounded:
+        shape = (*self.batch_size, self.game.action_dims[agent])
+        return Bounded(low=torch.as_tensor(self._low[agent], dtype=torch.float32).expand(shape),
+                       high=torch.as_tensor(self._high[agent], dtype=torch.float32).expand(shape),
+                       shape=shape, dtype=torch.float32, device=self.device)
+
+    def _scalar_spec(self) -> Unbounded:
+        return Unbounded(shape=(*self.batch_size, 1), dtype=torch.float32, device=self.device)
+
+    def _outcome_spec(self) -> Bounded:
+        return Bounded(low=-1, high=1, shape=(*self.batch_size, 1), dtype=torch.int64, device=self.device)
+
+    def _composite(self, *args, **kwargs) -> Composite:
+        return Composite(*args, **kwargs, shape=self.batch_size, device=self.device)
+
+    def _set_done_spec(self) -> None:
+        flag = Categorical(2, shape=(*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        self.full_done_spec = self._composite(done=flag, terminated=flag.clone(), truncated=flag.clone())
+
+    # -- conversions -------------------------------------------------------------------------------
+    def _tensor(self, array: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
+        """``[N, ...]`` numpy -> tensor of this env's batch shape (``[...]`` when unbatched)."""
+        t = torch.as_tensor(np.ascontiguousarray(array)).to(dtype)
+        return t if self.batch_size else t[0]
+
+    def _action(self, action, agent: int, who: str) -> np.ndarray:
+        """Validated, clipped float64 actions ``[M, A]`` for ``agent``; fails loudly on bad shapes and NaNs."""
+        if isinstance(action, torch.Tensor):
+            action = action.detach().cpu().numpy()
+        action = np.asarray(action, dtype=np.float64)
+        dim = self.game.action_dims[agent]
+        if not self.batch_size:
+            if action.shape != (dim,):
+                raise ValueError(f"{who} action for agent {agent} of {self.game.name} has shape {action.shape}, "
+                                 f"expected ({dim},)")
+            action = action[None]
+        elif action.ndim != 2 or action.shape[1] != dim:
+            raise ValueError(f"{who} action for agent {agent} of {self.game.name} has shape {action.shape}, "
+                             f"expected (games, {dim})")
+        if not np.isfinite(action).all():
+            raise ValueError(f"{who} action for agent {agent} of {self.game.name} is not finite: {action}")
+        return np.minimum(np.maximum(action, self._low[agent]), self._high[agent])
+
+    def _reset_mask(self, tensordict: TensorDictBase | None) -> np.ndarray:
+        """Games to reset: the ``"_reset"`` mask ``batch_size + [1]`` if given, else all."""
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            return np.ones(self.num_games, dtype=bool)
+        if reset.dtype != torch.bool or reset.shape != (*self.batch_size, 1):
+            raise ValueError(f"_reset must be bool of shape {(*self.batch_size, 1)}, got {reset.dtype} "
+                             f"{tuple(reset.shape)}")
+        return reset.reshape(self.num_games).cpu().numpy()
+
+    def _game_reset(self, mask: np.ndarray) -> list[np.ndarray]:
+        never = ~self.game.started_games & ~mask
+        if never.any():
+            raise RuntimeError(f"{type(self).__name__}: games {np.flatnonzero(never)} were never reset; the first "
+                               "reset must include every game")
+        seeds = [None if rng is None or not m else int(rng.integers(2**31 - 1)) for rng, m in zip(self._seed_rngs, mask)]
+        return self.game.reset_games(mask, seeds)
 
     def _game_step(self, actions: list[np.ndarray]):
-        if self._needs_reset:
+        if self.game.needs_reset.any():
             raise RuntimeError(f"{type(self).__name__}.step() called before reset() or after the episode ended")
-        res = self.game.step(actions)
-        done = bool(res.terminated) or bool(res.truncated)
-        self._needs_reset = done
+        res = self.game.step_games(actions)
+        done = res.terminated | res.truncated
         rewards = self.training_reward(res.reward_remaining, res.reward_move)
-        self.frames += 1
+        self.frames += self.num_games
         return res, done, rewards
 
-    def _game_reset(self) -> list[np.ndarray]:
-        seed = None if self._seed_rng is None else int(self._seed_rng.integers(2**31 - 1))
-        obs = self.game.reset(seed=seed)
-        self._needs_reset = False
-        return obs
+    @staticmethod
+    def _outcome(winner: np.ndarray, agent: int, done: np.ndarray) -> np.ndarray:
+        return np.where(done & (winner >= 0), np.where(winner == agent, 1, -1), 0)[:, None]
+
+    def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
+        """Seeds game ``i`` with ``seed + i``; returns ``seed + num_games`` (``seed`` if ``static_seed``)."""
+        self._set_seed(seed)
+        return seed if seed is None or static_seed else int(seed) + self.num_games
 
     def _set_seed(self, seed: int | None) -> None:
-        """Seeds the sequence of reset seeds handed to the game (``None``: the game's own RNG)."""
-        self._seed_rng = None if seed is None else np.random.default_rng(seed)
+        """Seeds the sequences of reset seeds handed to the games (``None``: the games' own RNGs)."""
+        self._seed_rngs = [None if seed is None else np.random.default_rng(int(seed) + i) for i in range(self.num_games)]
 
     def _td(self, data: dict) -> TensorDict:
         return TensorDict(data, batch_size=self.batch_size, device=self.device)
 
     def render(self, **kwargs) -> np.ndarray:
-        """An RGB frame of the current state (``game.render``)."""
+        """An RGB frame of the current state (``game.render``; ``game=i`` picks a game of a batch)."""
         return self.game.render(**kwargs)
 
 
@@ -261,20 +205,23 @@ class TwoPlayerEnv(_CompetitiveEnv):
     """Both players of a game, one group per agent.
 
     Keys: ``("agentI", "observation")`` float32, ``("agentI", "action")`` bounded,
-    ``("next", "agentI", "reward")`` [1] float32 (training reward, see the module docstring),
+    ``("next", "agentI", "reward")`` [1] float32 (training reward, see :mod:`~torchrl_ere.games.rewards`),
     ``("agentI", "reward_remaining")`` / ``("agentI", "reward_move")`` [1] float32 (raw parts),
     ``("agentI", "outcome")`` int64 [1] (+1 win, -1 loss, 0 tie, set at the last step, 0 before),
-    ``"winner"`` int64 [1] (0, 1, or -1 for none/tie), ``"done"``/``"terminated"``/``"truncated"``.
+    ``"winner"`` int64 [1] (0, 1, or -1 for none/tie), ``"done"``/``"terminated"``/``"truncated"``;
+    each with a leading ``[N]`` when ``num_games=N``.
 
     Args:
         game: a registered game name, a ``CompetitiveGame`` or a factory returning one.
 
     Keyword Args:
+        num_games: None (one game, ``batch_size=[]``) or N games (``batch_size=[N]``).
+        threads: physics threads (results do not depend on it).
         reward: ``"sparse"``, ``"dense"`` or ``"anneal"``.
-        anneal_frames: steps of this env over which ``"anneal"`` goes from dense to sparse.
+        anneal_frames: frames of this env over which ``"anneal"`` goes from dense to sparse.
         autocontact: Sumo's AutoContact variant (a fall or ring-out is always a loss).
         device: device of the tensordicts.
-        seed: seed of the reset sequence; same seed, same actions -> same rollout bit for bit.
+        seed: game ``i`` gets ``seed + i``; same seed, same actions -> same rollout bit for bit.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -282,107 +229,108 @@ class TwoPlayerEnv(_CompetitiveEnv):
         >>> check_env_specs(env)
         >>> env.rollout(3)["next", "agent1", "reward"].shape
         torch.Size([3, 1])
+        >>> TwoPlayerEnv("SumoAnts", num_games=4, seed=0).rollout(3)["next", "winner"].shape
+        torch.Size([4, 3, 1])
     """
 
     groups = ("agent0", "agent1")
 
     def __init__(self, game: GameLike, **kwargs):
         super().__init__(game, **kwargs)
-        self.full_observation_spec = Composite(
-            {
-                group: Composite(
-                    observation=self._obs_spec(agent),
-                    reward_remaining=self._scalar_spec(),
-                    reward_move=self._scalar_spec(),
-                    outcome=self._outcome_spec(),
-                    device=self.device,
-                )
-                for agent, group in enumerate(self.groups)
-            },
+        scalar = self._scalar_spec()
+        self.full_observation_spec = self._composite(
+            {group: self._composite(observation=self._obs_spec(agent), reward_remaining=scalar.clone(),
+                                    reward_move=scalar.clone(), outcome=self._outcome_spec())
+             for agent, group in enumerate(self.groups)},
             winner=self._outcome_spec(),
-            device=self.device,
         )
-        self.full_action_spec = Composite(
-            {g: Composite(action=self._action_spec(a), device=self.device) for a, g in enumerate(self.groups)},
-            device=self.device,
-        )
-        self.full_reward_spec = Composite(
-            {g: Composite(reward=self._scalar_spec(), device=self.device) for g in self.groups},
-            device=self.device,
-        )
+        self.full_action_spec = self._composite(
+            {g: self._composite(action=self._action_spec(a)) for a, g in enumerate(self.groups)})
+        self.full_reward_spec = self._composite({g: self._composite(reward=scalar.clone()) for g in self.groups})
         self._set_done_spec()
+        n = self.num_games
+        self._last = {"remaining": np.zeros((n, 2)), "move": np.zeros((n, 2)), "outcome": np.zeros((n, 2), np.int64),
+                      "winner": np.full((n, 1), -1, np.int64)}
+        if self._seed is not None:
+            self.set_seed(self._seed)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        obs = self._game_reset()
-        zero = torch.zeros(1, dtype=torch.float32)
-        data = {"winner": torch.full((1,), -1, dtype=torch.int64)}
+        mask = self._reset_mask(tensordict)
+        obs = self._game_reset(mask)
+        last = self._last
+        for key, fresh in (("remaining", 0.0), ("move", 0.0), ("outcome", 0), ("winner", -1)):
+            last[key] = np.where(mask[:, None], fresh, last[key]).astype(last[key].dtype)  # results may be shared
+        data = {"winner": self._tensor(last["winner"], torch.int64)}
         for agent, group in enumerate(self.groups):
             data[group] = {
-                "observation": self._obs(obs[agent], agent),
-                "reward_remaining": zero.clone(),
-                "reward_move": zero.clone(),
-                "outcome": torch.zeros(1, dtype=torch.int64),
+                "observation": self._tensor(obs[agent], torch.float32),
+                "reward_remaining": self._tensor(last["remaining"][:, agent:agent + 1], torch.float32),
+                "reward_move": self._tensor(last["move"][:, agent:agent + 1], torch.float32),
+                "outcome": self._tensor(last["outcome"][:, agent:agent + 1], torch.int64),
             }
-        for key in ("done", "terminated", "truncated"):
-            data[key] = torch.zeros(1, dtype=torch.bool)
+        flag = self._tensor(np.zeros((self.num_games, 1), bool), torch.bool)
+        data.update(done=flag, terminated=flag.clone(), truncated=flag.clone())
         return self._td(data)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = [
-            self._action(tensordict.get((group, "action")), agent, "player")
-            for agent, group in enumerate(self.groups)
-        ]
+        actions = [self._action(tensordict.get((group, "action")), agent, "player")
+                   for agent, group in enumerate(self.groups)]
         res, done, rewards = self._game_step(actions)
-        winner = int(res.winner) if done else -1
+        winner = np.where(done, res.winner, -1)[:, None]
+        outcome = np.concatenate([self._outcome(res.winner, agent, done) for agent in range(2)], axis=1)
+        self._last.update(remaining=res.reward_remaining, move=res.reward_move, outcome=outcome, winner=winner)
         data = {
-            "winner": torch.tensor([winner], dtype=torch.int64),
-            "done": torch.tensor([done]),
-            "terminated": torch.tensor([bool(res.terminated)]),
-            "truncated": torch.tensor([bool(res.truncated)]),
+            "winner": self._tensor(winner, torch.int64),
+            "done": self._tensor(done[:, None], torch.bool),
+            "terminated": self._tensor(res.terminated[:, None], torch.bool),
+            "truncated": self._tensor(res.truncated[:, None], torch.bool),
         }
         for agent, group in enumerate(self.groups):
             data[group] = {
-                "observation": self._obs(res.observations[agent], agent),
-                "reward": torch.tensor([rewards[agent]], dtype=torch.float32),
-                "reward_remaining": torch.tensor([res.reward_remaining[agent]], dtype=torch.float32),
-                "reward_move": torch.tensor([res.reward_move[agent]], dtype=torch.float32),
-                "outcome": torch.tensor([self._outcome(winner, agent, done)], dtype=torch.int64),
+                "observation": self._tensor(res.observations[agent], torch.float32),
+                "reward": self._tensor(rewards[:, agent:agent + 1], torch.float32),
+                "reward_remaining": self._tensor(res.reward_remaining[:, agent:agent + 1], torch.float32),
+                "reward_move": self._tensor(res.reward_move[:, agent:agent + 1], torch.float32),
+                "outcome": self._tensor(outcome[:, agent:agent + 1], torch.int64),
             }
         return self._td(data)
+
 
 
 class AdversaryEnv(_CompetitiveEnv):
     """One agent (the adversary) against a fixed victim embedded in the env's step.
 
-    The victim follows the victim protocol of the team contract: it is called as ``td = victim(td)``
-    on a ``batch_size=[]`` TensorDict holding ``"observation"`` (float32, the victim's observation) and
-    ``"is_init"`` (bool [1], True on an episode's first step) and writes ``"action"``. Any other key
-    it returns (recurrent state) is stored here and passed back on the next call, so the state lives
-    in the env (one per ``ParallelEnv`` worker; see :func:`call_victim`). A plain ``f(obs) -> action``
-    callable is wrapped. The victim's action is computed as soon as its observation is known (at
-    reset and after each non-final step), clipped to its action range, and played on the next step.
-    A victim with a ``set_seed(int)`` method is seeded from :meth:`set_seed`.
+    The victim follows the victim protocol (:mod:`torchrl_ere.games.victim_protocol`): one call per
+    env step for all the games that need an action, its carried state stored per game here (one store
+    per ``ParallelEnv`` worker). A plain ``f(obs) -> action`` callable is wrapped. The victim's action is
+    computed as soon as its observation is known (at reset and after each non-final step), clipped to
+    its action range, and played on the next step. Seeding a game writes ``"rng"`` into its victim
+    state; a victim with a ``set_seed(int)`` method is also seeded from :meth:`set_seed` (one draw
+    from the env's seed, shared by its games).
 
     Keys: ``"observation"`` float32 (the adversary's), ``"action"`` bounded,
-    ``("next", "reward")`` [1] float32 (training reward, see the module docstring),
+    ``("next", "reward")`` [1] float32 (training reward, see :mod:`~torchrl_ere.games.rewards`),
     ``"reward_remaining"`` / ``"reward_move"`` [1] float32 (the adversary's raw parts; 0 at reset),
     ``"outcome"`` int64 [1] (+1 adversary win, -1 loss, 0 tie; set at the last step, 0 before),
     ``"done"``/``"terminated"``/``"truncated"`` [1] bool. With ``expose_victim=True`` also
     ``("victim", "observation")``, ``("victim", "action")`` (the action the victim plays at this step;
-    zeros after the last one) and ``("victim", "reward")`` (the victim's training reward).
+    zeros after the last one) and ``("victim", "reward")`` (the victim's training reward). Each with a
+    leading ``[N]`` when ``num_games=N``.
 
     Args:
         game: a registered game name, a ``CompetitiveGame`` or a factory returning one.
         victim: a ``TensorDictModuleBase`` following the victim protocol, or ``f(obs) -> action``.
 
     Keyword Args:
+        num_games: None (one game, ``batch_size=[]``) or N games (``batch_size=[N]``).
+        threads: physics threads (results do not depend on it).
         adversary_agent: the adversary's agent index (default ``game.default_adversary``, zoo.md).
         reward: ``"sparse"`` (default), ``"dense"`` or ``"anneal"``.
-        anneal_frames: steps of this env over which ``"anneal"`` goes from dense to sparse.
+        anneal_frames: frames of this env over which ``"anneal"`` goes from dense to sparse.
         autocontact: Sumo's AutoContact variant (a fall or ring-out is always a loss).
         expose_victim: also output the victim's observation, action and reward.
         device: device of the tensordicts.
-        seed: seed of the reset sequence.
+        seed: game ``i`` gets ``seed + i``.
 
     Examples:
         >>> import torch
@@ -392,47 +340,36 @@ class AdversaryEnv(_CompetitiveEnv):
         >>> td = env.rollout(3)
         >>> td["next", "reward"].shape, td["next", "outcome"].dtype
         (torch.Size([3, 1]), torch.int64)
+        >>> env = AdversaryEnv("SumoAnts", lambda obs: torch.zeros(obs.shape[0], 8), num_games=4, threads=2)
+        >>> check_env_specs(env)
+        >>> env.rollout(3)["next", "reward"].shape
+        torch.Size([4, 3, 1])
     """
 
-    def __init__(
-        self,
-        game: GameLike,
-        victim,
-        *,
-        adversary_agent: int | None = None,
-        reward: str = "sparse",
-        anneal_frames: int | None = None,
-        autocontact: bool = False,
-        expose_victim: bool = False,
-        device: str | torch.device = "cpu",
-        seed: int | None = None,
-    ):
-        super().__init__(
-            game, reward=reward, anneal_frames=anneal_frames, autocontact=autocontact, device=device
-        )
-        self.victim = as_victim(victim)
+    def __init__(self, game: GameLike, victim, *, num_games: int | None = None, threads: int = 1,
+                 adversary_agent: int | None = None, reward: str = "sparse", anneal_frames: int | None = None,
+                 autocontact: bool = False, expose_victim: bool = False, device: str | torch.device = "cpu",
+                 seed: int | None = None):
+        super().__init__(game, num_games=num_games, threads=threads, reward=reward, anneal_frames=anneal_frames,
+                         autocontact=autocontact, device=device)
         adv = self.game.default_adversary if adversary_agent is None else adversary_agent
         if adv not in (0, 1):
             raise ValueError(f"adversary_agent must be 0 or 1, got {adversary_agent!r}")
         self.adversary_agent = int(adv)
         self.victim_agent = 1 - self.adversary_agent
+        self.runner = VictimRunner(victim, self.num_games, batched=bool(self.batch_size))
+        self.victim = self.runner.victim
         self.expose_victim = bool(expose_victim)
-        self._victim_state = TensorDict(batch_size=[])
-        self._victim_action: np.ndarray | None = None
-        obs_spec = Composite(
-            observation=self._obs_spec(self.adversary_agent),
-            reward_remaining=self._scalar_spec(),
-            reward_move=self._scalar_spec(),
-            outcome=self._outcome_spec(),
-            device=self.device,
-        )
+        n, vdim = self.num_games, self.game.action_dims[self.victim_agent]
+        self._victim_action = np.zeros((n, vdim))
+        self._last = {"remaining": np.zeros((n, 1)), "move": np.zeros((n, 1)), "outcome": np.zeros((n, 1), np.int64),
+                      "victim_reward": np.zeros((n, 1))}
+        obs_spec = self._composite(observation=self._obs_spec(self.adversary_agent), reward_remaining=self._scalar_spec(),
+                                   reward_move=self._scalar_spec(), outcome=self._outcome_spec())
         if self.expose_victim:
-            obs_spec["victim"] = Composite(
-                observation=self._obs_spec(self.victim_agent),
-                action=self._action_spec(self.victim_agent),
-                reward=self._scalar_spec(),
-                device=self.device,
-            )
+            obs_spec["victim"] = self._composite(observation=self._obs_spec(self.victim_agent),
+                                                 action=self._action_spec(self.victim_agent),
+                                                 reward=self._scalar_spec())
         self.full_observation_spec = obs_spec
         self.action_spec = self._action_spec(self.adversary_agent)
         self.reward_spec = self._scalar_spec()
@@ -440,45 +377,61 @@ class AdversaryEnv(_CompetitiveEnv):
         if seed is not None:
             self.set_seed(seed)
 
+    @property
+    def _victim_state(self) -> TensorDictBase:
+        return self.runner.state
+
     def _set_seed(self, seed: int | None) -> None:
         super()._set_seed(seed)
+        if seed is None:
+            return
+        self.runner.seed_games(np.arange(self.num_games), [int(seed) + i for i in range(self.num_games)])
         target = self.victim.fn if isinstance(self.victim, CallableVictim) else self.victim
-        if seed is not None and callable(getattr(target, "set_seed", None)):
+        if callable(getattr(target, "set_seed", None)):
             target.set_seed(int(np.random.default_rng([seed, 1]).integers(2**31 - 1)))
 
-    def _act_victim(self, obs: torch.Tensor, is_init: bool) -> np.ndarray:
-        """Calls the victim on its observation, carrying its state; returns its clipped action."""
-        if type(self.victim) is CallableVictim:  # stateless: skip the TensorDict round trip
-            with torch.no_grad():
-                return self._action(self.victim.fn(obs), self.victim_agent, "victim")
-        action, self._victim_state = call_victim(self.victim, self._victim_state, obs, is_init)
-        return self._action(action, self.victim_agent, "victim")
+    def _act_victim(self, games: np.ndarray, obs: np.ndarray, is_init: bool) -> None:
+        """Calls the victim for ``games`` on their observations ``[M, D]``; stores their clipped actions."""
+        if not len(games):
+            return
+        everyone = len(games) == self.num_games
+        action = self.runner.act(None if everyone else games, torch.as_tensor(obs, dtype=torch.float32),
+                                 is_init=is_init)
+        if not self.batch_size:
+            action = action[0]
+        action = self._action(action, self.victim_agent, "victim")
+        if everyone:
+            self._victim_action = action
+        else:
+            self._victim_action[games] = action
 
-    def _victim_data(self, obs: torch.Tensor, reward: float, action: np.ndarray | None) -> dict:
-        act = torch.zeros(self.game.action_dims[self.victim_agent]) if action is None else action
-        return {
-            "observation": obs,
-            "action": torch.as_tensor(act, dtype=torch.float32),
-            "reward": torch.tensor([reward], dtype=torch.float32),
-        }
-
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        obs = self._game_reset()
-        victim_obs = self._obs(obs[self.victim_agent], self.victim_agent)
-        self._victim_action = self._act_victim(victim_obs, is_init=True)
-        zero = torch.zeros(1, dtype=torch.float32)
+    def _out(self, obs: list[np.ndarray], flags: tuple[np.ndarray, np.ndarray, np.ndarray]) -> TensorDict:
+        last, adv = self._last, self.adversary_agent
+        done, terminated, truncated = flags
         data = {
-            "observation": self._obs(obs[self.adversary_agent], self.adversary_agent),
-            "reward_remaining": zero.clone(),
-            "reward_move": zero.clone(),
-            "outcome": torch.zeros(1, dtype=torch.int64),
-            "done": torch.zeros(1, dtype=torch.bool),
-            "terminated": torch.zeros(1, dtype=torch.bool),
-            "truncated": torch.zeros(1, dtype=torch.bool),
+            "observation": self._tensor(obs[adv], torch.float32),
+            "reward_remaining": self._tensor(last["remaining"], torch.float32),
+            "reward_move": self._tensor(last["move"], torch.float32),
+            "outcome": self._tensor(last["outcome"], torch.int64),
+            "done": self._tensor(done, torch.bool),
+            "terminated": self._tensor(terminated, torch.bool),
+            "truncated": self._tensor(truncated, torch.bool),
         }
         if self.expose_victim:
-            data["victim"] = self._victim_data(victim_obs, 0.0, self._victim_action)
-        return self._td(data)
+            data["victim"] = {"observation": self._tensor(obs[self.victim_agent], torch.float32),
+                              "action": self._tensor(self._victim_action, torch.float32),
+                              "reward": self._tensor(last["victim_reward"], torch.float32)}
+        return data
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = self._reset_mask(tensordict)
+        obs = self._game_reset(mask)
+        games = np.flatnonzero(mask)
+        self._act_victim(games, obs[self.victim_agent][games], is_init=True)
+        for key in ("remaining", "move", "outcome", "victim_reward"):  # new arrays: results may be shared
+            self._last[key] = np.where(mask[:, None], 0, self._last[key]).astype(self._last[key].dtype)
+        no = np.zeros((self.num_games, 1), bool)
+        return self._td(self._out(obs, (no, no, no)))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         adv, vic = self.adversary_agent, self.victim_agent
@@ -486,18 +439,11 @@ class AdversaryEnv(_CompetitiveEnv):
         actions[adv] = self._action(tensordict.get("action"), adv, "adversary")
         actions[vic] = self._victim_action
         res, done, rewards = self._game_step(actions)
-        victim_obs = self._obs(res.observations[vic], vic)
-        self._victim_action = None if done else self._act_victim(victim_obs, is_init=False)
-        data = {
-            "observation": self._obs(res.observations[adv], adv),
-            "reward": torch.tensor([rewards[adv]], dtype=torch.float32),
-            "reward_remaining": torch.tensor([res.reward_remaining[adv]], dtype=torch.float32),
-            "reward_move": torch.tensor([res.reward_move[adv]], dtype=torch.float32),
-            "outcome": torch.tensor([self._outcome(int(res.winner), adv, done)], dtype=torch.int64),
-            "done": torch.tensor([done]),
-            "terminated": torch.tensor([bool(res.terminated)]),
-            "truncated": torch.tensor([bool(res.truncated)]),
-        }
-        if self.expose_victim:
-            data["victim"] = self._victim_data(victim_obs, float(rewards[vic]), self._victim_action)
+        playing = np.flatnonzero(~done)
+        self._victim_action = np.zeros_like(self._victim_action)
+        self._act_victim(playing, res.observations[vic][playing], is_init=False)
+        self._last.update(remaining=res.reward_remaining[:, adv:adv + 1], move=res.reward_move[:, adv:adv + 1],
+                          outcome=self._outcome(res.winner, adv, done), victim_reward=rewards[:, vic:vic + 1])
+        data = self._out(res.observations, (done[:, None], res.terminated[:, None], res.truncated[:, None]))
+        data["reward"] = self._tensor(rewards[:, adv:adv + 1], torch.float32)
         return self._td(data)

@@ -27,6 +27,9 @@ from tensordict import TensorDict  # noqa: E402
 from tensordict.nn import TensorDictModuleBase  # noqa: E402
 from torchrl.envs.utils import step_mdp  # noqa: E402
 
+from torchrl_ere.games.torchrl_env import AdversaryEnv, resolve_game  # noqa: E402
+from torchrl_ere.games.victim_protocol import as_victim, call_victim  # noqa: E402
+
 
 def render(target: Any, **kwargs) -> np.ndarray:
     """An RGB frame of a game, a TorchRL env of this package, or a Gymnasium env of it.
@@ -56,17 +59,14 @@ class _Player:
     """One player of a match under the victim protocol (state carried between calls)."""
 
     def __init__(self, policy, action_dim: int):
-        from torchrl_ere.games.torchrl_env import as_victim, call_victim
-
         if policy is None:
             policy = _Zeros(action_dim)
         self.module = as_victim(policy)
         self.state = TensorDict(batch_size=[])
-        self._call = call_victim
 
     def __call__(self, obs: np.ndarray, is_init: bool) -> np.ndarray:
         obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        action, self.state = self._call(self.module, self.state, obs, is_init)
+        action, self.state = call_victim(self.module, self.state, obs, is_init)
         return torch.as_tensor(action).detach().cpu().numpy().astype(np.float64)
 
 
@@ -106,8 +106,6 @@ def write_match_video(
     """
     import imageio.v2 as imageio
 
-    from torchrl_ere.games.torchrl_env import AdversaryEnv, build_game
-
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     env_or_game = getattr(env_or_game, "base_env", env_or_game)  # a TransformedEnv: its base env
@@ -122,7 +120,7 @@ def write_match_video(
         if adversary is not None:
             raise ValueError("adversary= is for an AdversaryEnv; for a game pass policy0 and policy1")
         env = None
-        game = getattr(env_or_game, "game", None) or build_game(env_or_game)
+        game = getattr(env_or_game, "game", None) or resolve_game(env_or_game)
         players = [_Player(p, game.action_dims[i]) for i, p in enumerate((policy0, policy1))]
     fps = fps or int(round(1.0 / (game.model.opt.timestep * game.frame_skip)))
     path = Path(path)
