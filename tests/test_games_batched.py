@@ -1,0 +1,276 @@
+"""Batched games: game i of a batch plays bit for bit what a lone game seeded like it plays, for any
+batch size and thread count, through the core and through the TorchRL views (with resets inside the
+batch, stateless, stochastic, masked and zoo victims); partial resets; specs; seeding; bad input."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import ParallelEnv, SerialEnv
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_ere.games import GAME_NAMES, AdversaryEnv, TwoPlayerEnv, game_class, make_game
+from torchrl_ere.games.victim_protocol import rng_key
+from torchrl_ere.victims.masking import MaskedVictim, mask_indices
+
+SHORT_STEPS = 6  # episodes end by time-up every 6 steps (plus falls and a forced reset): many resets
+MASK64 = (1 << 62) - 1
+
+
+@functools.lru_cache(maxsize=None)
+def short(name: str) -> type:
+    """The game with 6-step episodes (a subclass: rules unchanged, only the time limit)."""
+    cls = game_class(name)
+    return type(f"Short{name}", (cls,), {"max_steps": SHORT_STEPS, "__module__": __name__})
+
+
+class NoisyVictim(TensorDictModuleBase):
+    """A stochastic player under the rng protocol: noise = a hash of (key, counter, component)."""
+
+    in_keys = ["observation", "is_init", "rng"]
+    out_keys = ["action", "rng"]
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.dim = dim
+
+    def forward(self, td):
+        rng = td.get("rng", None)
+        if rng is None:
+            raise RuntimeError("NoisyVictim needs the env to seed 'rng'")
+        key, counter = rng[..., :1], rng[..., 1:]
+        x = key ^ (counter * 0x9E3779B97F4A7C15 % MASK64) ^ (torch.arange(self.dim) * 0xBF58476D1CE4E5B9 % MASK64)
+        for _ in range(3):  # xorshift-multiply mixing, wrapping int64 arithmetic
+            x = (x ^ (x >> 29)) * 0x94D049BB133111EB % MASK64
+        u = (x & ((1 << 40) - 1)).to(torch.float64) / 2.0**40
+        obs = td.get("observation")
+        td.set("action", ((2 * u - 1) * 1.3 + 0.01 * obs[..., : self.dim]).to(torch.float32))
+        return td.set("rng", torch.cat([key, counter + 1], dim=-1))
+
+
+def victim_of(kind: str, name: str, agent: int, zoo_dir=None):
+    dim = make_game(name).action_dims[agent]
+    if kind == "zeros":
+        return lambda obs: torch.zeros(*obs.shape[:-1], dim)
+    if kind == "noisy":
+        return NoisyVictim(dim)
+    layout = make_game(name).observation_layout(agent)
+    if kind == "masked-noisy":
+        return MaskedVictim(NoisyVictim(dim), mask_indices(layout))
+    from torchrl_ere.victims import make_player
+    from torchrl_ere.victims.zoo import zoo_versions
+
+    version = zoo_versions(name, agent)[-1]
+    player = make_player(f"zoo:{version}", name, agent, deterministic=True, zoo_dir=zoo_dir,
+                         masked=kind.startswith("masked"))
+    return player if kind.endswith("batched") else RowWise(player)
+
+
+class RowWise(TensorDictModuleBase):
+    """Calls ``player`` one game at a time (batch size ``[]``): torch's matrix products round
+    differently at different batch sizes, so only a row-wise call is bitwise batch-invariant."""
+
+    def __init__(self, player):
+        super().__init__()
+        self.player = player
+        self.in_keys, self.out_keys = player.in_keys, player.out_keys
+
+    def forward(self, td):
+        if not td.batch_dims:
+            return self.player(td)
+        return torch.stack([self.player(td[i].clone()) for i in range(td.shape[0])]).to_tensordict()
+
+
+def play(env, actions, forced_reset: dict[int, np.ndarray]):
+    """Steps ``env`` like a collector (step_and_maybe_reset) with ``actions[t]``; ``forced_reset[t]``
+    resets those games first. Returns the per-step ``next`` tensordicts and post-reset roots."""
+    td = env.reset()
+    nexts, roots = [], [td.clone()]
+    for t, action in enumerate(actions):
+        if t in forced_reset:
+            mask = torch.as_tensor(forced_reset[t]).reshape(*env.batch_size, 1)
+            if mask.any():
+                td = env.reset(td.set("_reset", mask))
+        out, td = env.step_and_maybe_reset(td.set("action", action))
+        nexts.append(out["next"].clone())
+        roots.append(td.clone())
+    return nexts, roots
+
+
+KEYS = ["observation", "reward", "reward_remaining", "reward_move", "outcome", "done", "terminated", "truncated",
+        ("victim", "observation"), ("victim", "action"), ("victim", "reward")]
+
+
+def assert_batch_matches_singles(name: str, kind: str, n: int, threads: int, zoo_dir=None, steps: int = 14):
+    seed = 11
+    adv = game_class(name).default_adversary
+    dim = make_game(name).action_dims[adv]
+    rng = np.random.default_rng(0)
+    actions = torch.as_tensor(rng.uniform(-1.5, 1.5, (steps, n, dim)), dtype=torch.float32)
+    forced = {2: np.arange(n) == 1, 9: np.arange(n) == n - 1}
+    batched = AdversaryEnv(short(name), victim_of(kind, name, 1 - adv, zoo_dir), num_games=n, threads=threads,
+                           expose_victim=True, seed=seed)
+    b_next, b_root = play(batched, actions, forced)
+    resets = 0
+    for i in range(n):
+        single = AdversaryEnv(short(name), victim_of(kind, name, 1 - adv, zoo_dir), expose_victim=True, seed=seed + i)
+        s_next, s_root = play(single, actions[:, i], {t: m[i:i + 1] for t, m in forced.items()})
+        for t in range(steps):
+            for key in KEYS:
+                assert torch.equal(b_next[t][i][key], s_next[t][key]), (name, kind, i, t, key)
+            for key in ("observation", ("victim", "action")):
+                assert torch.equal(b_root[t + 1][i][key], s_root[t + 1][key]), (name, kind, i, t, key)
+            resets += bool(s_next[t]["done"])
+    assert resets >= n  # every game ended at least once (time-up after 6 steps, falls) and played on
+
+
+@pytest.mark.parametrize("name", GAME_NAMES)
+@pytest.mark.parametrize("kind", ["zeros", "noisy", "masked-noisy"])
+def test_batched_env_is_bitwise_the_single_envs(name, kind):
+    assert_batch_matches_singles(name, kind, n=3, threads=2)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batch_size_and_threads_do_not_matter(threads):
+    assert_batch_matches_singles("SumoHumans", "noisy", n=4, threads=threads, steps=8)
+
+
+@pytest.mark.zoo
+@pytest.mark.parametrize("name", GAME_NAMES)
+@pytest.mark.parametrize("kind", ["zoo", "masked-zoo"])
+def test_batched_env_is_bitwise_the_single_envs_zoo(name, kind, zoo_dir):
+    """Zoo victims (LSTM state, masked state) carried per game through resets, bit for bit."""
+    assert_batch_matches_singles(name, kind, n=3, threads=2, zoo_dir=zoo_dir, steps=8)
+
+
+@pytest.mark.zoo
+@pytest.mark.parametrize("name", GAME_NAMES)
+def test_batched_zoo_call_is_close_to_single(name, zoo_dir):
+    """Called at batch [3] the zoo nets round differently from batch [] (~1e-7), nothing more."""
+    with pytest.raises(AssertionError):
+        assert_batch_matches_singles(name, "zoo-batched", n=3, threads=1, zoo_dir=zoo_dir, steps=4)
+    adv = game_class(name).default_adversary
+    obs = torch.as_tensor(np.random.default_rng(0).normal(size=(3, make_game(name).obs_dims[1 - adv])),
+                          dtype=torch.float32)
+    batched = victim_of("zoo-batched", name, 1 - adv, zoo_dir)
+    rows = victim_of("zoo", name, 1 - adv, zoo_dir)
+    td = TensorDict(observation=obs, is_init=torch.ones(3, 1, dtype=torch.bool), batch_size=[3])
+    with torch.no_grad():
+        torch.testing.assert_close(batched(td.clone())["action"], rows(td.clone())["action"], rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", GAME_NAMES)
+def test_batched_core_is_bitwise_the_single_games(name):
+    """The core alone: both agents' observations, rewards, outcomes, info, with a partial reset."""
+    n, seed = 4, 3
+    batch = short(name)(num_games=n, threads=2, seed=seed)
+    singles = [short(name)(seed=seed + i) for i in range(n)]
+    obs = batch.reset_games()
+    assert all(np.array_equal(o[i], s) for i, g in enumerate(singles) for o, s in zip(obs, g.reset()))
+    rng = np.random.default_rng(1)
+    for t in range(10):
+        actions = [rng.uniform(-1.2, 1.2, (n, d)) for d in batch.action_dims]
+        res = batch.step_games(actions)
+        for i, game in enumerate(singles):
+            one = game.step([a[i] for a in actions])
+            mine = res.game(i)
+            for a, b in zip(mine.observations, one.observations):
+                assert np.array_equal(a, b), (name, t, i)
+            assert np.array_equal(mine.reward_remaining, one.reward_remaining)
+            assert np.array_equal(mine.reward_move, one.reward_move)
+            assert (mine.terminated, mine.truncated, mine.winner) == (one.terminated, one.truncated, one.winner)
+            assert mine.info.keys() == one.info.keys()
+            assert all(np.array_equal(mine.info[k], one.info[k]) for k in one.info)
+        redo = res.terminated | res.truncated
+        redo[t % n] |= t == 4  # one running game reset mid-episode
+        obs = batch.reset_games(redo, seeds=[100 + t if r else None for r in redo])
+        for i in np.flatnonzero(redo):
+            assert all(np.array_equal(o[i], s) for o, s in zip(obs, singles[i].reset(seed=100 + t)))
+
+
+def test_partial_reset_resets_only_the_masked_games():
+    env = AdversaryEnv("SumoAnts", victim_of("noisy", "SumoAnts", 0), num_games=3, seed=0)
+    td = env.rollout(3, break_when_any_done=False)[:, -1]["next"]
+    state = env.runner.state.clone()
+    out = env.reset(td.clone().set("_reset", torch.tensor([[False], [True], [False]])))
+    assert torch.equal(out["observation"][[0, 2]], td["observation"][[0, 2]])
+    assert not torch.equal(out["observation"][1], td["observation"][1])
+    assert out["observation"][1, 2] > 2.3  # dropped from z 2.5 again
+    assert env.game.elapsed_games.tolist() == [3, 0, 3]
+    # the victim was called for game 1 only: the other games' noise counters did not move
+    assert env.runner.state["rng"][:, 1].tolist() == [state["rng"][0, 1], state["rng"][1, 1] + 1, state["rng"][2, 1]]
+    with pytest.raises(ValueError, match="_reset must be bool of shape"):
+        env.reset(TensorDict({"_reset": torch.ones(3, dtype=torch.bool)}, [3]))
+
+
+def test_first_reset_must_cover_every_game():
+    env = AdversaryEnv("SumoAnts", victim_of("zeros", "SumoAnts", 0), num_games=2)
+    with pytest.raises(RuntimeError, match="never reset"):
+        env.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, [2]))
+
+
+def test_seeding_rule_and_rng_state():
+    env = AdversaryEnv("SumoAnts", victim_of("noisy", "SumoAnts", 0), num_games=3)
+    assert env.set_seed(5) == 8 and env.set_seed(5, static_seed=True) == 5
+    assert env.runner.state["rng"].tolist() == [[rng_key(5 + i), 0] for i in range(3)]
+    alone = AdversaryEnv("SumoAnts", victim_of("noisy", "SumoAnts", 0), seed=6)
+    assert alone.runner.state["rng"].tolist() == [[rng_key(6), 0]]
+    assert torch.equal(env.reset()["observation"][1], alone.reset()["observation"])
+    serial = SerialEnv(2, functools.partial(AdversaryEnv, "SumoAnts", victim_of("zeros", "SumoAnts", 0), num_games=3))
+    assert serial.set_seed(10) == 16
+    first_obs = serial.reset()["observation"]
+    for w in range(2):
+        for i in range(3):
+            lone = AdversaryEnv("SumoAnts", victim_of("zeros", "SumoAnts", 0), seed=10 + 3 * w + i)
+            assert torch.equal(first_obs[w, i], lone.reset()["observation"])
+
+
+def test_specs_batched_and_serial():
+    for env in (AdversaryEnv("KickAndDefend", victim_of("noisy", "KickAndDefend", 0), num_games=2, threads=2,
+                             expose_victim=True, seed=0),
+                TwoPlayerEnv("YouShallNotPassHumans", num_games=2, seed=0),
+                AdversaryEnv("SumoAnts", victim_of("zeros", "SumoAnts", 0), num_games=1, seed=0)):
+        check_env_specs(env)
+        assert env.batch_size == (env.num_games,)
+    make = functools.partial(AdversaryEnv, "SumoAnts", NoisyVictim(8), num_games=2, adversary_agent=1)
+    serial = SerialEnv(2, make)
+    serial.set_seed(0)
+    check_env_specs(serial)
+
+
+@pytest.mark.slow
+def test_specs_parallel_of_batched():
+    make = functools.partial(AdversaryEnv, "SumoAnts", NoisyVictim(8), num_games=2, adversary_agent=1)
+    parallel = ParallelEnv(2, make)
+    try:
+        parallel.set_seed(0)
+        check_env_specs(parallel)
+        assert parallel.rollout(3)["next", "reward"].shape == (2, 2, 3, 1)
+    finally:
+        parallel.close()
+
+
+def test_bad_input_fails_loudly():
+    env = AdversaryEnv("SumoAnts", victim_of("zeros", "SumoAnts", 0), num_games=2, seed=0)
+    env.reset()
+    with pytest.raises(ValueError, match=r"adversary action .* shape \(2, 5\), expected \(games, 8\)"):
+        env.step(TensorDict({"action": torch.zeros(2, 5)}, [2]))
+    with pytest.raises(ValueError, match="not finite"):
+        env.step(TensorDict({"action": torch.full((2, 8), float("nan"))}, [2]))
+    with pytest.raises(ValueError, match="victim action .* shape"):
+        AdversaryEnv("SumoAnts", lambda obs: torch.zeros(8), num_games=2).reset()
+    with pytest.raises(ValueError, match="num_games"):
+        AdversaryEnv("SumoAnts", victim_of("zeros", "SumoAnts", 0), num_games=0)
+    game = make_game("SumoAnts", num_games=2)
+    with pytest.raises(RuntimeError, match="single-game API"):
+        game.reset(seed=0)
+    game.reset_games()
+    with pytest.raises(ValueError, match=r"mask must be bool of shape \(2,\)"):
+        game.reset_games(np.array([1, 0]))
+    with pytest.raises(ValueError, match=r"agent 1 action has shape \(2, 3\)"):
+        game.step_games([np.zeros((2, 8)), np.zeros((2, 3))])
