@@ -74,7 +74,8 @@ class Physics:
         self._pairs = np.asarray(contact_pairs, np.int64)
         self.touching = np.zeros((self.num_games, len(self._pairs)), bool)
         # (destination row, source array) per game, made once: MjData buffers never move
-        self._copies = [[(self.fields[name][i], getattr(d, name)) for name in FIELDS] for i, d in enumerate(self.datas)]
+        self._copies = [[(self.fields[name][i], getattr(d, name).reshape(self.fields[name].shape[1:]))
+                         for name in FIELDS] for i, d in enumerate(self.datas)]
         self._ctrl_views = [d.ctrl for d in self.datas]
         bounds = np.linspace(0, self.num_games, self.threads + 1).round().astype(int)
         self._chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
@@ -101,15 +102,15 @@ class Physics:
 
     def _gather(self, i: int) -> None:
         for dst, src in self._copies[i]:
-            np.copyto(dst, src.reshape(dst.shape))
+            np.copyto(dst, src)
 
-    def _touching(self, d: mujoco.MjData) -> np.ndarray:
+    def _touching(self, d: mujoco.MjData) -> np.ndarray | bool:
         if d.ncon == 0:
-            return np.zeros(len(self._pairs), bool)
+            return False
         contact = d.contact
         codes = self._code[contact.geom]
         products = (codes[:, 0] * codes[:, 1])[contact.dist < 0]
-        return np.isin(self._pairs, products)
+        return (products[:, None] == self._pairs).any(axis=0)
 
     def reset_state(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Reset the data of ``games`` (indices) and set their ``qpos`` ``[M, nq]`` / ``qvel`` ``[M, nv]``."""

@@ -1,0 +1,167 @@
+"""Env steps per second of N games in one process, against the physics limit of the machine.
+
+For each game, N in ``--games-per-env`` and threads in ``--threads``, in one run and interleaved so
+machine load hits all alike (the reference is re-measured right before each measurement):
+
+* ``raw``: one scene, ``frame_skip`` x ``mj_step`` then ``mj_rnePostConstraint`` per control step on
+  one thread (the physical limit per core), reset every ``max_steps`` steps;
+* ``core``: ``make_game(name, num_games=N, threads=T)``: ``step_games`` with pre-drawn random actions
+  (physics + observations + rules), finished games reset;
+* ``env``: ``AdversaryEnv(name, zoo victim, num_games=N, threads=T)`` stepped as a collector steps it
+  (``step_and_maybe_reset``) with pre-drawn random adversary actions; the zoo victim (deterministic)
+  is called once per step for all games; ``ZeroPlayer`` if ``TORCHRL_ERE_ZOO`` is unset.
+
+Rates are env steps (frames) per second over all N games; ``ratio = rate / (T x raw)`` per repeat,
+then the median over repeats. One torch thread. Writes ``benchmarks/results/bench_batched.json``.
+
+Usage::
+
+    python benchmarks/bench_batched.py [--quick] [--repeats 3] [--frames 2000] [--games SumoAnts ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import torch
+
+from torchrl_ere.games import GAME_NAMES, AdversaryEnv, make_game
+from torchrl_ere.games.registry import default_adversary
+
+RESULTS = Path(__file__).resolve().parent / "results" / "bench_batched.json"
+
+
+def raw_rate(name: str, frames: int) -> float:
+    game = make_game(name)
+    game.reset(seed=0)
+    m, d = game.model, game.data
+    start = time.perf_counter()
+    for t in range(frames):
+        if t and t % game.max_steps == 0:
+            game.reset()
+        mujoco.mj_step(m, d, game.frame_skip)
+        mujoco.mj_rnePostConstraint(m, d)
+    return frames / (time.perf_counter() - start)
+
+
+def core_rate(name: str, n: int, threads: int, frames: int) -> float:
+    game = make_game(name, num_games=n, threads=threads, seed=0)
+    steps = max(2, frames // n)
+    rng = np.random.default_rng(0)
+    actions = [rng.uniform(-1, 1, (steps, n, a)) for a in game.action_dims]
+    game.reset_games()
+    start = time.perf_counter()
+    for t in range(steps):
+        res = game.step_games([a[t] for a in actions])
+        done = res.terminated | res.truncated
+        if done.any():
+            game.reset_games(done)
+    rate = steps * n / (time.perf_counter() - start)
+    game.close()
+    return rate
+
+
+def make_victim(name: str, agent: int):
+    from torchrl_ere.victims import make_player
+    from torchrl_ere.victims.zoo import zoo_versions
+
+    if not os.environ.get("TORCHRL_ERE_ZOO"):
+        return make_player("zero", name, agent), "zero"
+    version = zoo_versions(name, agent)[-1]
+    return make_player(f"zoo:{version}", name, agent, deterministic=True), f"zoo:{version}"
+
+
+def env_rate(name: str, n: int, threads: int, frames: int) -> float:
+    adv = default_adversary(name)
+    victim, _ = make_victim(name, 1 - adv)
+    env = AdversaryEnv(name, victim, num_games=n, threads=threads, seed=0)
+    steps = max(2, frames // n)
+    dim = env.action_spec.shape[-1]
+    actions = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (steps + 3, n, dim)), dtype=torch.float32)
+    td = env.reset()
+    for t in range(3):  # warm-up (first calls of torch kernels)
+        _, td = env.step_and_maybe_reset(td.set("action", actions[t]))
+    start = time.perf_counter()
+    for t in range(3, steps + 3):
+        _, td = env.step_and_maybe_reset(td.set("action", actions[t]))
+    rate = steps * n / (time.perf_counter() - start)
+    env.game.close()
+    return rate
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--games", nargs="+", default=list(GAME_NAMES), choices=GAME_NAMES)
+    parser.add_argument("--games-per-env", nargs="+", type=int, default=[1, 8, 16, 32, 64])
+    parser.add_argument("--threads", nargs="+", type=int, default=[1, 2])
+    parser.add_argument("--frames", type=int, default=2000, help="frames per measurement")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true", help="a short run: 600 frames, 1 repeat, N in 1, 32")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.frames, args.repeats, args.games_per_env = 600, 1, [1, 32]
+    torch.set_num_threads(1)
+    configs = [(n, t) for n in args.games_per_env for t in args.threads if t <= n]
+    load_start = os.getloadavg()
+    results = {}
+    for name in args.games:
+        samples = {"raw": [], **{f"{kind}_N{n}_T{t}": [] for kind in ("core", "env") for n, t in configs}}
+        ratios = {key: [] for key in samples if key != "raw"}
+        for _ in range(args.repeats):
+            for n, t in configs:  # the reference right beside each pair: load drifts within seconds
+                for kind, fn in (("core", core_rate), ("env", env_rate)):
+                    raw = raw_rate(name, max(200, args.frames // 2))
+                    samples["raw"].append(raw)
+                    key = f"{kind}_N{n}_T{t}"
+                    rate = fn(name, n, t, args.frames)
+                    samples[key].append(rate)
+                    ratios[key].append(rate / (t * raw))
+        results[name] = {
+            "victim": make_victim(name, 1 - default_adversary(name))[1],
+            "raw_steps_per_s": statistics.median(samples["raw"]),
+            "ratios": {key: statistics.median(v) for key, v in ratios.items()},
+            "steps_per_s": {key: statistics.median(v) for key, v in samples.items()},
+            "samples": samples,
+        }
+        print(f"{name}: raw {results[name]['raw_steps_per_s']:.0f} steps/s", flush=True)
+    out = {
+        "command": "python benchmarks/bench_batched.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
+                    "torch": torch.__version__, "mujoco": mujoco.__version__, "torch_threads": torch.get_num_threads(),
+                    "loadavg_at_start": load_start, "loadavg_at_end": os.getloadavg()},
+        "frames": args.frames, "repeats": args.repeats, "games": results,
+    }
+    print_table(out)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {args.out}\nreproduce: {out['command'].strip()}")
+    return out
+
+
+def print_table(out: dict) -> None:
+    """Ratios to threads x raw, one row per (N, threads), one column pair (core, env) per game."""
+    games = list(out["games"])
+    keys = sorted({k.split("_", 1)[1] for g in games for k in out["games"][g]["ratios"]},
+                  key=lambda k: tuple(int(p[1:]) for p in k.split("_")))
+    print(f"load average at start {out['machine']['loadavg_at_start']}, at end {out['machine']['loadavg_at_end']}")
+    print("ratio to (threads x single-thread raw);   " + "  ".join(
+        f"{g[:14]:>14} raw {out['games'][g]['raw_steps_per_s']:.0f}/s" for g in games))
+    print(f"{'config':<10}" + "".join(f"{g[:14] + ' core/env':>24}" for g in games))
+    for key in keys:
+        cells = "".join(f"{out['games'][g]['ratios'].get('core_' + key, float('nan')):>14.2f}"
+                        f"{out['games'][g]['ratios'].get('env_' + key, float('nan')):>10.2f}" for g in games)
+        print(f"{key:<10}{cells}")
+
+
+if __name__ == "__main__":
+    main()
