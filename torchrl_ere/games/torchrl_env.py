@@ -24,7 +24,7 @@ Games are given by name (the env builds them itself, so ``functools.partial(Adve
 
 from __future__ import annotations
 
-from typing import Any, Callable, Union
+from typing import Callable, Union
 
 import numpy as np
 import torch
@@ -86,7 +86,6 @@ class _CompetitiveEnv(EnvBase):
             if self._low[agent].shape != (self.game.action_dims[agent],):
                 raise ValueError(f"{self.game.name}: action_low[{agent}] has shape {self._low[agent].shape}, "
                                  f"expected ({self.game.action_dims[agent]},)")
-        self._zeros1 = np.zeros((self.num_games, 1))
         self._seed = seed
 
     @property
