@@ -6,7 +6,7 @@ Examples:
     >>> EnvConfig(name="KickAndDefend", autocontact=True)
     Traceback (most recent call last):
     ...
-    ValueError: env: KickAndDefend: autocontact is an option of SumoAnts, SumoHumans only
+    ValueError: env: KickAndDefend takes no option(s) ['autocontact']; its options: ['seed'] (autocontact is an option of SumoAnts, SumoHumans only)
 """
 
 from __future__ import annotations
@@ -15,8 +15,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 from torchrl_ere.games.registry import check_game_options, default_adversary
-
-REWARDS = ("sparse", "dense", "anneal")
+from torchrl_ere.games.rewards import REWARD_MODES
 
 
 @dataclass
@@ -44,7 +43,7 @@ class EnvConfig:
         except ValueError as err:
             raise ValueError(f"env: {err}") from None
         check(self.adversary_agent in (None, 0, 1), f"adversary_agent must be null, 0 or 1, got {self.adversary_agent}")
-        check(self.reward in REWARDS, f"unknown reward {self.reward!r}; valid: {', '.join(REWARDS)}")
+        check(self.reward in REWARD_MODES, f"unknown reward {self.reward!r}; valid: {', '.join(REWARD_MODES)}")
         check(self.anneal_frames >= 0, f"anneal_frames must be >= 0, got {self.anneal_frames}")
         check(self.reward != "anneal" or self.anneal_frames > 0, "reward=anneal needs anneal_frames > 0")
 
