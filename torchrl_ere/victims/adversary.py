@@ -131,7 +131,7 @@ class AdversaryPlayer(TensorDictModuleBase):
             if rng is None:
                 noise = torch.randn(loc.shape, generator=self.generator, dtype=loc.dtype)
             else:  # the game's own stream (victim protocol)
-                noise, rng = blocked(lambda r: counter_normal(r, loc.shape[-1]), rng.reshape(-1, 2))
+                noise, rng = counter_normal(rng.reshape(-1, 2), loc.shape[-1])
                 noise = noise.reshape(loc.shape)
                 tensordict.set(RNG_KEY, rng.reshape(*batch, 2))
             loc = loc + scale * noise

@@ -28,13 +28,13 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+import numpy as np
 import torch
 from torch import Tensor
 
 #: Rows per matrix-product block; every player forward runs on blocks of exactly this many rows.
 ROW_BLOCK = 8
 RNG_KEY = "rng"
-_M32 = 0xFFFFFFFF
 
 
 def blocked(fn: Callable[..., tuple[Tensor, ...]], *rows: Tensor, block: int = ROW_BLOCK) -> tuple[Tensor, ...]:
@@ -50,39 +50,50 @@ def blocked(fn: Callable[..., tuple[Tensor, ...]], *rows: Tensor, block: int = R
     return tuple(torch.cat(out)[:n] for out in zip(*parts))
 
 
-def _mul32(x: Tensor, c: int) -> Tensor:
-    """``x * c mod 2**32`` for ``0 <= x < 2**32`` without int64 overflow."""
-    lo, hi = c & 0xFFFF, c >> 16
-    return (x * lo + (((x * hi) & 0xFFFF) << 16)) & _M32
+def _mix32(x: np.ndarray) -> np.ndarray:
+    """A 32-bit integer finaliser (Wellons' lowbias32) on uint32 arrays (multiplication wraps mod 2**32)."""
+    x = x ^ (x >> np.uint32(16))
+    x = x * np.uint32(0x7FEB352D)
+    x = x ^ (x >> np.uint32(15))
+    x = x * np.uint32(0x846CA68B)
+    return x ^ (x >> np.uint32(16))
 
 
-def _mix32(x: Tensor) -> Tensor:
-    """A 32-bit integer finaliser (Wellons' lowbias32) on int64 tensors holding values < 2**32."""
-    x = x ^ (x >> 16)
-    x = _mul32(x, 0x7FEB352D)
-    x = x ^ (x >> 15)
-    x = _mul32(x, 0x846CA68B)
-    return x ^ (x >> 16)
+def _counter_bits(rng: Tensor, dim: int) -> tuple[Tensor, Tensor]:
+    """24 random bits (int64) for each of ``dim`` draws per row, and the advanced state (exact integer ops)."""
+    if rng.dtype != torch.int64 or rng.shape[-1] != 2:
+        raise ValueError(f"'{RNG_KEY}' must be int64 [..., 2] (key, counter), got {rng.dtype} {tuple(rng.shape)}")
+    words = np.ascontiguousarray(rng.detach().cpu().numpy()).view(np.uint32)  # key lo, hi, counter lo, hi (little-endian)
+    with np.errstate(over="ignore"):
+        h = _mix32(np.arange(dim, dtype=np.uint32) + np.uint32(0x9E3779B9))
+        for i in range(4):
+            h = _mix32(h ^ words[..., i:i + 1])
+    nxt = rng.clone()
+    nxt[..., 1] += 1
+    return torch.from_numpy((h >> np.uint32(8)).astype(np.int64)).to(rng.device), nxt
 
 
 def counter_uniform(rng: Tensor, dim: int) -> tuple[Tensor, Tensor]:
     """``dim`` uniforms in (0, 1) (float64) per row from ``rng [..., 2] = (key, counter)``; counter + 1."""
-    if rng.dtype != torch.int64 or rng.shape[-1] != 2:
-        raise ValueError(f"'{RNG_KEY}' must be int64 [..., 2] (key, counter), got {rng.dtype} {tuple(rng.shape)}")
-    key, counter = rng[..., :1], rng[..., 1:]
-    j = torch.arange(dim, dtype=torch.int64, device=rng.device)
-    h = _mix32((j + 0x9E3779B9) & _M32)
-    for word in (key & _M32, (key >> 32) & _M32, counter & _M32, (counter >> 32) & _M32):
-        h = _mix32(h ^ word)
-    u = ((h >> 8).to(torch.float64) + 0.5) / float(1 << 24)
-    return u, torch.cat([key, counter + 1], dim=-1)
+    bits, nxt = _counter_bits(rng, dim)
+    return (bits.to(torch.float64) + 0.5) / float(1 << 24), nxt
+
+
+def _box_muller(u: Tensor) -> tuple[Tensor]:
+    dim = u.shape[-1] // 2
+    z = torch.sqrt(-2.0 * torch.log(u[..., :dim])) * torch.cos(2.0 * math.pi * u[..., dim:])
+    return (z.to(torch.float32),)
 
 
 def counter_normal(rng: Tensor, dim: int) -> tuple[Tensor, Tensor]:
-    """``dim`` standard normals (float32) per row (Box-Muller on :func:`counter_uniform`); next state."""
-    u, nxt = counter_uniform(rng, 2 * dim)
-    z = torch.sqrt(-2.0 * torch.log(u[..., :dim])) * torch.cos(2.0 * math.pi * u[..., dim:])
-    return z.to(torch.float32), nxt
+    """``dim`` standard normals (float32) per row (Box-Muller on :func:`counter_uniform`); next state.
+
+    The integer part is exact at any shape; the transcendental part runs on fixed row blocks (vector
+    and scalar ``log``/``cos`` may differ in the last bit).
+    """
+    u, nxt = counter_uniform(rng.reshape(-1, 2), 2 * dim)
+    (z,) = blocked(_box_muller, u)
+    return z.reshape(*rng.shape[:-1], dim), nxt.reshape(rng.shape)
 
 
 def stream_key(seed: int) -> int:

@@ -139,7 +139,7 @@ class ZooPolicy(TensorDictModuleBase):
         if rng is None:
             noise = torch.randn(mean.shape, generator=self.generator, dtype=mean.dtype)
         else:
-            noise, rng = blocked(lambda r: counter_normal(r, mean.shape[-1]), rng.reshape(-1, 2))
+            noise, rng = counter_normal(rng.reshape(-1, 2), mean.shape[-1])
             td.set(RNG_KEY, rng.reshape(*batch, 2))
         return mean + self.logstd.exp() * noise
 
