@@ -25,12 +25,12 @@ def rollout(player, obs, rng, rows):
     return torch.stack(out, 1), td["rng"]
 
 
-def assert_batch_invariant(player, obs_dim, n=11, steps=4):
+def assert_batch_invariant(player, obs_dim, n=37, steps=4):
     gen = torch.Generator().manual_seed(0)
     obs = torch.randn(steps, n, obs_dim, generator=gen) * 2
     rng = torch.stack([torch.tensor([stream_key(s) for s in range(n)]), torch.zeros(n, dtype=torch.long)], -1)
     together, rng_after = rollout(player, obs, rng, list(range(n)))
-    for i in (0, 5, 7, 8, n - 1):  # across the 8-row block boundary
+    for i in (0, 5, 31, 32, n - 1):  # across the row-block boundary
         alone, rng_i = rollout(player, obs, rng, [i])
         assert torch.equal(alone[0], together[i]), f"row {i}"
         assert torch.equal(rng_i[0], rng_after[i])
@@ -57,8 +57,8 @@ def test_blocked_pads_and_trims():
         calls.append(x.shape[0])
         return (x * 2,)
 
-    (y,) = blocked(f, torch.arange(11.0).unsqueeze(-1))
-    assert calls == [8, 8] and torch.equal(y.squeeze(-1), torch.arange(11.0) * 2)
+    (y,) = blocked(f, torch.arange(11.0).unsqueeze(-1), block=4)
+    assert calls == [4, 4, 4] and torch.equal(y.squeeze(-1), torch.arange(11.0) * 2)
 
 
 @pytest.mark.parametrize("deterministic", [True, False])

@@ -33,7 +33,7 @@ import torch
 from torch import Tensor
 
 #: Rows per matrix-product block; every player forward runs on blocks of exactly this many rows.
-ROW_BLOCK = 8
+ROW_BLOCK = 32
 RNG_KEY = "rng"
 
 
