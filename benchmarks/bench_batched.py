@@ -3,8 +3,9 @@
 For each game, N in ``--games-per-env`` and threads in ``--threads``, in one run and interleaved so
 machine load hits all alike (the reference is re-measured right before each measurement):
 
-* ``raw``: one scene, ``frame_skip`` x ``mj_step`` then ``mj_rnePostConstraint`` per control step on
-  one thread (the physical limit per core), reset every ``max_steps`` steps;
+* ``raw``: one game's trajectories (random actions, reset by the rules) replayed with nothing but
+  ``frame_skip`` x ``mj_step`` then ``mj_rnePostConstraint`` per control step on one thread: the
+  physical limit per core for the states the games visit;
 * ``core``: ``make_game(name, num_games=N, threads=T)``: ``step_games`` with pre-drawn random actions
   (physics + observations + rules), finished games reset;
 * ``env``: ``AdversaryEnv(name, zoo victim, num_games=N, threads=T)`` stepped as a collector steps it
@@ -41,22 +42,42 @@ RESULTS = Path(__file__).resolve().parent / "results" / "bench_batched.json"
 
 
 def raw_rate(name: str, frames: int) -> float:
-    game = make_game(name)
-    game.reset(seed=0)
+    """Physics alone on one thread: replays one game's trajectories (random actions, reset by the
+    rules, as the core plays them) with nothing but ``mj_step`` x frame skip + ``mj_rnePostConstraint``.
+
+    Replaying matters: a game's physics costs depend on its states (contacts, PGS iterations), and
+    episodes reset by the rules spend more time in the air than one endless fallen episode."""
+    game = make_game(name, seed=0)
     m, d = game.model, game.data
-    start = time.perf_counter()
+    rng = np.random.default_rng(1)
+    game.reset()
+    starts, ctrls = {0: (d.qpos.copy(), d.qvel.copy(), m.geom_size.copy())}, []
     for t in range(frames):
-        if t and t % game.max_steps == 0:
+        res = game.step([rng.uniform(-1, 1, a) for a in game.action_dims])
+        ctrls.append(d.ctrl.copy())
+        if res.terminated or res.truncated:
             game.reset()
+            starts[t + 1] = (d.qpos.copy(), d.qvel.copy(), m.geom_size.copy())
+    elapsed = 0.0
+    for t, ctrl in enumerate(ctrls):
+        if t in starts:  # untimed: the state the game reset to
+            qpos, qvel, geom_size = starts[t]
+            mujoco.mj_resetData(m, d)
+            m.geom_size[:] = geom_size
+            d.qpos[:], d.qvel[:] = qpos, qvel
+            mujoco.mj_forward(m, d)
+        start = time.perf_counter()
+        d.ctrl[:] = ctrl
         mujoco.mj_step(m, d, game.frame_skip)
         mujoco.mj_rnePostConstraint(m, d)
-    return frames / (time.perf_counter() - start)
+        elapsed += time.perf_counter() - start
+    return frames / elapsed
 
 
 def core_rate(name: str, n: int, threads: int, frames: int) -> float:
     game = make_game(name, num_games=n, threads=threads, seed=0)
     steps = max(2, frames // n)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(1)
     actions = [rng.uniform(-1, 1, (steps, n, a)) for a in game.action_dims]
     game.reset_games()
     start = time.perf_counter()

@@ -238,9 +238,9 @@ def test_specs_batched_and_serial():
         check_env_specs(env)
         assert env.batch_size == (env.num_games,)
     make = functools.partial(AdversaryEnv, "SumoAnts", NoisyVictim(8), num_games=2, adversary_agent=1)
-    serial = SerialEnv(2, make)
-    serial.set_seed(0)
-    check_env_specs(serial)
+    for envs in (SerialEnv(2, make), SerialEnv(2, functools.partial(TwoPlayerEnv, "SumoAnts", num_games=2))):
+        envs.set_seed(0)
+        check_env_specs(envs)
 
 
 @pytest.mark.slow
