@@ -1,7 +1,7 @@
 """Env steps per second of N games in one process, against the physics limit of the machine.
 
 For each game, N in ``--games-per-env`` and threads in ``--threads``, in one run and interleaved so
-machine load hits all alike (the reference is re-measured right before each measurement):
+machine load hits all alike (the reference is re-measured right before each (N, threads) pair):
 
 * ``raw``: one game's trajectories (random actions, reset by the rules) replayed with nothing but
   ``frame_skip`` x ``mj_step`` then ``mj_rnePostConstraint`` per control step on one thread: the
@@ -140,9 +140,9 @@ def main(argv=None) -> dict:
         ratios = {key: [] for key in samples if key != "raw"}
         for _ in range(args.repeats):
             for n, t in configs:  # the reference right beside each pair: load drifts within seconds
+                raw = raw_rate(name, max(200, args.frames // 2))
+                samples["raw"].append(raw)
                 for kind, fn in (("core", core_rate), ("env", env_rate)):
-                    raw = raw_rate(name, max(200, args.frames // 2))
-                    samples["raw"].append(raw)
                     key = f"{kind}_N{n}_T{t}"
                     rate = fn(name, n, t, args.frames)
                     samples[key].append(rate)
