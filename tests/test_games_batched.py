@@ -66,24 +66,10 @@ def victim_of(kind: str, name: str, agent: int, zoo_dir=None):
     from torchrl_ere.victims.zoo import zoo_versions
 
     version = zoo_versions(name, agent)[-1]
-    player = make_player(f"zoo:{version}", name, agent, deterministic=True, zoo_dir=zoo_dir,
-                         masked=kind.startswith("masked"))
-    return player if kind.endswith("batched") else RowWise(player)
-
-
-class RowWise(TensorDictModuleBase):
-    """Calls ``player`` one game at a time (batch size ``[]``): torch's matrix products round
-    differently at different batch sizes, so only a row-wise call is bitwise batch-invariant."""
-
-    def __init__(self, player):
-        super().__init__()
-        self.player = player
-        self.in_keys, self.out_keys = player.in_keys, player.out_keys
-
-    def forward(self, td):
-        if not td.batch_dims:
-            return self.player(td)
-        return torch.stack([self.player(td[i].clone()) for i in range(td.shape[0])]).to_tensordict()
+    # The players are batch-invariant (torchrl_ere.victims.batching): one batched call per step gives
+    # each game exactly its lone action, sampled ones included (each game's own "rng" stream).
+    return make_player(f"zoo:{version}", name, agent, deterministic=not kind.endswith("stochastic"), zoo_dir=zoo_dir,
+                       masked=kind.startswith("masked"), seed=0)
 
 
 def play(env, actions, forced_reset: dict[int, np.ndarray]):
@@ -142,26 +128,11 @@ def test_batch_size_and_threads_do_not_matter(threads):
 
 @pytest.mark.zoo
 @pytest.mark.parametrize("name", GAME_NAMES)
-@pytest.mark.parametrize("kind", ["zoo", "masked-zoo"])
+@pytest.mark.parametrize("kind", ["zoo", "masked-zoo", "zoo-stochastic", "masked-zoo-stochastic"])
 def test_batched_env_is_bitwise_the_single_envs_zoo(name, kind, zoo_dir):
-    """Zoo victims (LSTM state, masked state) carried per game through resets, bit for bit."""
+    """Zoo victims called once per step for all games (LSTM state, masked state, sampling streams carried
+    per game through resets) act bit for bit as in single-game envs."""
     assert_batch_matches_singles(name, kind, n=3, threads=2, zoo_dir=zoo_dir, steps=8)
-
-
-@pytest.mark.zoo
-@pytest.mark.parametrize("name", GAME_NAMES)
-def test_batched_zoo_call_is_close_to_single(name, zoo_dir):
-    """Called at batch [3] the zoo nets round differently from batch [] (~1e-7), nothing more."""
-    with pytest.raises(AssertionError):
-        assert_batch_matches_singles(name, "zoo-batched", n=3, threads=1, zoo_dir=zoo_dir, steps=4)
-    adv = game_class(name).default_adversary
-    obs = torch.as_tensor(np.random.default_rng(0).normal(size=(3, make_game(name).obs_dims[1 - adv])),
-                          dtype=torch.float32)
-    batched = victim_of("zoo-batched", name, 1 - adv, zoo_dir)
-    rows = victim_of("zoo", name, 1 - adv, zoo_dir)
-    td = TensorDict(observation=obs, is_init=torch.ones(3, 1, dtype=torch.bool), batch_size=[3])
-    with torch.no_grad():
-        torch.testing.assert_close(batched(td.clone())["action"], rows(td.clone())["action"], rtol=1e-4, atol=1e-5)
 
 
 @pytest.mark.parametrize("name", GAME_NAMES)
