@@ -12,6 +12,12 @@ Examples::
     python -m torchrl_ere.train -m revision.k=1,3,5 revision.n=50,100 revision.eps=0.05,0.1 seed=0,1,2 \\
         hydra/launcher=joblib                                     # a sweep, then: python -m torchrl_ere.report multirun/<date>
     python -m torchrl_ere.train resume=true hydra.run.dir=<run dir of a killed run>
+
+Before Hydra starts (and makes the run folder) a single run's config is composed and validated here,
+and its files and run folder checked: a user error is one line on stderr and exit status 2, and
+leaves no folder behind. ``resume=true`` does not relaunch Hydra: it continues the run under the
+config stored in its checkpoint (:mod:`torchrl_ere.training.resume`), so the run's ``.hydra/`` stays
+as the first launch wrote it.
 """
 
 from __future__ import annotations
@@ -24,26 +30,99 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import hydra  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
+from hydra.errors import HydraException  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from omegaconf.errors import OmegaConfBaseException  # noqa: E402
 
+from torchrl_ere.cli import check_writable, fail, user_errors  # noqa: E402
 from torchrl_ere.training.config import register_configs, to_train_config  # noqa: E402
+
+PROG = "torchrl_ere.train"
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+#: Composition errors (unknown key or option, a value of the wrong type) are user errors too.
+CONFIG_ERRORS = (HydraException, OmegaConfBaseException)
 
 register_configs()
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> float:
-    """Validate the composed config, train, and return the final win rate (a sweeper's objective)."""
+def hydra_main(cfg: DictConfig) -> float:
+    """Hydra's task (single runs and sweep jobs): validate, train, return the final win rate (a sweeper's objective)."""
     from torchrl_ere.training.loop import train
 
-    try:
+    if cfg.resume:
+        fail(PROG, "resume=true continues one run: python -m torchrl_ere.train resume=true hydra.run.dir=<run dir>")
+    with user_errors(PROG):
         train_cfg = to_train_config(cfg)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"torchrl_ere.train: invalid config: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
     final = train(train_cfg, Path(HydraConfig.get().runtime.output_dir))
     return float(final["win_rate"])
 
 
+def compose(overrides: list[str]) -> DictConfig:
+    """The config Hydra would compose for ``overrides`` (``hydra.*`` left out), with the run folder."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return hydra_compose("config", overrides=[o for o in overrides if not o.startswith("hydra.")],
+                             return_hydra_config=True)
+
+
+def run_dir_of(overrides: list[str], cfg: DictConfig) -> Path:
+    """``hydra.run.dir``: as given on the command line, else the config's pattern resolved now."""
+    given = [o.partition("=")[2] for o in overrides if o.startswith("hydra.run.dir=")]
+    if given:
+        return Path(given[-1])
+    from hydra.core.utils import JobRuntime
+
+    JobRuntime.instance().set("name", "train")  # ${now:...} and ${hydra:...} resolve outside a launch too
+    return Path(OmegaConf.select(cfg, "hydra.run.dir"))
+
+
+def resume(overrides: list[str], argv: list[str]) -> int:
+    """Continue the run in ``hydra.run.dir`` under its own config (see :mod:`torchrl_ere.training.resume`)."""
+    from torchrl_ere.training.loop import train
+    from torchrl_ere.training.resume import record_resume, requested_values, resume_config
+
+    run_dir = [o.partition("=")[2] for o in overrides if o.startswith("hydra.run.dir=")]
+    if not run_dir:
+        fail(PROG, "resume=true needs the run folder: python -m torchrl_ere.train resume=true hydra.run.dir=<run dir>")
+    run_dir = Path(run_dir[-1])
+    with user_errors(PROG, CONFIG_ERRORS):
+        if not run_dir.is_dir():
+            raise FileNotFoundError(f"no run folder {str(run_dir)!r} to resume")
+        check_writable(run_dir, "run folder")
+        composed = OmegaConf.to_container(compose(overrides), resolve=False)
+        composed.pop("hydra", None)
+        requested = requested_values(OmegaConf.to_container(OmegaConf.create(composed), resolve=True), overrides)
+        cfg, changes, state = resume_config(run_dir, requested, resume_from=requested.get("resume_from"))
+        record_resume(run_dir, state, changes, argv)
+    if changes:
+        print(f"[torchrl_ere] resume changes {', '.join(f'{k}: {a!r} -> {b!r}' for k, (a, b) in changes.items())}")
+    train(cfg, run_dir)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry (also the ``torchrl_ere-train`` script)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    flags = [a for a in argv if a.startswith("-")]
+    overrides = [a for a in argv if not a.startswith("-")]
+    wants_resume = any(o.lower() in ("resume=true", "resume=1", "resume=yes") for o in overrides)
+    if wants_resume and flags:
+        fail(PROG, f"resume=true continues one run and takes no {' '.join(flags)}: "
+                   "python -m torchrl_ere.train resume=true hydra.run.dir=<run dir>")
+    if wants_resume:
+        return resume(overrides, argv)
+    if not flags:  # a single run: validate before Hydra makes its folder (sweeps validate per job)
+        with user_errors(PROG, CONFIG_ERRORS):
+            composed = compose(overrides)
+            to_train_config(OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]))
+            check_writable(run_dir_of(overrides, composed), "run folder")
+    sys.argv = [sys.argv[0], *argv]
+    hydra_main()
+    return 0
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

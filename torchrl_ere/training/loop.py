@@ -179,7 +179,9 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     if cfg.resume:
         source = Path(cfg.resume_from) if cfg.resume_from else ckpt_path
         run.load_state_dict(load_checkpoint(source))
-        print(f"[torchrl_ere] resuming from {source} at {run.frames} frames (iteration {run.iteration})")
+        dropped = sink.keep_until(run.iteration)
+        print(f"[torchrl_ere] resuming from {source} at {run.frames} frames (iteration {run.iteration})"
+              + (f"; dropped {dropped} metric rows logged after that checkpoint" if dropped else ""))
         env.set_seed(cfg.seed + run.frames)  # fresh episodes, not a replay of the first ones
 
     if logger is not None and run.iteration == 0:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -74,6 +75,28 @@ class MetricSink:
                     self.logger.log_scalar(name, value, step=step)
         with self.path.open("a") as f:
             f.write(json.dumps({k: (v if math.isfinite(v) else None) for k, v in scalars.items()}) + "\n")
+
+    def keep_until(self, iteration: int) -> int:
+        """Drop the rows after ``iteration`` and any torn last line; returns how many rows went.
+
+        A killed run may have logged iterations that its last checkpoint does not hold; its resume
+        repeats them, so each iteration appears exactly once in ``metrics.jsonl``. Rewritten atomically.
+        """
+        if not self.path.is_file():
+            return 0
+        lines = [line for line in self.path.read_text().splitlines() if line.strip()]
+        kept = []
+        for line in lines:
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:  # the line being written when the run was killed
+                continue
+            if row.get("train/iteration", 0) <= iteration:
+                kept.append(line)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text("".join(line + "\n" for line in kept))
+        os.replace(tmp, self.path)
+        return len(lines) - len(kept)
 
 
 def read_metrics(path: Path) -> list[dict[str, float]]:

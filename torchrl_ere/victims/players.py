@@ -155,6 +155,10 @@ def check_player(spec: str, game: str, agent: int, *, zoo_dir: str | os.PathLike
         if not path.is_dir():
             raise FileNotFoundError(f"zoo directory {str(path)!r} does not exist (victim.zoo_dir / TORCHRL_ERE_ZOO); "
                                     "get the files with `python -m torchrl_ere.victims.download --dest <dir>`")
+        relpath = zoo_agent(game, agent, parsed.version).relpath
+        if not (path / relpath).is_file():
+            raise FileNotFoundError(f"zoo directory {str(path)!r} has no {relpath} (empty or incomplete zoo folder); "
+                                    "get the files with `python -m torchrl_ere.victims.download --dest <dir>`")
     elif parsed.kind == "checkpoint" and not Path(spec).exists():
         raise FileNotFoundError(f"player spec {spec!r} is neither zoo:<version>, "
                                 + ", ".join(k for k in PLAYER_KINDS if k != "zoo") + " nor an existing checkpoint")
