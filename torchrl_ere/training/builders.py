@@ -71,11 +71,12 @@ def make_training_env(env: EnvBase, normalizer: ObservationNormalizer) -> Transf
     """The policy's input at ``"observation_norm"`` (raw observation kept), episode return and length."""
     # The adversary's Gaussian sample is stored unclipped (its log-prob stays exact); AdversaryEnv clips
     # the action it plays to the action range.
+    # TorchRL puts every transform it is given in eval mode; in training mode the normaliser learns.
     return TransformedEnv(env, Compose(
         ObservationNormalization(normalizer, in_key=OBS_KEY, out_key=NORM_OBS_KEY),
         RewardSum(in_keys=["reward"], out_keys=["episode_reward"]),
         StepCounter(),
-    ))
+    )).train()
 
 
 def make_normalizer(cfg: TrainConfig, obs_dim: int) -> ObservationNormalizer:
