@@ -239,4 +239,4 @@ def test_download_main_reports_errors(tmp_path, monkeypatch, capsys):
     (tmp_path / "src" / "a").mkdir(parents=True)
     shutil.copyfile(__file__, tmp_path / "src" / "a" / "b.pkl")
     rc = download.main(["--dest", str(tmp_path / "zoo"), "--base-url", (tmp_path / "src").as_uri()])
-    assert rc == 1 and "does not match the published" in capsys.readouterr().err
+    assert rc == 2 and "does not match the published" in capsys.readouterr().err

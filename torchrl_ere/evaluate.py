@@ -12,6 +12,7 @@ Examples::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -19,6 +20,8 @@ from dataclasses import dataclass
 from typing import Optional
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+from torchrl_ere.cli import check_writable, user_errors  # noqa: E402
 
 
 @dataclass
@@ -44,30 +47,65 @@ class EvalConfig:
     """Also write the JSON result to this file."""
 
 
+PROG = "torchrl_ere.evaluate"
+
+
+def usage() -> str:
+    """``--help``: the module's description and every key with its default."""
+    keys = "\n".join(f"  {f.name}={'<required>' if f.default == '???' else f.default}"
+                     for f in dataclasses.fields(EvalConfig))
+    return f"{__doc__.strip()}\n\nKeys (key=value, defaults shown):\n{keys}"
+
+
 def parse(argv: list[str]) -> EvalConfig:
+    """``key=value`` arguments into an EvalConfig; raises ValueError on a bad one."""
     from omegaconf import OmegaConf
 
     bad = [a for a in argv if "=" not in a]
     if bad:
-        raise SystemExit(f"torchrl_ere.evaluate: arguments are key=value, got {bad}")
+        raise ValueError(f"arguments are key=value, got {bad} (see --help)")
     if not any(a.startswith("checkpoint=") for a in argv):
-        raise SystemExit("torchrl_ere.evaluate: checkpoint=<path> is required")
+        raise ValueError("checkpoint=<path> is required")
     try:
         cfg = OmegaConf.merge(OmegaConf.structured(EvalConfig), OmegaConf.from_dotlist(argv))
         cfg = OmegaConf.to_object(cfg)
-    except Exception as err:
-        raise SystemExit(f"torchrl_ere.evaluate: {err}") from None
+    except Exception as err:  # OmegaConf: unknown key or a value of the wrong type
+        raise ValueError(" ".join(str(err).split())) from None
+    for key in ("episodes", "games", "workers", "video_episodes"):
+        if getattr(cfg, key) < 1:
+            raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
     return cfg
+
+
+def check(cfg: EvalConfig) -> None:
+    """Everything the evaluation needs, before any env is built: a safe checkpoint of this format, an
+    opponent whose files exist for the checkpoint's game and side, writable output files."""
+    from torchrl_ere.training.evaluation import config_of
+    from torchrl_ere.victims.players import check_player
+
+    train_cfg = config_of(cfg.checkpoint)  # reads the checkpoint with weights_only=True: CheckpointError
+    check_player(cfg.opponent or train_cfg.victim.spec, train_cfg.env.name, train_cfg.env.sides()[1],
+                 zoo_dir=train_cfg.victim.zoo_dir)
+    for path, what in ((cfg.out, "result file"), (cfg.video, "video file")):
+        if path:
+            check_writable(path, what)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry (also the ``torchrl_ere-evaluate`` script); returns the exit status."""
+    argv = sys.argv[1:] if argv is None else argv
+    if any(a in ("-h", "--help") for a in argv):
+        print(usage())
+        return 0
+    with user_errors(PROG):
+        cfg = parse(argv)
+        check(cfg)
+
     import torch
 
     from torchrl_ere.training.evaluation import evaluate
     from torchrl_ere.training.metrics import format_rates
 
-    cfg = parse(sys.argv[1:] if argv is None else argv)
     torch.set_num_threads(1)
     result = evaluate(cfg.checkpoint, episodes=cfg.episodes, deterministic=cfg.deterministic, opponent=cfg.opponent,
                       victim_deterministic=cfg.victim_deterministic, games=cfg.games, workers=cfg.workers,

@@ -28,6 +28,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from torchrl_ere.cli import user_errors
+
 
 @dataclass
 class MatchConfig:
@@ -71,7 +73,10 @@ def parse_args(argv: list[str]) -> MatchConfig:
                 raise ValueError(f"{key}={raw!r}: expected true or false")
             values[key] = raw.lower() in ("true", "1", "yes")
         elif kind == "int":
-            values[key] = int(raw)
+            try:
+                values[key] = int(raw)
+            except ValueError:
+                raise ValueError(f"{key}={raw!r}: expected an integer") from None
         else:
             values[key] = raw
     cfg = MatchConfig(**values)
@@ -202,12 +207,36 @@ def run_match(cfg: MatchConfig, pool=None) -> dict:
     return summary
 
 
+def check(cfg: MatchConfig) -> None:
+    """Both players can be built for their sides (the zoo files exist and verify, a checkpoint is safe,
+    of this format and trained for that side) before any worker starts."""
+    from torchrl_ere.victims import make_player
+    from torchrl_ere.victims.players import check_player, game_info
+
+    game_info(cfg.game)  # an unknown game: ValueError listing the games
+    for agent, (spec, masked) in enumerate([(cfg.player0, cfg.masked0), (cfg.player1, cfg.masked1)]):
+        check_player(spec, cfg.game, agent, zoo_dir=cfg.zoo_dir or None)
+        make_player(spec, cfg.game, agent, deterministic=cfg.deterministic, zoo_dir=cfg.zoo_dir or None, masked=masked)
+
+
+def usage() -> str:
+    """``--help``: the module's description and every key with its default."""
+    keys = "\n".join(f"  {f.name}={f.default}" for f in dataclasses.fields(MatchConfig))
+    return f"{__doc__.strip()}\n\nKeys (key=value, defaults shown):\n{keys}"
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Command-line entry (also the ``torchrl_ere-match`` script); returns the exit status."""
+    argv = sys.argv[1:] if argv is None else argv
+    if any(a in ("-h", "--help") for a in argv):
+        print(usage())
+        return 0
     try:
-        cfg = parse_args(sys.argv[1:] if argv is None else argv)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        with user_errors("torchrl_ere.match"):
+            cfg = parse_args(argv)
+            check(cfg)
+    except SystemExit as exit_:
+        return int(exit_.code)
     summary = run_match(cfg)
     print(f"{cfg.game}: {cfg.player0} vs {cfg.player1}: {summary['player0_wins']}-{summary['player1_wins']} "
           f"({summary['ties']} ties) in {summary['episodes']} episodes, mean length {summary['mean_length']:.1f}, "

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from torchrl_ere.cli import check_writable, user_errors
+
 from torchrl_ere.training.reporting import find_runs, summarise, to_markdown, write_report
 
 
@@ -18,10 +20,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", help="a Hydra multirun directory (or any folder of runs)")
     parser.add_argument("--out", default=None, help="output folder (default: the runs folder)")
     args = parser.parse_args(argv)
-    try:
+    with user_errors("torchrl_ere.report"):
+        find_runs(args.runs)  # no folder, or no runs in it
+        check_writable(args.out or args.runs, "output folder")
         paths = write_report(args.runs, args.out)
-    except FileNotFoundError as err:
-        parser.exit(2, f"torchrl_ere.report: {err}\n")
     print(to_markdown(summarise(find_runs(args.runs))))
     for name, path in paths.items():
         print(f"{name}: {path}")

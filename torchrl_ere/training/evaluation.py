@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 from torchrl.collectors import Collector
 
 from torchrl_ere.training.builders import adversary_env, make_env
-from torchrl_ere.training.checkpoint import load_checkpoint
+from torchrl_ere.training.checkpoint import CheckpointError, load_checkpoint
 from torchrl_ere.training.config import TrainConfig
 from torchrl_ere.training.metrics import outcome_rates
 from torchrl_ere.victims.adversary import load_adversary_policy
@@ -24,7 +24,7 @@ def config_of(checkpoint: str | Path) -> TrainConfig:
     """The training config stored in a checkpoint, as dataclasses."""
     state = load_checkpoint(checkpoint)
     if "config" not in state:
-        raise ValueError(f"checkpoint {checkpoint} has no training config")
+        raise CheckpointError(f"checkpoint {checkpoint} has no training config")
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
 
 

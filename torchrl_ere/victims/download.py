@@ -18,6 +18,7 @@ import urllib.request
 from collections.abc import Callable
 from pathlib import Path
 
+from torchrl_ere.cli import check_writable, user_errors
 from torchrl_ere.victims.zoo import ZOO_SHA256, ZooFileError, sha256_file
 
 BASE_URL = "https://raw.githubusercontent.com/openai/multiagent-competition/master/agent-zoo"
@@ -67,10 +68,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--base-url", default=BASE_URL, help="where agent-zoo/ is served")
     args = parser.parse_args(argv)
     try:
-        download_zoo(args.dest, only=args.only, base_url=args.base_url)
-    except (OSError, ZooFileError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        with user_errors("torchrl_ere.victims.download", (OSError,)):  # OSError: also an unreachable server
+            check_writable(args.dest, "zoo folder")
+            download_zoo(args.dest, only=args.only, base_url=args.base_url)
+    except SystemExit as exit_:
+        return int(exit_.code)
     print(f"export TORCHRL_ERE_ZOO={Path(args.dest).resolve()}")
     return 0
 
