@@ -274,3 +274,39 @@ def test_bad_input_fails_loudly():
         game.reset_games(np.array([1, 0]))
     with pytest.raises(ValueError, match=r"agent 1 action has shape \(2, 3\)"):
         game.step_games([np.zeros((2, 8)), np.zeros((2, 3))])
+
+
+def diverge(game, i: int) -> None:
+    """Give game ``i`` a velocity MuJoCo calls unstable (over its 1e10 bound): its next step diverges."""
+    m = game.physics.models[i]
+    game.set_state_games([i], game.physics.fields["qpos"][i:i + 1].copy(), np.full((1, m.nv), 1e12))
+
+
+def test_a_diverged_game_ends_as_a_tie_and_the_others_play_on():
+    pair, lone = make_game("SumoAnts", num_games=2, seed=0), make_game("SumoAnts", num_games=1, seed=0)
+    pair.reset_games(), lone.reset_games()
+    before = [o[1].copy() for o in pair.observe_games()]
+    diverge(pair, 1)
+    actions = [np.full((1, 8), 0.3), np.full((1, 8), -0.2)]
+    res = pair.step_games([np.repeat(a, 2, axis=0) for a in actions])
+    ref = lone.step_games(actions)
+    assert res.info["unstable"].tolist() == [False, True]
+    assert res.truncated.tolist() == [False, True] and not res.terminated[1] and res.winner[1] == -1
+    assert (res.reward_remaining[1] == 0).all() and (res.reward_move[1] == 0).all()
+    for agent in (0, 1):  # game 1 keeps its last finite observation, game 0 is exactly the lone game
+        assert np.array_equal(res.observations[agent][1], before[agent])
+        assert np.array_equal(res.observations[agent][0], ref.observations[agent][0])
+    assert np.array_equal(res.reward_move[0], ref.reward_move[0]) and pair.needs_reset.tolist() == [False, True]
+    pair.reset_games(np.array([False, True]))
+    again = pair.step_games([np.repeat(a, 2, axis=0) for a in actions])
+    assert not again.info["unstable"].any() and np.isfinite(np.concatenate(again.observations, axis=1)).all()
+
+
+def test_adversary_env_reports_the_unstable_episode():
+    env = AdversaryEnv("SumoAnts", victim_of("zeros", "SumoAnts", 0), num_games=2, seed=0)
+    env.reset()
+    diverge(env.game, 0)
+    out = env.step(TensorDict({"action": torch.zeros(2, 8)}, [2]))["next"]
+    assert out["unstable"].squeeze(-1).tolist() == [True, False]
+    assert out["truncated"].squeeze(-1).tolist() == [True, False] and out["outcome"][0].item() == 0
+    assert torch.isfinite(out["observation"]).all() and torch.isfinite(out["reward"]).all()

@@ -16,7 +16,10 @@ one of ``num_games=1`` (:meth:`reset`, :meth:`step` -> :class:`StepResult`, :met
 ``i`` of a batch plays bit for bit what a lone game seeded like it plays, for any thread count.
 
 The time limit ends an episode as ``truncated`` (the rules still pay their time-up rewards in that
-step); every other ending is ``terminated``. Control costs are charged on the clipped action: the
+step); every ending by the rules is ``terminated``. A game whose simulation diverges (MuJoCo's
+bad-qpos/qvel/qacc warnings or a non-finite state, see :class:`~torchrl_ere.games.physics.Physics`)
+ends its episode as a tie: ``truncated``, winner -1, no reward, its last finite observation, and
+``info["unstable"]`` True; the other games of the batch are not affected. Control costs are charged on the clipped action: the
 original charged the raw one in SumoAnts and YouShallNotPass, which only differs for out-of-range
 actions (the papers' PPO clipped actions before the env, so there the two agree).
 """
@@ -24,6 +27,7 @@ actions (the papers' PPO clipped actions before the env, so there the two agree)
 from __future__ import annotations
 
 import abc
+import contextlib
 import os
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple, Sequence
@@ -158,6 +162,7 @@ class CompetitiveGame(abc.ABC):
         self._started = np.zeros(self.num_games, dtype=bool)
         self._done = np.zeros(self.num_games, dtype=bool)
         self._checked_layout = False
+        self._last_obs: list[np.ndarray] = []  # each agent's last finite observations [N, D]
         self._renderer: mujoco.Renderer | None = None
         self._layouts = [self._layout(i) for i in range(self.n_agents)]
         self.obs_dims = tuple(sum(size for _, size in layout) for layout in self._layouts)
@@ -218,6 +223,7 @@ class CompetitiveGame(abc.ABC):
             self._started[games] = True
             self._done[games] = False
         obs = self._observations()
+        self._last_obs = [o.copy() for o in obs]
         if not self._checked_layout:
             for i in range(self.n_agents):
                 sizes = [block.shape[1] for block in self._observe(i)]
@@ -251,10 +257,19 @@ class CompetitiveGame(abc.ABC):
         self._before_step()
         self.physics.step(np.concatenate(clipped, axis=1), self.frame_skip)
         self.elapsed_games += 1
-        remaining, move, ended, winner, info = self._judge(clipped)
-        truncated = self.time_up_games & ~ended
+        obs = [np.concatenate(self._observe(i), axis=1) for i in range(self.n_agents)]
+        unstable = self.physics.unstable | ~np.logical_and.reduce([np.isfinite(o).all(axis=1) for o in obs])
+        with np.errstate(all="ignore") if unstable.any() else contextlib.nullcontext():
+            remaining, move, ended, winner, info = self._judge(clipped)
+        if unstable.any():  # diverged games end as ties: truncated, no reward, their last finite observation
+            ended, winner = ended & ~unstable, np.where(unstable, -1, winner)
+            remaining[unstable], move[unstable] = 0.0, 0.0
+            for o, last in zip(obs, self._last_obs):
+                o[unstable] = last[unstable]
+        truncated = (self.time_up_games & ~ended) | unstable
         self._done = ended | truncated
-        return BatchStep(self._observations(), remaining, move, ended.copy(), truncated, winner, info)
+        self._last_obs = obs
+        return BatchStep(obs, remaining, move, ended.copy(), truncated, winner, {**info, "unstable": unstable})
 
     def observe_games(self) -> list[np.ndarray]:
         """Every game's observations of its current state, per agent ``[N, D]``."""

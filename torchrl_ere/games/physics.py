@@ -34,6 +34,9 @@ import numpy as np
 
 #: MjData fields copied into the ``[N, ...]`` buffers after every step and state change.
 FIELDS = ("qpos", "qvel", "cinert", "cvel", "qfrc_actuator", "cfrc_ext", "xmat", "subtree_com")
+#: MuJoCo's warnings of a diverged simulation (it resets that MjData to the model's initial state when raised).
+UNSTABLE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                     mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 class Physics:
@@ -54,6 +57,9 @@ class Physics:
         models, datas: per game (``models`` entries are one shared object unless ``per_game_models``).
         fields: name -> ``[N, ...]`` float64 copy of that MjData field (names in :data:`FIELDS`).
         touching: ``[N, len(contact_pairs)]`` bool, from the last :meth:`step`.
+        unstable: ``[N]`` bool, from the last :meth:`step`: the simulation diverged (a MuJoCo
+            :data:`UNSTABLE_WARNINGS` warning, after which MuJoCo has reset its data, or a non-finite
+            field). The game's rules decide what that does to the episode.
     """
 
     def __init__(self, model: mujoco.MjModel, num_games: int, *, threads: int = 1, per_game_models: bool = False,
@@ -73,6 +79,7 @@ class Physics:
         self._code = code
         self._pairs = np.asarray(contact_pairs, np.int64)
         self.touching = np.zeros((self.num_games, len(self._pairs)), bool)
+        self.unstable = np.zeros(self.num_games, bool)
         # (destination row, source array) per game, made once: MjData buffers never move
         self._copies = [[(self.fields[name][i], getattr(d, name).reshape(self.fields[name].shape[1:]))
                          for name in FIELDS] for i, d in enumerate(self.datas)]
@@ -86,19 +93,27 @@ class Physics:
         np.copyto(self.ctrl, ctrl)
         if self._pool is None:
             self._advance(0, self.num_games, nstep)
+            self._check_finite()
             return
         for future in [self._pool.submit(self._advance, a, b, nstep) for a, b in self._chunks]:
             future.result()
+        self._check_finite()
 
     def _advance(self, start: int, stop: int, nstep: int) -> None:
         for i in range(start, stop):
             m, d = self.models[i], self.datas[i]
             self._ctrl_views[i][:] = self.ctrl[i]
+            warned = _warnings(d)
             mujoco.mj_step(m, d, nstep)
+            self.unstable[i] = _warnings(d) > warned
             mujoco.mj_rnePostConstraint(m, d)
             self._gather(i)
             if len(self._pairs):
                 self.touching[i] = self._touching(d)
+
+    def _check_finite(self) -> None:
+        for name in ("qpos", "qvel", "cfrc_ext"):
+            self.unstable |= ~np.isfinite(self.fields[name].reshape(self.num_games, -1)).all(axis=1)
 
     def _gather(self, i: int) -> None:
         for dst, src in self._copies[i]:
@@ -132,3 +147,8 @@ class Physics:
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+
+
+def _warnings(d: mujoco.MjData) -> int:
+    """How many :data:`UNSTABLE_WARNINGS` ``d`` has raised since its last reset."""
+    return sum(d.warning[w].number for w in UNSTABLE_WARNINGS)

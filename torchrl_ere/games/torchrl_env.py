@@ -311,7 +311,8 @@ class AdversaryEnv(_CompetitiveEnv):
     ``("next", "reward")`` [1] float32 (training reward, see :mod:`~torchrl_ere.games.rewards`),
     ``"reward_remaining"`` / ``"reward_move"`` [1] float32 (the adversary's raw parts; 0 at reset),
     ``"outcome"`` int64 [1] (+1 adversary win, -1 loss, 0 tie; set at the last step, 0 before),
-    ``"done"``/``"terminated"``/``"truncated"`` [1] bool. With ``expose_victim=True`` also
+    ``"unstable"`` [1] bool (True at the last step of an episode cut short as a tie because its physics
+    diverged), ``"done"``/``"terminated"``/``"truncated"`` [1] bool. With ``expose_victim=True`` also
     ``("victim", "observation")``, ``("victim", "action")`` (the action the victim plays at this step;
     zeros after the last one) and ``("victim", "reward")`` (the victim's training reward). Each with a
     leading ``[N]`` when ``num_games=N``.
@@ -362,9 +363,11 @@ class AdversaryEnv(_CompetitiveEnv):
         n, vdim = self.num_games, self.game.action_dims[self.victim_agent]
         self._victim_action = np.zeros((n, vdim))
         self._last = {"remaining": np.zeros((n, 1)), "move": np.zeros((n, 1)), "outcome": np.zeros((n, 1), np.int64),
-                      "victim_reward": np.zeros((n, 1))}
+                      "victim_reward": np.zeros((n, 1)), "unstable": np.zeros((n, 1), bool)}
         obs_spec = self._composite(observation=self._obs_spec(self.adversary_agent), reward_remaining=self._scalar_spec(),
-                                   reward_move=self._scalar_spec(), outcome=self._outcome_spec())
+                                   reward_move=self._scalar_spec(), outcome=self._outcome_spec(),
+                                   unstable=Categorical(2, shape=(*self.batch_size, 1), dtype=torch.bool,
+                                                        device=self.device))
         if self.expose_victim:
             obs_spec["victim"] = self._composite(observation=self._obs_spec(self.victim_agent),
                                                  action=self._action_spec(self.victim_agent),
@@ -412,6 +415,7 @@ class AdversaryEnv(_CompetitiveEnv):
             "reward_remaining": self._tensor(last["remaining"], torch.float32),
             "reward_move": self._tensor(last["move"], torch.float32),
             "outcome": self._tensor(last["outcome"], torch.int64),
+            "unstable": self._tensor(last["unstable"], torch.bool),
             "done": self._tensor(done, torch.bool),
             "terminated": self._tensor(terminated, torch.bool),
             "truncated": self._tensor(truncated, torch.bool),
@@ -427,7 +431,7 @@ class AdversaryEnv(_CompetitiveEnv):
         obs = self._game_reset(mask)
         games = np.flatnonzero(mask)
         self._act_victim(games, obs[self.victim_agent][games], is_init=True)
-        for key in ("remaining", "move", "outcome", "victim_reward"):  # new arrays: results may be shared
+        for key in ("remaining", "move", "outcome", "victim_reward", "unstable"):  # new arrays: results may be shared
             self._last[key] = np.where(mask[:, None], 0, self._last[key]).astype(self._last[key].dtype)
         no = np.zeros((self.num_games, 1), bool)
         return self._td(self._out(obs, (no, no, no)))
@@ -442,7 +446,8 @@ class AdversaryEnv(_CompetitiveEnv):
         self._victim_action = np.zeros_like(self._victim_action)
         self._act_victim(playing, res.observations[vic][playing], is_init=False)
         self._last.update(remaining=res.reward_remaining[:, adv:adv + 1], move=res.reward_move[:, adv:adv + 1],
-                          outcome=self._outcome(res.winner, adv, done), victim_reward=rewards[:, vic:vic + 1])
+                          outcome=self._outcome(res.winner, adv, done), victim_reward=rewards[:, vic:vic + 1],
+                          unstable=res.info["unstable"][:, None])
         data = self._out(res.observations, (done[:, None], res.terminated[:, None], res.truncated[:, None]))
         data["reward"] = self._tensor(rewards[:, adv:adv + 1], torch.float32)
         return self._td(data)

@@ -46,9 +46,10 @@ def seed_everything(seed: int) -> None:
 
 
 def finished_episodes(batch: TensorDictBase) -> dict[str, torch.Tensor]:
-    """Outcome, length and env return of every episode that ended in a collected batch."""
+    """Outcome, instability, length and env return of every episode that ended in a collected batch."""
     done = batch["next", "done"].squeeze(-1)
     return {"outcome": batch["next", "outcome"].squeeze(-1)[done],
+            "unstable": batch["next", "unstable"].squeeze(-1)[done],
             "length": batch["next", "step_count"].squeeze(-1)[done].float(),
             "reward": batch["next", "episode_reward"].squeeze(-1)[done]}
 
@@ -236,6 +237,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         metrics.update({
             "train/frames": run.frames, "train/iteration": run.iteration, "train/episodes": len(episodes["outcome"]),
             "train/trained_frames": data.batch_size.numel(),
+            "train/unstable_episodes": int(episodes["unstable"].sum()),  # diverged physics, ended as ties
             **{f"train/{k}": rates[k] for k in ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")},
             **{f"train/batch_{k}": batch_rates[k] for k in ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")},
             "train/episode_length": episodes["length"].mean().item() if len(episodes["length"]) else math.nan,
