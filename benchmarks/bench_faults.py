@@ -70,8 +70,7 @@ def snapshot(run_dir: Path) -> dict:
     beyond = [r for r in rows if r["train/iteration"] > state["iteration"]]
     return {"loads": True, "frames": int(state["frames"]), "iteration": int(state["iteration"]),
             "obs_count": float(state["obs_norm_state"]["rms.count"]),
-            "frames_logged_beyond": int(max((r["train/frames"] for r in beyond), default=state["frames"])
-                                        - state["frames"])}
+            "rows_beyond": [json.dumps(r, sort_keys=True) for r in beyond]}
 
 
 def read_metrics_lenient(path: Path) -> list[dict]:
@@ -133,10 +132,14 @@ def final_checks(run_dir: Path, events: list[dict], *, batch: int, total: int) -
         "obs_normaliser_count_grew": all(b >= a for a, b in zip(counts, counts[1:])) and counts[-1] >= total,
     }
     kills = [e for e in events if e["outcome"].startswith("killed")]
+    # A row is one logged iteration (its wall times make it unique): those seen beyond a checkpoint after a
+    # kill and absent at the end were collected, then discarded. A kill that lands before the resume has
+    # dropped them sees the same rows again: counted once.
+    final_rows = {json.dumps(r, sort_keys=True) for r in rows}
+    discarded = {r for e in kills for r in e.pop("rows_beyond", [])} - final_rows
     return {"checks": checks, "kills_tried": len(kills), "kills_survived": sum(bool(e.get("loads")) for e in kills),
             "kills_during_write": sum("during-write" in e["outcome"] for e in kills),
-            "frames_lost_logged": sum(e.get("frames_logged_beyond", 0) for e in kills),
-            "frames_lost_upper": sum(e.get("frames_logged_beyond", 0) + batch for e in kills)}
+            "frames_lost_logged": batch * len(discarded), "frames_lost_upper": batch * (len(discarded) + len(kills))}
 
 
 def main(argv: list[str] | None = None) -> int:
