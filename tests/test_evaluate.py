@@ -12,6 +12,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training import train
 from torchrl_ere.training.config import register_configs, to_train_config
 from torchrl_ere.training.evaluation import evaluate, quotas
@@ -27,7 +28,7 @@ def checkpoint(tmp_path_factory) -> Path:
     """One 500-frame PPO iteration against the lifeless victim (no zoo needed)."""
     run = tmp_path_factory.mktemp("run")
     register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("config", overrides=["experiment=smoke", "experiment.total_frames=500",
                                            "experiment.frames_per_batch=500", "revision=none", "victim=zero"])
     train(to_train_config(cfg), run)

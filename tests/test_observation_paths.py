@@ -8,6 +8,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training import train
 from torchrl_ere.training.builders import NORM_OBS_KEY, make_env, make_training_env
 from torchrl_ere.training.config import register_configs, to_train_config
@@ -19,7 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def config(*overrides: str):
     register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return to_train_config(compose("config", overrides=["experiment=smoke", "experiment.total_frames=1000",
                                                             "experiment.frames_per_batch=500", "victim=zero",
                                                             *overrides]))

@@ -11,6 +11,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training import train
 from torchrl_ere.training.checkpoint import load_checkpoint
 from torchrl_ere.training.config import register_configs, to_train_config
@@ -25,7 +26,7 @@ TINY = ["experiment=smoke", "experiment.total_frames=1000", "experiment.frames_p
 
 def config(*overrides: str):
     register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return to_train_config(compose("config", overrides=list(overrides)))
 
 

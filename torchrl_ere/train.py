@@ -1,7 +1,7 @@
 """Train an adversary with PPO, with or without ERE: ``python -m torchrl_ere.train [overrides]``.
 
 With no overrides this is the main job: SumoAnts, ERE against zoo victim 1, about ten minutes on a
-2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``conf/``) map one to one
+2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``torchrl_ere/conf/``; add your own with ``--config-dir <dir>``) map one to one
 to components: ``env``, ``victim``, ``revision``, ``memory``, ``objective``, ``ppo``, ``logger``, ``experiment``.
 
 Examples::
@@ -31,7 +31,7 @@ from torchrl_ere.training.config import register_configs, to_train_config  # noq
 register_configs()
 
 
-@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
     """Validate the composed config, train, and return the final win rate (a sweeper's objective)."""
     from torchrl_ere.training.loop import train
