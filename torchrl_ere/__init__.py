@@ -12,8 +12,26 @@ Subpackages:
     training: the pieces the Hydra entry points (train, evaluate, report, match) are built from.
 """
 
-from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision
+from pathlib import Path
+
+import torchrl_ere.games  # noqa: F401  (registers the Gymnasium ids; MuJoCo loads on first use)
 
 __version__ = "0.1.0"
 
-__all__ = ["EpisodicMemory", "EpisodicRewardRevision", "__version__"]
+CONFIG_DIR = Path(__file__).resolve().parent / "conf"
+"""The packaged Hydra configs (``torchrl_ere.train``'s ``config_path``); add yours with ``--config-dir``."""
+
+
+def __getattr__(name: str):
+    # The method's classes load on first use: ``import torchrl_ere`` (which registers the Gymnasium
+    # ids) imports neither torchrl nor MuJoCo.
+    if name in ("EpisodicMemory", "EpisodicRewardRevision"):
+        from torchrl_ere import ere
+
+        value = getattr(ere, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["CONFIG_DIR", "EpisodicMemory", "EpisodicRewardRevision", "__version__"]
