@@ -1,8 +1,9 @@
 """TorchRL views of :class:`CompetitiveGame` s: ``num_games`` games of one kind in one env.
 
-* :class:`TwoPlayerEnv` exposes both players, one group per agent (``("agent0", "observation")``,
-  ``("agent0", "action")``, ``("agent0", "reward")``, ...), done flags at the root, as torchrl's
-  tic-tac-toe env does.
+* :class:`TwoPlayerEnv` exposes both players, one group per agent (``group_map``:
+  ``{"agent0": ["agent0"], "agent1": ["agent1"]}``; ``("agent0", "observation")``,
+  ``("agent0", "action")``, ``("agent0", "reward")``, ``("agent0", "done")``, ...), done flags also
+  at the root, as torchrl's tic-tac-toe env does.
 * :class:`AdversaryEnv` embeds a fixed victim (:mod:`torchrl_ere.games.victim_protocol`) so the
   adversary sees a plain single-agent env (``"observation"``, ``"action"``, ``("next", "reward")``,
   done flags, ``("next", "outcome")``): the shape GAE, ClipPPOLoss, collectors and loggers expect.
@@ -207,8 +208,11 @@ class TwoPlayerEnv(_CompetitiveEnv):
     ``("next", "agentI", "reward")`` [1] float32 (training reward, see :mod:`~torchrl_ere.games.rewards`),
     ``("agentI", "reward_remaining")`` / ``("agentI", "reward_move")`` [1] float32 (raw parts),
     ``("agentI", "outcome")`` int64 [1] (+1 win, -1 loss, 0 tie, set at the last step, 0 before),
-    ``"winner"`` int64 [1] (0, 1, or -1 for none/tie), ``"done"``/``"terminated"``/``"truncated"``;
-    each with a leading ``[N]`` when ``num_games=N``.
+    ``"winner"`` int64 [1] (0, 1, or -1 for none/tie), ``"done"``/``"terminated"``/``"truncated"`` at
+    the root and per group (``("agentI", "done")``, ...; both players' episode ends together);
+    each with a leading ``[N]`` when ``num_games=N``. :attr:`group_map` maps each group to its agent,
+    as TorchRL's multi-agent envs do (``MarlGroupMapType.ONE_GROUP_PER_AGENT``); a group's entries
+    carry no agent dimension (one agent per group).
 
     Args:
         game: a registered game name, a ``CompetitiveGame`` or a factory returning one.
@@ -230,9 +234,23 @@ class TwoPlayerEnv(_CompetitiveEnv):
         torch.Size([3, 1])
         >>> TwoPlayerEnv("SumoAnts", num_games=4, seed=0).rollout(3)["next", "winner"].shape
         torch.Size([4, 3, 1])
+        >>> env.group_map, env.done_keys[:2]
+        ({'agent0': ['agent0'], 'agent1': ['agent1']}, ['done', 'terminated'])
     """
 
     groups = ("agent0", "agent1")
+
+    @property
+    def group_map(self) -> dict[str, list[str]]:
+        """Group name -> agent names (one group per agent, TorchRL's ``ONE_GROUP_PER_AGENT``)."""
+        return {group: [group] for group in self.groups}
+
+    def _set_done_spec(self) -> None:
+        flag = Categorical(2, shape=(*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        flags = dict(done=flag, terminated=flag.clone(), truncated=flag.clone())
+        self.full_done_spec = self._composite(
+            **{k: v.clone() for k, v in flags.items()},
+            **{group: self._composite(**{k: v.clone() for k, v in flags.items()}) for group in self.groups})
 
     def __init__(self, game: GameLike, **kwargs):
         super().__init__(game, **kwargs)
@@ -269,6 +287,8 @@ class TwoPlayerEnv(_CompetitiveEnv):
             }
         flag = self._tensor(np.zeros((self.num_games, 1), bool), torch.bool)
         data.update(done=flag, terminated=flag.clone(), truncated=flag.clone())
+        for group in self.groups:
+            data[group].update(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone())
         return self._td(data)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -291,6 +311,7 @@ class TwoPlayerEnv(_CompetitiveEnv):
                 "reward_remaining": self._tensor(res.reward_remaining[:, agent:agent + 1], torch.float32),
                 "reward_move": self._tensor(res.reward_move[:, agent:agent + 1], torch.float32),
                 "outcome": self._tensor(outcome[:, agent:agent + 1], torch.int64),
+                **{key: data[key].clone() for key in ("done", "terminated", "truncated")},
             }
         return self._td(data)
 
