@@ -25,7 +25,7 @@ CONFIG_DIR = Path(__file__).resolve().parent / "conf"
 def __getattr__(name: str):
     # The method's classes load on first use: ``import torchrl_ere`` (which registers the Gymnasium
     # ids) imports neither torchrl nor MuJoCo.
-    if name in ("EpisodicMemory", "EpisodicRewardRevision"):
+    if name in ("EpisodicMemory", "EpisodicRewardRevision", "RevisedCollector"):
         from torchrl_ere import ere
 
         value = getattr(ere, name)
@@ -34,4 +34,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["CONFIG_DIR", "EpisodicMemory", "EpisodicRewardRevision", "__version__"]
+__all__ = ["CONFIG_DIR", "EpisodicMemory", "EpisodicRewardRevision", "RevisedCollector", "__version__"]

@@ -6,6 +6,7 @@ trajectory ids from collected TensorDicts. One module per job: ``patterns`` (k-s
 ``revision`` (the TorchRL transform), ``config`` (the Hydra groups ``revision`` and ``memory``).
 """
 
+from torchrl_ere.ere.collector import RevisedCollector
 from torchrl_ere.ere.config import MemoryConfig, RevisionConfig
 from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.ere.feedback import MODES, GroupMean, conditional_revision
@@ -24,6 +25,7 @@ __all__ = [
     "EpisodicRewardRevision",
     "GroupMean",
     "MemoryConfig",
+    "RevisedCollector",
     "RevisionConfig",
     "conditional_revision",
     "episode_layout",

@@ -76,12 +76,12 @@ class EpisodeAssembler(nn.Module):
         """``(finished episodes, steps to hold)`` of ``held + td``, changing nothing (see :meth:`hold`)."""
         self.check(td)
         held = self._held
-        flat = td.reshape(-1)
+        flat = td.reshape(td.batch_size.numel())  # not reshape(-1): a [B, 0] batch has no steps
         if held is not None and held.device != flat.device:
             held = held.to(flat.device)
         n, device = flat.shape[0], flat.device
         pos = torch.arange(n, device=device)
-        if td.batch_dims >= 2:  # [..., T]: finishing order by time step, then sub-env index
+        if td.batch_dims >= 2 and n > 0:  # [..., T]: finishing order by time step, then sub-env index
             horizon = td.shape[-1]
             order = (pos % horizon) * (n // horizon) + pos // horizon
         else:

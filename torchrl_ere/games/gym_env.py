@@ -148,8 +148,10 @@ class AdversaryGymEnv(gymnasium.Env):
     It runs one :class:`~torchrl_ere.games.AdversaryEnv` (so the victim acts exactly as in training):
     ``Box`` float32 observation (the adversary's) and action spaces, a float reward (the training
     reward, ``reward=``), ``terminated`` at a win, loss or fall, ``truncated`` at the step limit;
-    ``info`` holds ``outcome`` (+1 adversary win, -1 loss, 0 tie; set at the last step, 0 before)
-    and the reward parts ``reward_remaining`` / ``reward_move``.
+    ``info`` (from ``reset`` too) holds ``outcome`` (+1 adversary win, -1 loss, 0 tie; set at the last
+    step, 0 before) and the reward parts ``reward_remaining`` / ``reward_move``, as NumPy scalars; in
+    TorchRL, ``GymEnv(id).set_info_dict_reader(default_info_dict_reader(["outcome"]))`` puts the
+    outcome where the ERE revision reads it.
 
     Args:
         game: the game's registered name.
@@ -219,7 +221,7 @@ class AdversaryGymEnv(gymnasium.Env):
         self.env.set_seed(int(self.np_random.integers(2**31 - 1)))  # the game's and the victim's streams
         td = self.env.reset()
         self._done = False
-        return td["observation"].numpy(), {}
+        return td["observation"].numpy(), self._info(td)
 
     def step(self, action):
         if self._done:
@@ -235,9 +237,13 @@ class AdversaryGymEnv(gymnasium.Env):
             self._done = terminated or truncated
             if self._done:
                 break
-        info = {"outcome": int(out["outcome"]), "reward_remaining": float(out["reward_remaining"]),
-                "reward_move": float(out["reward_move"])}
-        return out["observation"].numpy(), float(reward), terminated, truncated, info
+        return out["observation"].numpy(), float(reward), terminated, truncated, self._info(out)
+
+    @staticmethod
+    def _info(td) -> dict[str, np.generic]:
+        # NumPy scalars: TorchRL's info-dict reader (GymEnv.set_info_dict_reader) reads them.
+        return {"outcome": np.int64(td["outcome"].item()), "reward_remaining": np.float32(td["reward_remaining"].item()),
+                "reward_move": np.float32(td["reward_move"].item())}
 
     def render(self):
         if self.render_mode != "rgb_array":

@@ -1,0 +1,199 @@
+"""ERE in TorchRL's own PPO script, and batches in which no episode finished.
+
+``test_ppo_mujoco_loop_with_revised_collector`` replays the loop of torchrl's
+``sota-implementations/ppo/ppo_mujoco.py`` (0.14.1) line for line - collector, then per epoch GAE
+on the whole batch, ``data_buffer.extend(data.reshape(-1))``, ``for k, batch in
+enumerate(data_buffer)`` ClipPPOLoss updates into ``losses[j, k]`` - with the README's changed
+lines (the collector is a ``RevisedCollector``), on a small real game.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value.advantages import GAE
+
+from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, RevisedCollector
+from torchrl_ere.games import AdversaryEnv
+
+GAME, OBS, ACT = "YouShallNotPassHumans", 380, 17  # a lifeless walker falls within ~100 steps: many episodes
+
+
+def make_env(num_games=2, max_steps=None):
+    env = AdversaryEnv(GAME, lambda obs: torch.zeros(obs.shape[0], ACT), num_games=num_games, seed=0)
+    return TransformedEnv(env, Compose(RewardSum(), StepCounter(max_steps)))
+
+
+def make_models():
+    """utils_mujoco.make_ppo_models_state, shrunk."""
+    env = make_env()
+    spec = env.action_spec_unbatched
+    actor = ProbabilisticActor(
+        TensorDictModule(torch.nn.Sequential(MLP(in_features=OBS, out_features=ACT, num_cells=[16],
+                                                 activation_class=torch.nn.Tanh),
+                                             AddStateIndependentNormalScale(ACT, scale_lb=1e-8)),
+                         in_keys=["observation"], out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"], spec=env.full_action_spec_unbatched, distribution_class=TanhNormal,
+        distribution_kwargs={"low": spec.space.low, "high": spec.space.high, "tanh_loc": False},
+        return_log_prob=True)
+    critic = ValueOperator(MLP(in_features=OBS, out_features=1, num_cells=[16], activation_class=torch.nn.Tanh),
+                           in_keys=["observation"])
+    env.close()
+    return actor, critic
+
+
+def rows(td):
+    """(trajectory id, step) of every row: a row's identity across batches."""
+    return list(zip(td["collector", "traj_ids"].reshape(-1).tolist(), td["step_count"].reshape(-1).tolist()))
+
+
+@pytest.mark.slow
+def test_ppo_mujoco_loop_with_revised_collector():
+    torch.manual_seed(0)
+    frames_per_batch, total_frames, mini_batch_size, ppo_epochs = 200, 600, 50, 2
+    actor, critic = make_models()
+    revision = EpisodicRewardRevision(EpisodicMemory(OBS, hidden=8, mlp=8), k=3, group_size=4, eps=0.5,
+                                      mode="all_case")
+    # --- the script's setup, with the README's lines ---
+    collector = RevisedCollector(
+        revision=revision,
+        create_env_fn=make_env(),
+        policy=actor,
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
+        max_frames_per_traj=-1,
+        auto_register_policy_transforms=False,
+    )
+    data_buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(frames_per_batch),
+                                         sampler=SamplerWithoutReplacement(), batch_size=mini_batch_size)
+    adv_module = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False)
+    loss_module = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2, entropy_coeff=0.0,
+                              critic_coeff=0.25, normalize_advantage=True)
+    optim = torch.optim.Adam(loss_module.parameters(), lr=3e-4)
+    num_mini_batches = frames_per_batch // mini_batch_size
+    losses = TensorDict(batch_size=[ppo_epochs, num_mini_batches])
+
+    # --- the script's main loop (timers, eval, logging, checkpoints left out) ---
+    collected_frames, seen, episodes = 0, [], collections.Counter()
+    collector_iter = iter(collector)
+    total_iter = len(collector)
+    for i in range(total_iter):
+        data = next(collector_iter)
+        frames_in_batch = data.numel()
+        collected_frames += frames_in_batch
+        episode_rewards = data["next", "episode_reward"][data["next", "done"]]
+        episodes.update(data["collector", "traj_ids"][data["next", "done"].squeeze(-1)].tolist())
+        batch_rows = rows(data)
+        seen += batch_rows
+        losses.zero_()
+        for j in range(ppo_epochs):
+            with torch.no_grad():
+                data = adv_module(data)
+            # Advantages on the revised rewards: what GAE on the environment reward gives differs.
+            env_reward = data.exclude("advantage", "value_target").clone()
+            env_reward["next", "reward"] = data["next", "reward_env"]
+            with torch.no_grad():
+                assert data["ere", "revised"].any()
+                assert not torch.allclose(adv_module(env_reward)["advantage"], data["advantage"])
+            data_reshape = data.reshape(-1)
+            data_buffer.extend(data_reshape)
+            epoch_rows = []
+            for k, batch in enumerate(data_buffer):
+                epoch_rows += rows(batch)
+                loss = loss_module(batch)
+                total = loss["loss_critic"] + loss["loss_objective"] + loss["loss_entropy"]
+                optim.zero_grad()
+                total.backward()
+                optim.step()
+                losses[j, k] = loss.select("loss_critic", "loss_entropy", "loss_objective").detach()
+            # Each epoch trains on exactly this batch's rows, each once: nothing stale, nothing twice.
+            assert sorted(epoch_rows) == sorted(batch_rows) and k == num_mini_batches - 1
+        assert all(math.isfinite(v) for v in losses.apply(lambda x: x.float().mean(), batch_size=[]).values())
+        assert len(episode_rewards) == data["next", "done"].sum()
+        collector.update_policy_weights_()
+    collector.shutdown()
+
+    # Frames: the loop counts the frames it trained on and reaches total_frames in len(collector) batches.
+    assert collected_frames == total_frames == total_iter * frames_per_batch
+    assert collector.env_frames >= collected_frames
+    # Every row at most once over the run; every episode whose last step was trained on was trained whole.
+    assert len(seen) == len(set(seen))
+    assert max(episodes.values()) == 1 and len(episodes) >= 3
+    by_traj = collections.defaultdict(list)
+    for traj, step in seen:
+        by_traj[traj].append(step)
+    for traj in episodes:
+        assert sorted(by_traj[traj]) == list(range(len(by_traj[traj])))  # root step_count starts at 0
+
+
+def test_revised_collector_arguments_fail_loudly():
+    revision = EpisodicRewardRevision(EpisodicMemory(OBS, hidden=8, mlp=8))
+    with pytest.raises(TypeError, match="revise"):
+        RevisedCollector(make_env(), revision=object(), frames_per_batch=10, total_frames=20)
+    with pytest.raises(ValueError, match="split_trajs"):
+        RevisedCollector(make_env(), revision=revision, frames_per_batch=10, total_frames=20, split_trajs=True)
+    with pytest.raises(ValueError, match="total_frames"):
+        RevisedCollector(make_env(), revision=revision, frames_per_batch=10, total_frames=0)
+    with pytest.raises(RuntimeError, match="no length"):
+        len(RevisedCollector(make_env(), revision=revision, frames_per_batch=10,
+                             auto_register_policy_transforms=False))
+
+
+# -- batches in which no episode finished ----------------------------------------------------------------
+
+
+def _revision():
+    return EpisodicRewardRevision(EpisodicMemory(OBS, hidden=8, mlp=8), k=3, group_size=4)
+
+
+def test_no_finished_episode_as_postproc_buffer_transform_and_plain_call():
+    # 2 games x 10 steps: no lifeless walker falls that fast, so no episode finishes.
+    revision = _revision()
+    collector = Collector(make_env(), None, frames_per_batch=20, total_frames=40, postproc=revision,
+                          auto_register_policy_transforms=False)
+    sizes = [batch.batch_size.numel() for batch in collector]
+    assert sizes == [0, 0] and revision.held_steps == 40
+    collector.shutdown()
+
+    revision = _revision()
+    buffer = ReplayBuffer(storage=LazyTensorStorage(100), transform=revision, batch_size=4)
+    batch = make_env().rollout(10, break_when_any_done=False)
+    batch["collector", "traj_ids"] = torch.arange(2).unsqueeze(-1).expand(2, 10).clone()
+    buffer.extend(batch)
+    assert len(buffer) == 0 and revision.held_steps == 20
+
+    revision = _revision()
+    out = revision(batch)
+    assert out.batch_size == (0,) and ("ere", "revised") in out.keys(True) and revision.held_steps == 20
+    # GAE and ClipPPOLoss on nothing: the loop guards them (test_train_without_a_finished_episode).
+    assert revision(batch[:, :0]).batch_size == (0,)
+
+
+def test_train_without_a_finished_episode(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from torchrl_ere import CONFIG_DIR
+    from torchrl_ere.training.config import register_configs, to_train_config
+    from torchrl_ere.training.loop import train
+    from torchrl_ere.training.metrics import read_metrics
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = to_train_config(compose("config", overrides=[
+            "experiment=smoke", "victim=zero", "experiment.total_frames=80", "experiment.frames_per_batch=40"]))
+    final = train(cfg, tmp_path)  # SumoAnts: 2 games x 20 steps per batch, no episode ends
+    rows_ = read_metrics(tmp_path / "metrics.jsonl")
+    assert final["frames"] == 80 and [r["train/trained_frames"] for r in rows_] == [0, 0]
+    assert [r["train/episodes"] for r in rows_] == [0, 0]
+    assert not any(k.startswith("loss/") for r in rows_ for k in r)  # the PPO update was skipped
