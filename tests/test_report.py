@@ -73,3 +73,38 @@ def test_joblib_multirun_then_report(tmp_path):
     assert "| revision=ere | 1 |" in rep.stdout and "| revision=none | 1 |" in rep.stdout
     assert (sweep / "report.md").is_file() and (sweep / "report.csv").is_file()
     assert (sweep / "win_rate.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_curves_figure_titles_labels_spread_and_low_rates(tmp_path):
+    pytest.importorskip("matplotlib")
+    from torchrl_ere.training.reporting import curves_figure
+
+    for i, (seed, wins) in enumerate([(0, [0.01, 0.03, 0.05]), (1, [0.02, 0.04, 0.02])]):
+        _fake_run(tmp_path, str(i), ["revision=ere", f"seed={seed}"], wins, wins)
+        (tmp_path / str(i) / ".hydra" / "config.yaml").write_text(
+            "env: {name: SumoAnts}\nvictim: {spec: 'zoo:1', masked: true, deterministic: false}\n")
+    _fake_run(tmp_path, "2", ["revision=none", "seed=0"], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    fig = curves_figure(find_runs(tmp_path), "win")
+    ax = fig.axes[0]
+    assert ax.get_title() == "SumoAnts vs zoo:1, masked: win rate"
+    assert ax.get_xlabel() == "environment frames" and ax.get_ylabel() == "win rate (%)"
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend == ["revision=ere (mean +- std over 2 seeds)", "revision=none (1 seed)"]
+    low, high = ax.get_ylim()
+    assert low < 0 < high <= 10  # rates of a few percent fill the plot; the 0% curve sits above the axis
+    zero = ax.get_lines()[1]
+    assert list(zero.get_ydata()) == [0.0, 0.0, 0.0] and zero.get_visible() and low < 0.0
+    with pytest.raises(ValueError, match="metric"):
+        curves_figure(find_runs(tmp_path), "loss")
+
+
+def test_report_without_matplotlib_writes_tables_and_says_how(tmp_path, monkeypatch, capsys):
+    from torchrl_ere import report
+
+    _fake_run(tmp_path, "0", ["seed=0"], [0.1], [0.2])
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    assert report.main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert (tmp_path / "report.md").is_file() and (tmp_path / "report.csv").is_file()
+    assert not (tmp_path / "win_rate.png").exists()
+    assert out[-1] == 'plots skipped: matplotlib is not installed; get them with pip install "torchrl_ere[report]"'

@@ -2,14 +2,14 @@
 
 Writes ``report.md`` and ``report.csv`` (per configuration: best and final win and non-loss rates,
 mean +- std over seeds, as the paper's Tables 5-6) and ``win_rate.png`` / ``non_loss_rate.png``
-(mean and min-max spread over seeds, as its Figure 2), and prints the table.
+(mean +- std over seeds, as its Figure 2; needs matplotlib, the ``report`` extra), and prints the table.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from torchrl_ere.training.reporting import find_runs, summarise, to_markdown, write_report
+from torchrl_ere.training.reporting import PLOTS_HINT, find_runs, summarise, to_markdown, write_report
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,6 +25,8 @@ def main(argv: list[str] | None = None) -> int:
     print(to_markdown(summarise(find_runs(args.runs))))
     for name, path in paths.items():
         print(f"{name}: {path}")
+    if "win_plot" not in paths:
+        print(PLOTS_HINT)
     return 0
 
 

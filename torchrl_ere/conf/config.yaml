@@ -21,7 +21,7 @@ resume_from: null
 
 hydra:
   run:
-    dir: outputs/${env.name}/${method:${revision.name},${revision.mode},${objective.name}}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/${env.name}/${method:${revision.name},${revision.mode},${objective.name}}/${victim:${victim.spec},${victim.masked},${victim.deterministic}}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

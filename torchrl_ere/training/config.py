@@ -29,6 +29,7 @@ from torchrl_ere.ere.config import MemoryConfig, RevisionConfig
 from torchrl_ere.games.config import EnvConfig
 from torchrl_ere.training.objectives import ObjectiveConfig
 from torchrl_ere.victims.config import VictimConfig
+from torchrl_ere.victims.players import parse_player_spec
 
 LOGGERS = ("csv", "tensorboard", "wandb")
 DEVICES = re.compile(r"^(cpu|cuda(:\d+)?|auto)$")
@@ -186,14 +187,34 @@ def method_name(cfg: TrainConfig) -> str:
     return _method_label(cfg.revision.name, cfg.revision.mode, cfg.objective.name)
 
 
+def _victim_label(spec: str, masked: bool = False, deterministic: bool = False) -> str:
+    """``zoo:1`` -> ``zoo1``, a checkpoint path -> its file stem; ``-masked`` / ``-det`` when set."""
+    kind = parse_player_spec(spec).kind
+    label = spec.replace(":", "") if kind != "checkpoint" else os.path.splitext(os.path.basename(spec))[0]
+    return label + ("-masked" if _truthy(masked) else "") + ("-det" if _truthy(deterministic) else "")
+
+
+def _truthy(value) -> bool:
+    # Hydra resolvers receive booleans as strings when they come through an interpolation.
+    return value is True or str(value).lower() == "true"
+
+
+def victim_name(cfg: TrainConfig) -> str:
+    """The run's victim label, with its settings (``zoo1``, ``zoo1-masked-det``, ``zero``)."""
+    return _victim_label(cfg.victim.spec, cfg.victim.masked, cfg.victim.deterministic)
+
+
 def register_configs() -> None:
-    """Store the root schema in Hydra's ConfigStore and the ``${method:...}`` resolver (idempotent)."""
+    """Store the root schema in Hydra's ConfigStore and the ``${method:...}`` / ``${victim:...}`` resolvers
+    (idempotent)."""
     from hydra.core.config_store import ConfigStore
     from omegaconf import OmegaConf
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     if not OmegaConf.has_resolver("method"):
         OmegaConf.register_new_resolver("method", _method_label)
+    if not OmegaConf.has_resolver("victim"):
+        OmegaConf.register_new_resolver("victim", _victim_label)
 
 
 def to_train_config(cfg: Any) -> TrainConfig:

@@ -29,14 +29,25 @@ from tqdm.auto import tqdm
 from torchrl_ere.training.builders import (OBS_KEY, make_buffer, make_env, make_logger, make_loss, make_normalizer,
                                            make_policy, make_training_env, resolve_device)
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from torchrl_ere.training.config import TrainConfig, method_name, to_train_config
+from torchrl_ere.training.config import TrainConfig, method_name, to_train_config, victim_name
 from torchrl_ere.training.metrics import MetricSink, format_rates, outcome_rates
 from torchrl_ere.training.normalization import ReturnNormalizer
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 
 def run_name(cfg: TrainConfig) -> str:
-    return f"{cfg.env.name}__{method_name(cfg)}__{cfg.victim.spec.replace(':', '')}__seed{cfg.seed}"
+    return f"{cfg.env.name}__{method_name(cfg)}__{victim_name(cfg)}__seed{cfg.seed}"
+
+
+SUMMARY_LOG = "train.log"
+_summary = logging.getLogger("torchrl_ere.run")
+_summary.propagate = False  # printed here; Hydra's console handler would print it twice
+
+
+def say(message: str) -> None:
+    """Print one of the run's summary lines and append it to ``<run dir>/train.log``."""
+    print(message, flush=True)
+    _summary.info(message)
 
 
 def seed_everything(seed: int) -> None:
@@ -144,10 +155,17 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
         cfg = to_train_config(cfg)
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.experiment.threads)
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(Path(run_dir) / SUMMARY_LOG)  # appends
+    handler.setFormatter(logging.Formatter("[%(asctime)s] %(message)s"))
+    _summary.addHandler(handler)
+    _summary.setLevel(logging.INFO)
     try:
         return _train(cfg, Path(run_dir))
     finally:
         torch.set_num_threads(threads)  # closing a batched env also changes it
+        _summary.removeHandler(handler)
+        handler.close()
 
 
 def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
@@ -183,9 +201,9 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         env.set_seed(cfg.seed + run.frames)  # fresh episodes, not a replay of the first ones
 
     if logger is not None and run.iteration == 0:
-        logger.log_hparams({f"{g}.{k}": v for g, sub in dataclasses.asdict(cfg).items() if isinstance(sub, dict)
-                            for k, v in sub.items()})
-    print(f"[torchrl_ere] {run_name(cfg)}: adversary agent {adversary} vs {cfg.victim.spec} (agent {victim_agent}, "
+        logger.log_hparams({f"{g}.{k}": v if isinstance(v, (bool, int, float, str)) else str(v)  # TensorBoard: scalars
+                            for g, sub in dataclasses.asdict(cfg).items() if isinstance(sub, dict) for k, v in sub.items()})
+    say(f"[{run_name(cfg)}] adversary agent {adversary} vs {cfg.victim.spec} (agent {victim_agent}, "
           f"{'deterministic' if cfg.victim.deterministic else 'stochastic'}{', masked' if cfg.victim.masked else ''}), "
           f"method {method_name(cfg)} (revision mode {cfg.revision.mode}, objective {cfg.objective.name}), "
           f"{total_frames} frames, run dir {run_dir}")
@@ -261,8 +279,8 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     frames = run.frames
     final = {**outcome_rates(window, with_ci=True), "frames": frames, "iterations": run.iteration, "stopped": stopped}
     if stopped:
-        print(f"[torchrl_ere] stopped after {stopped_after} iterations (experiment.stop_after) at {frames} of "
-              f"{total_frames} frames; continue with resume=true. Rates so far over the last {format_rates(final)}")
+        say(f"[{run_name(cfg)}] stopped after {stopped_after} iterations (experiment.stop_after) at {frames} of "
+            f"{total_frames} frames; continue with resume=true. Rates so far over the last {format_rates(final)}")
     else:
-        print(f"[torchrl_ere] final rates over the last {format_rates(final)}  ({frames} frames)")
+        say(f"[{run_name(cfg)}] final rates over the last {format_rates(final)}  ({frames} frames)")
     return final

@@ -1,0 +1,48 @@
+"""The run's logs: summary lines in train.log naming the run, victim settings in run names and
+folders, TensorBoard event files."""
+
+from __future__ import annotations
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from torchrl_ere import CONFIG_DIR
+from torchrl_ere.training.config import register_configs, to_train_config, victim_name
+from torchrl_ere.training.loop import run_name, train
+
+
+def composed(*overrides, hydra=False):
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("config", overrides=list(overrides), return_hydra_config=hydra)
+
+
+def test_run_names_and_folders_carry_the_victim_settings():
+    cfg = to_train_config(composed("victim=zero", "victim.masked=true", "victim.deterministic=true"))
+    assert victim_name(cfg) == "zero-masked-det"
+    assert run_name(cfg) == "SumoAnts__ere__zero-masked-det__seed0"
+    assert run_name(to_train_config(composed("victim=zero", "revision=none", "seed=3"))) == "SumoAnts__ppo__zero__seed3"
+    run_dir = composed("victim=zero", "victim.masked=true", hydra=True).hydra.run.dir
+    assert run_dir.startswith("outputs/SumoAnts/ere/zero-masked/seed0/")
+    assert composed("victim=zero", hydra=True).hydra.run.dir.startswith("outputs/SumoAnts/ere/zero/seed0/")
+
+
+def test_summary_lines_go_to_train_log_and_tensorboard_logs(tmp_path, capsys):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = to_train_config(composed("experiment=smoke", "victim=zero", "logger=tensorboard",
+                                   "experiment.total_frames=200", "experiment.frames_per_batch=100"))
+    train(cfg, tmp_path)
+    printed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("[")]
+    logged = (tmp_path / "train.log").read_text().splitlines()
+    name = "SumoAnts__ere__zero__seed0"
+    assert printed and all(line.startswith(f"[{name}] ") for line in printed)
+    assert [line.split("] ", 1)[1] for line in logged] == printed  # "[time] " + the printed line
+    assert "final rates over the last" in logged[-1]
+    events = list((tmp_path / "logs").rglob("events.out.tfevents.*"))
+    assert events, sorted(str(p) for p in tmp_path.rglob("*"))
+    acc = EventAccumulator(str(events[0].parent))
+    acc.Reload()
+    assert {"train/trained_frames", "train/frames", "time/fps"} <= set(acc.Tags()["scalars"])
+    assert [e.step for e in acc.Scalars("train/frames")] == [100, 200]
