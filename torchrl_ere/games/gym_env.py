@@ -171,7 +171,7 @@ class AdversaryGymEnv(gymnasium.Env):
         >>> env = AdversaryGymEnv("SumoAnts", victim="zero")
         >>> obs, info = env.reset(seed=0)
         >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-        >>> obs.dtype, type(reward), info["outcome"]
+        >>> obs.dtype, type(reward), int(info["outcome"])
         (dtype('float32'), <class 'float'>, 0)
     """
 

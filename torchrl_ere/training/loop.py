@@ -204,9 +204,9 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         logger.log_hparams({f"{g}.{k}": v if isinstance(v, (bool, int, float, str)) else str(v)  # TensorBoard: scalars
                             for g, sub in dataclasses.asdict(cfg).items() if isinstance(sub, dict) for k, v in sub.items()})
     say(f"[{run_name(cfg)}] adversary agent {adversary} vs {cfg.victim.spec} (agent {victim_agent}, "
-          f"{'deterministic' if cfg.victim.deterministic else 'stochastic'}{', masked' if cfg.victim.masked else ''}), "
-          f"method {method_name(cfg)} (revision mode {cfg.revision.mode}, objective {cfg.objective.name}), "
-          f"{total_frames} frames, run dir {run_dir}")
+        f"{'deterministic' if cfg.victim.deterministic else 'stochastic'}{', masked' if cfg.victim.masked else ''}), "
+        f"method {method_name(cfg)} (revision mode {cfg.revision.mode}, objective {cfg.objective.name}), "
+        f"{total_frames} frames, run dir {run_dir}")
 
     remaining = total_frames - run.frames
     if remaining <= 0:
