@@ -1,7 +1,7 @@
 """Train an adversary with PPO, with or without ERE: ``python -m torchrl_ere.train [overrides]``.
 
 With no overrides this is the main job: SumoAnts, ERE against zoo victim 1, about ten minutes on a
-2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``conf/``) map one to one
+2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``torchrl_ere/conf/``; add your own with ``--config-dir <dir>``) map one to one
 to components: ``env``, ``victim``, ``revision``, ``memory``, ``objective``, ``ppo``, ``logger``, ``experiment``.
 
 Examples::
@@ -34,18 +34,19 @@ from hydra.errors import HydraException  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from omegaconf.errors import OmegaConfBaseException  # noqa: E402
 
+from torchrl_ere import CONFIG_DIR  # noqa: E402
 from torchrl_ere.cli import check_writable, fail, user_errors  # noqa: E402
 from torchrl_ere.training.config import register_configs, to_train_config  # noqa: E402
 
 PROG = "torchrl_ere.train"
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+CONF_DIR = CONFIG_DIR
 #: Composition errors (unknown key or option, a value of the wrong type) are user errors too.
 CONFIG_ERRORS = (HydraException, OmegaConfBaseException)
 
 register_configs()
 
 
-@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> float:
     """Hydra's task (single runs and sweep jobs): validate, train, return the final win rate (a sweeper's objective)."""
     from torchrl_ere.training.loop import train
