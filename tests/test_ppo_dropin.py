@@ -10,7 +10,13 @@ lines (the collector is a ``RevisedCollector``), on a small real game.
 from __future__ import annotations
 
 import collections
+import difflib
 import math
+import os
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
 
 import pytest
 import torch
@@ -135,6 +141,62 @@ def test_ppo_mujoco_loop_with_revised_collector():
         by_traj[traj].append(step)
     for traj in episodes:
         assert sorted(by_traj[traj]) == list(range(len(by_traj[traj])))  # root step_count starts at 0
+
+
+OFFICIAL = Path(sysconfig.get_paths()["purelib"]) / "sota-implementations" / "ppo"
+# The README's lines: (file, anchor line, replacement lines).
+DROP_IN = [
+    ("ppo_mujoco.py", "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n",
+     "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n"
+     "from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, RevisedCollector\n"),
+    ("ppo_mujoco.py", "    collector = Collector(\n",
+     "    collector = RevisedCollector(\n"
+     "        revision=EpisodicRewardRevision(EpisodicMemory(train_env.observation_spec[\"observation\"].shape[-1])),\n"),
+    ("utils_mujoco.py", "from torchrl.envs.libs.gym import GymEnv\n",
+     "from torchrl.envs.libs.gym import GymEnv, default_info_dict_reader\n"),
+    ("utils_mujoco.py", "            env_name, device=device, from_pixels=from_pixels, pixels_only=False\n        )\n",
+     "            env_name, device=device, from_pixels=from_pixels, pixels_only=False\n        )\n"
+     "        env.set_info_dict_reader(default_info_dict_reader([\"outcome\"]))\n"),
+]
+CONFIG = """\
+env: {env_name: torchrl_ere/YouShallNotPassHumans-adversary-v0, backend: gym, config_overrides: null, num_envs: 1,
+      batch_mode: parallel, normalize_observation: true, max_episode_steps: null}
+collector: {frames_per_batch: 512, total_frames: 1024}
+logger: {backend: "", project_name: x, group_name: null, exp_name: ere, test_interval: 1000000,
+         num_test_episodes: 1, video: false}
+optim: {lr: 3.0e-4, device: cpu, anneal_lr: true}
+loss: {gamma: 0.99, mini_batch_size: 128, ppo_epochs: 1, gae_lambda: 0.95, clip_epsilon: 0.2,
+       anneal_clip_epsilon: false, critic_coeff: 0.25, entropy_coeff: 0.0, loss_critic_type: l2}
+compile: {compile: false, compile_mode: null, cudagraphs: false}
+checkpoint: {path: null, interval: 0}
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.zoo
+def test_official_ppo_mujoco_script_trains_with_ere(tmp_path, zoo_dir):
+    """torchrl's own ppo_mujoco.py, from site-packages, with the README's five lines, end to end."""
+    if not (OFFICIAL / "ppo_mujoco.py").is_file():
+        pytest.skip(f"torchrl's sota-implementations are not installed ({OFFICIAL})")
+    changed = 0
+    for name in ("ppo_mujoco.py", "utils_mujoco.py"):
+        original = (OFFICIAL / name).read_text()
+        text = original
+        for file, anchor, replacement in DROP_IN:
+            if file == name:
+                assert text.count(anchor) == 1, f"{name} changed upstream: {anchor!r} not found once"
+                text = text.replace(anchor, replacement)
+        (tmp_path / name).write_text(text)
+        diff = difflib.ndiff(original.splitlines(), text.splitlines())
+        changed += sum(1 for line in diff if line.startswith("+ "))
+    assert changed == 5
+    (tmp_path / "config_mujoco.yaml").write_text(CONFIG)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "TORCHRL_ERE_ZOO": str(zoo_dir),
+           "MUJOCO_GL": "egl"}
+    res = subprocess.run([sys.executable, "ppo_mujoco.py", f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path,
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "1024/1024" in res.stderr  # the script's progress bar reached total_frames
 
 
 def test_revised_collector_arguments_fail_loudly():

@@ -1,0 +1,37 @@
+"""A normal install: the configs ship inside the package, and users add theirs with --config-dir."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from torchrl_ere import CONFIG_DIR
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_configs_are_package_data():
+    assert CONFIG_DIR.parent == Path(__import__("torchrl_ere").__file__).parent
+    assert (CONFIG_DIR / "config.yaml").is_file() and (CONFIG_DIR / "experiment" / "smoke.yaml").is_file()
+    assert not (REPO / "conf").exists()  # one copy, the packaged one
+    pyproject = (REPO / "pyproject.toml").read_text()
+    assert 'torchrl_ere = ["conf/**/*.yaml"]' in pyproject
+    pins = dict(line.split("==") for line in (REPO / "constraints.txt").read_text().splitlines()
+                if line and not line.startswith("#"))
+    assert pins["torchrl"] == "0.14.1" and pins["tensordict"] == "0.14.3" and pins["mujoco"] == "4.0.1"
+
+
+@pytest.mark.slow  # a fresh interpreter imports torch
+def test_user_config_dir_from_another_directory(tmp_path):
+    (tmp_path / "my_conf" / "experiment").mkdir(parents=True)
+    (tmp_path / "my_conf" / "experiment" / "my_run.yaml").write_text(
+        "# @package _global_\nexperiment:\n  total_frames: 1234\n")
+    res = subprocess.run([sys.executable, "-m", "torchrl_ere.train", "--config-dir", "my_conf", "experiment=my_run",
+                          "victim=zero", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=180,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "total_frames: 1234" in res.stdout and "spec: zero" in res.stdout
