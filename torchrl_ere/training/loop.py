@@ -199,7 +199,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         source = Path(cfg.resume_from) if cfg.resume_from else ckpt_path
         run.load_state_dict(load_checkpoint(source))
         dropped = sink.keep_until(run.iteration)
-        print(f"[torchrl_ere] resuming from {source} at {run.frames} frames (iteration {run.iteration})"
+        say(f"[{run_name(cfg)}] resuming from {source} at {run.frames} frames (iteration {run.iteration})"
               + (f"; dropped {dropped} metric rows logged after that checkpoint" if dropped else ""))
         env.set_seed(cfg.seed + run.frames)  # fresh episodes, not a replay of the first ones
 
@@ -213,7 +213,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
 
     remaining = total_frames - run.frames
     if remaining <= 0:
-        print("[torchrl_ere] nothing left to train: the checkpoint already reached the total frame count")
+        say(f"[{run_name(cfg)}] nothing left to train: the checkpoint already reached the total frame count")
         return {**outcome_rates(window, with_ci=True), "frames": run.frames, "iterations": run.iteration,
                 "stopped": False}
     collector = Collector(env, actor, frames_per_batch=batch_size, total_frames=remaining, env_device="cpu",
