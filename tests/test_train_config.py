@@ -37,6 +37,12 @@ def composed(*overrides: str):
 
 @pytest.fixture
 def fake_zoo(tmp_path, monkeypatch):
+    """A zoo folder with every published file present (empty: configs only check that they exist)."""
+    from torchrl_ere.victims.zoo import ZOO_AGENTS
+
+    for entry in ZOO_AGENTS.values():
+        (tmp_path / entry.relpath).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / entry.relpath).touch()
     monkeypatch.setenv("TORCHRL_ERE_ZOO", str(tmp_path))
     return tmp_path
 
@@ -142,7 +148,7 @@ def test_train_command_rejects_a_bad_override_before_building_anything(fake_zoo,
     res = subprocess.run([sys.executable, "-m", "torchrl_ere.train", "revision.k=0", f"hydra.run.dir={tmp_path}"],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2, res.stderr[-2000:]
-    assert "invalid config: revision: pattern length k must be an integer >= 1" in res.stderr
+    assert res.stderr == "torchrl_ere.train: error: revision: pattern length k must be an integer >= 1, got 0\n"
     assert not (tmp_path / "metrics.jsonl").exists()
 
 
