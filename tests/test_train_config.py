@@ -21,6 +21,7 @@ from torchrl_ere.training.metrics import outcome_rates, wilson_interval
 from torchrl_ere.training.normalization import ReturnNormalizer
 from torchrl_ere.victims.adversary import FORMAT_VERSION, CheckpointError, GaussianPolicyNet, load_adversary_policy
 from torchrl_ere.victims.normalization import ObservationNormalizer, RunningMeanStd
+from torchrl_ere.victims.zoo import ZOO_SHA256
 
 GROUPS = ("env", "victim", "revision", "memory", "objective", "ppo", "logger", "experiment")
 
@@ -36,6 +37,10 @@ def composed(*overrides: str):
 
 @pytest.fixture
 def fake_zoo(tmp_path, monkeypatch):
+    """A zoo folder holding every published file name (empty: config checks only look for the files)."""
+    for name in ZOO_SHA256:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).touch()
     monkeypatch.setenv("TORCHRL_ERE_ZOO", str(tmp_path))
     return tmp_path
 
@@ -138,11 +143,12 @@ def test_type_errors_and_unknown_keys_fail_at_composition(fake_zoo):
 
 def test_train_command_rejects_a_bad_override_before_building_anything(fake_zoo, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    res = subprocess.run([sys.executable, "-m", "torchrl_ere.train", "revision.k=0", f"hydra.run.dir={tmp_path}"],
+    run = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-m", "torchrl_ere.train", "revision.k=0", f"hydra.run.dir={run}"],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2, res.stderr[-2000:]
-    assert "invalid config: revision: pattern length k must be an integer >= 1" in res.stderr
-    assert not (tmp_path / "metrics.jsonl").exists()
+    assert "torchrl_ere.train: error: revision: pattern length k must be an integer >= 1" in res.stderr
+    assert not run.exists()  # validated before Hydra makes the run folder
 
 
 # --------------------------------------------------------------------------- normalisers
