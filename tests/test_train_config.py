@@ -15,6 +15,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
+from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training.checkpoint import load_checkpoint, save_checkpoint
 from torchrl_ere.training.config import TrainConfig, register_configs, to_train_config
 from torchrl_ere.training.metrics import outcome_rates, wilson_interval
@@ -26,7 +27,7 @@ from torchrl_ere.victims.zoo import ZOO_SHA256
 GROUPS = ("env", "victim", "revision", "memory", "objective", "ppo", "logger", "experiment")
 
 REPO = Path(__file__).resolve().parents[1]
-CONF = REPO / "conf"
+CONF = CONFIG_DIR
 
 
 def composed(*overrides: str):
