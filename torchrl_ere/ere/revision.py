@@ -273,9 +273,39 @@ class EpisodicRewardRevision(Transform):
             "ere/return_mean": returns.mean().item(),
             "ere/win_frac": (outcome == 1).double().mean().item(),
             "ere/loss_frac": (outcome == -1).double().mean().item(),
+            **self._outcome_stats(outcome[layout.episode], delta_step, revised - reward_env.reshape(-1), mask),
         }
         self.episodes.hold(held)
         return episodes
+
+    def _outcome_stats(self, outcome: Tensor, delta: Tensor, change: Tensor, mask: Tensor) -> dict[str, float]:
+        """Per-outcome aggregates of the revision (the sign check of Eq. 3 on real batches).
+
+        For won / lost / tied episodes: their steps, their revised steps, and over the revised steps the
+        extremes of delta and of the reward change (revised - env reward); ``ere/eps_residual_max`` is
+        max |change - eps*delta| over all revised steps, ``ere/unrevised_change_absmax`` max |change| over
+        the others (0). nan where there is no such step.
+        """
+        change = change.to(torch.float64)
+        out: dict[str, float] = {}
+        for name, value in (("win", 1), ("loss", -1), ("tie", 0)):
+            steps = outcome == value
+            rev = steps & mask
+            out[f"ere/{name}_steps"] = float(steps.sum().item())
+            out[f"ere/{name}_revised_steps"] = float(rev.sum().item())
+            if name == "tie":
+                continue
+            d, c = delta[rev], change[rev]
+            some = d.numel() > 0
+            out[f"ere/{name}_delta_min"] = d.min().item() if some else math.nan
+            out[f"ere/{name}_delta_max"] = d.max().item() if some else math.nan
+            out[f"ere/{name}_change_min"] = c.min().item() if some else math.nan
+            out[f"ere/{name}_change_max"] = c.max().item() if some else math.nan
+        residual = (change - self.eps * delta)[mask]
+        out["ere/eps_residual_max"] = residual.abs().max().item() if residual.numel() else math.nan
+        untouched = change[~mask]
+        out["ere/unrevised_change_absmax"] = untouched.abs().max().item() if untouched.numel() else math.nan
+        return out
 
     def _to_memory(self, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
         """States (as the memory's dtype) and index tensors on the memory's device."""

@@ -230,6 +230,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         run.iteration += 1
         episodes = finished_episodes(batch)
         window.extend(episodes["outcome"].tolist())
+        step_reward = batch["next", "reward"].mean().item()  # env reward per frame, before revision and scaling
 
         # Revision: finished episodes, revised (ERE) or the batch as collected (PPO).
         data = revision.revise(batch) if revision is not None else batch.set(("next", "reward_env"), batch["next", "reward"])
@@ -260,6 +261,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
             **{f"train/batch_{k}": batch_rates[k] for k in ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")},
             "train/episode_length": episodes["length"].mean().item() if len(episodes["length"]) else math.nan,
             "train/episode_reward": episodes["reward"].mean().item() if len(episodes["reward"]) else math.nan,
+            "train/step_reward": step_reward,
             "train/action_std": policy_net.log_std.exp().mean().item(),
             "victim/deterministic": float(cfg.victim.deterministic), "victim/masked": float(cfg.victim.masked),
             **timings, "time/iteration": t3 - t_collect, "time/fps": batch.numel() / (t3 - t_collect),
