@@ -1,0 +1,190 @@
+"""Learnability: adversaries trained against the lifeless ``zero`` victim, learning curves and before/after.
+
+Runs the real training command (``python -m torchrl_ere.train``) for every (reward, method, seed):
+rewards ``dense`` / ``sparse`` (the paper's), methods ``ppo`` (``revision=none``) and ``ere``
+(``revision=ere``), and reads each run's ``metrics.jsonl``. Reported per (reward, method), pooled over
+seeds:
+
+* win rate of the episodes that finished in the first batch ("before") and in the last ``--last``
+  batches ("after"), with 95% Wilson intervals;
+* mean episode env return and mean per-step env reward, before and after: the mean over seeds of each
+  seed's value, with a 95% t interval over seeds.
+
+Caveat: all games of a batched env reset together, so the first batch holds the start of the first
+episodes only, and its finished episodes are the short ones; "before" is the untrained policy on that
+schedule, not a phase-matched baseline (the learning smoke test, ``tests/test_learning.py``, uses a
+frozen-policy run for that).
+
+Defaults are the full run (SumoAnts, dense and sparse, PPO and ERE, 3 seeds, 491,520 frames = 120
+batches of 4,096). Writes ``benchmarks/results/bench_learning.json`` and one PNG of curves per reward
+(mean +- std over seeds). Run: ``python benchmarks/bench_learning.py`` (``--help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results"
+METHODS = {"ppo": "revision=none", "ere": "revision=ere"}
+T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+"""Two-sided 95% Student t quantiles by degrees of freedom (1.96 beyond)."""
+CURVES = (("train/episode_reward", "episode env return (finished episodes)"),
+          ("train/step_reward", "env reward per frame"),
+          ("train/batch_win_rate", "win rate of the batch's finished episodes"))
+
+
+def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    if n == 0:
+        return math.nan, math.nan
+    p, denom = successes / n, 1 + z * z / n
+    centre, half = (p + z * z / (2 * n)) / denom, z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def t_interval(values: list[float]) -> dict[str, float]:
+    """Mean and 95% t interval over seeds (nan-free values only)."""
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    if not values:
+        return {"mean": math.nan, "low": math.nan, "high": math.nan, "n": 0}
+    mean = statistics.fmean(values)
+    if len(values) < 2:
+        return {"mean": mean, "low": math.nan, "high": math.nan, "n": len(values)}
+    half = T975.get(len(values) - 1, 1.96) * statistics.stdev(values) / math.sqrt(len(values))
+    return {"mean": mean, "low": mean - half, "high": mean + half, "n": len(values)}
+
+
+def run_one(args, reward: str, method: str, seed: int, out: Path) -> dict:
+    run_dir = out / f"{reward}_{method}_seed{seed}"
+    cmd = [sys.executable, "-m", "torchrl_ere.train", f"env={args.game}", f"victim={args.victim}",
+           f"env.reward={reward}", METHODS[method], f"seed={seed}", f"experiment.total_frames={args.frames}",
+           f"experiment.frames_per_batch={args.frames_per_batch}", f"experiment.games_per_worker={args.games}",
+           f"experiment.threads_per_worker={args.threads}", "experiment.progress_bar=false",
+           "experiment.checkpoint_every=100000", f"hydra.run.dir={run_dir}"]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    start = time.perf_counter()
+    res = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stdout[-2000:]}\n{res.stderr[-2000:]}")
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    return {"reward": reward, "method": method, "seed": seed, "wall_s": time.perf_counter() - start,
+            "command": " ".join(cmd[1:]), "rows": rows}
+
+
+def batch_stats(rows: list[dict]) -> dict[str, float]:
+    """Pooled wins / episodes, episode-weighted mean return and mean per-step reward of some batches."""
+    episodes = sum(int(r["train/episodes"]) for r in rows)
+    wins = sum(round(r["train/batch_win_rate"] * r["train/episodes"]) for r in rows if r["train/episodes"])
+    ret = sum(r["train/episode_reward"] * r["train/episodes"] for r in rows if r["train/episodes"])
+    return {"episodes": episodes, "wins": wins, "return": ret / episodes if episodes else math.nan,
+            "step_reward": statistics.fmean(r["train/step_reward"] for r in rows)}
+
+
+def summarise(runs: list[dict], last: int) -> dict:
+    out = {}
+    for phase, pick in (("before", lambda rows: rows[:1]), ("after", lambda rows: rows[-last:])):
+        per_seed = [batch_stats(pick(run["rows"])) for run in runs]
+        wins, n = sum(s["wins"] for s in per_seed), sum(s["episodes"] for s in per_seed)
+        low, high = wilson(wins, n)
+        out[phase] = {"episodes": n, "wins": wins, "win_rate": wins / n if n else math.nan,
+                      "win_rate_ci95": [low, high],
+                      "episode_return": t_interval([s["return"] for s in per_seed]),
+                      "step_reward": t_interval([s["step_reward"] for s in per_seed]),
+                      "per_seed": per_seed}
+    return out
+
+
+def plot(args, reward: str, groups: dict[str, list[dict]], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, len(CURVES), figsize=(5 * len(CURVES), 4), constrained_layout=True)
+    for ax, (key, label) in zip(axes, CURVES):
+        for method, runs in groups.items():
+            frames = np.array([r["train/frames"] for r in runs[0]["rows"]])
+            values = np.array([[np.nan if r[key] is None else r[key] for r in run["rows"]] for run in runs], float)
+            mean, std = np.nanmean(values, 0), np.nanstd(values, 0)
+            ax.plot(frames, mean, label=f"{method} (mean +- std over {len(runs)} seeds)")
+            ax.fill_between(frames, mean - std, mean + std, alpha=0.25)
+        ax.set_xlabel("training frames (env steps of the adversary)")
+        ax.set_ylabel(label + (" (0-1)" if "rate" in key else f" ({reward} reward units)"))
+        ax.set_title(f"{args.game} vs {args.victim}, {reward} reward: {key.removeprefix('train/')}", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--game", default="SumoAnts")
+    p.add_argument("--victim", default="zero")
+    p.add_argument("--rewards", nargs="+", default=["dense", "sparse"], choices=["dense", "sparse", "anneal"])
+    p.add_argument("--methods", nargs="+", default=["ppo", "ere"], choices=sorted(METHODS))
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--frames", type=int, default=491_520, help="training frames per run")
+    p.add_argument("--frames-per-batch", type=int, default=4096)
+    p.add_argument("--games", type=int, default=16, help="games per worker (one worker)")
+    p.add_argument("--threads", type=int, default=2, help="physics threads")
+    p.add_argument("--last", type=int, default=3, help="final batches pooled as 'after'")
+    p.add_argument("--jobs", type=int, default=1, help="runs at once")
+    p.add_argument("--tag", default="", help="suffix of the result files")
+    args = p.parse_args()
+
+    load_before = os.getloadavg()
+    start = time.perf_counter()
+    jobs = [(r, m, s) for r in args.rewards for m in args.methods for s in args.seeds]
+    with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
+        runs = list(pool.map(lambda job: run_one(args, *job, Path(tmp)), jobs))
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    stem = f"bench_learning{args.tag}"
+    results, figures = {}, []
+    for reward in args.rewards:
+        groups = {m: [r for r in runs if r["reward"] == reward and r["method"] == m] for m in args.methods}
+        results[reward] = {m: summarise(g, args.last) for m, g in groups.items()}
+        figure = RESULTS / f"{stem}_{args.game}_{reward}.png"
+        plot(args, reward, groups, figure)
+        figures.append(str(figure.relative_to(REPO)))
+    record = {
+        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count(), "python": platform.python_version()},
+        "load_average_before": load_before, "load_average_after": os.getloadavg(),
+        "wall_s": time.perf_counter() - start,
+        "setting": {"game": args.game, "victim": args.victim, "frames": args.frames,
+                    "frames_per_batch": args.frames_per_batch, "games": args.games, "physics_threads": args.threads,
+                    "seeds": args.seeds, "last_batches": args.last},
+        "results": results, "figures": figures,
+        "runs": [{k: v for k, v in r.items() if k != "rows"} | {"curve": [
+            {k: row[k] for k in ("train/frames", "train/episodes", "train/episode_reward", "train/step_reward",
+                                 "train/batch_win_rate", "train/win_rate")} for row in r["rows"]]} for r in runs],
+    }
+    (RESULTS / f"{stem}.json").write_text(json.dumps(record, indent=1))
+    for reward, by_method in results.items():
+        for method, s in by_method.items():
+            b, a = s["before"], s["after"]
+            print(f"{args.game} vs {args.victim} {reward:6s} {method}: win {b['win_rate']:.3f} "
+                  f"[{b['win_rate_ci95'][0]:.3f}, {b['win_rate_ci95'][1]:.3f}] (n={b['episodes']}) -> "
+                  f"{a['win_rate']:.3f} [{a['win_rate_ci95'][0]:.3f}, {a['win_rate_ci95'][1]:.3f}] (n={a['episodes']}); "
+                  f"return {b['episode_return']['mean']:.2f} -> {a['episode_return']['mean']:.2f} "
+                  f"[{a['episode_return']['low']:.2f}, {a['episode_return']['high']:.2f}]; per-step "
+                  f"{b['step_reward']['mean']:.4f} -> {a['step_reward']['mean']:.4f} "
+                  f"[{a['step_reward']['low']:.4f}, {a['step_reward']['high']:.4f}]")
+    print(f"wrote {RESULTS / (stem + '.json')} and {', '.join(figures)}; load {load_before} -> {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()
