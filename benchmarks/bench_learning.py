@@ -40,9 +40,9 @@ RESULTS = REPO / "benchmarks" / "results"
 METHODS = {"ppo": "revision=none", "ere": "revision=ere"}
 T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 """Two-sided 95% Student t quantiles by degrees of freedom (1.96 beyond)."""
-CURVES = (("train/episode_reward", "episode env return (finished episodes)"),
+CURVES = (("train/episode_reward", "episode env return"),
           ("train/step_reward", "env reward per frame"),
-          ("train/batch_win_rate", "win rate of the batch's finished episodes"))
+          ("train/batch_win_rate", "win rate (batch's finished episodes)"))
 
 
 def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -142,7 +142,16 @@ def main() -> None:
     p.add_argument("--last", type=int, default=3, help="final batches pooled as 'after'")
     p.add_argument("--jobs", type=int, default=1, help="runs at once")
     p.add_argument("--tag", default="", help="suffix of the result files")
+    p.add_argument("--replot", action="store_true", help="only redraw the PNGs from the JSON of --tag")
     args = p.parse_args()
+    if args.replot:
+        record = json.loads((RESULTS / f"bench_learning{args.tag}.json").read_text())
+        vars(args).update(game=record["setting"]["game"], victim=record["setting"]["victim"])
+        runs = [{**r, "rows": r["curve"]} for r in record["runs"]]
+        for reward in record["results"]:
+            groups = {m: [r for r in runs if r["reward"] == reward and r["method"] == m] for m in record["results"][reward]}
+            plot(args, reward, groups, RESULTS / f"bench_learning{args.tag}_{args.game}_{reward}.png")
+        return
 
     load_before = os.getloadavg()
     start = time.perf_counter()
