@@ -79,10 +79,6 @@ def test_ere_revises_won_episodes_up_and_lost_episodes_down_in_a_real_run(tmp_pa
     train(config(*REVISE), tmp_path)
     rows = [r for r in read_metrics(tmp_path / "metrics.jsonl") if r["ere/episodes"]]
     assert rows
-    total = {k: sum(r[k] for r in rows) for k in ("ere/win_steps", "ere/loss_steps", "ere/win_revised_steps",
-                                                  "ere/loss_revised_steps", "ere/tie_revised_steps")}
-    assert total["ere/win_revised_steps"] > 0 and total["ere/loss_revised_steps"] > 0, total
-    assert total["ere/tie_revised_steps"] == 0, total
     for r in rows:
         if r["ere/win_revised_steps"]:
             assert r["ere/win_delta_min"] > 0 and r["ere/win_change_min"] > 0, r
@@ -90,3 +86,8 @@ def test_ere_revises_won_episodes_up_and_lost_episodes_down_in_a_real_run(tmp_pa
             assert r["ere/loss_delta_max"] < 0 and r["ere/loss_change_max"] < 0, r
         assert r["ere/eps_residual_max"] < 1e-5, r  # change = eps * delta (float32 rewards)
         assert r["ere/unrevised_change_absmax"] == 0.0, r
+    total = {k: sum(r[k] for r in rows) for k in ("ere/win_steps", "ere/loss_steps", "ere/tie_steps",
+                                                  "ere/win_revised_steps", "ere/loss_revised_steps",
+                                                  "ere/tie_revised_steps")}
+    assert total["ere/win_revised_steps"] > 0 and total["ere/loss_revised_steps"] > 0, total
+    assert total["ere/tie_steps"] > 0 and total["ere/tie_revised_steps"] == 0, total  # ties occur (seed 0), unrevised
