@@ -8,7 +8,8 @@ from tensordict import TensorDict
 
 from torchrl_ere.victims import make_player
 from torchrl_ere.victims.adversary import AdversaryPlayer, GaussianPolicyNet
-from torchrl_ere.victims.batching import blocked, counter_normal, counter_uniform, stream_key
+from torchrl_ere.games.victim_protocol import rng_key
+from torchrl_ere.victims.batching import blocked, counter_normal, counter_uniform
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 OBS = {"SumoAnts": 137, "SumoHumans": 395, "YouShallNotPassHumans": 380, "KickAndDefend": 384}
@@ -28,7 +29,7 @@ def rollout(player, obs, rng, rows):
 def assert_batch_invariant(player, obs_dim, n=37, steps=4):
     gen = torch.Generator().manual_seed(0)
     obs = torch.randn(steps, n, obs_dim, generator=gen) * 2
-    rng = torch.stack([torch.tensor([stream_key(s) for s in range(n)]), torch.zeros(n, dtype=torch.long)], -1)
+    rng = torch.stack([torch.tensor([rng_key(s) for s in range(n)]), torch.zeros(n, dtype=torch.long)], -1)
     together, rng_after = rollout(player, obs, rng, list(range(n)))
     for i in (0, 5, 31, 32, n - 1):  # across the row-block boundary
         alone, rng_i = rollout(player, obs, rng, [i])

@@ -137,9 +137,7 @@ class CompetitiveGymEnv(gymnasium.Env):
         return self.game.render(width=self.width, height=self.height)
 
     def close(self):
-        close = getattr(self.game, "close", None)
-        if callable(close):
-            close()
+        self.game.close()
 
 
 class AdversaryGymEnv(gymnasium.Env):

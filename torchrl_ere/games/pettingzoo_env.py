@@ -116,9 +116,7 @@ class CompetitiveParallelEnv(ParallelEnv):
         return self.game.render(width=self.width, height=self.height)
 
     def close(self):
-        close = getattr(self.game, "close", None)
-        if callable(close):
-            close()
+        self.game.close()
 
 
 def parallel_env(game: str, **kwargs: Any) -> CompetitiveParallelEnv:

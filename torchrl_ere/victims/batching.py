@@ -94,10 +94,3 @@ def counter_normal(rng: Tensor, dim: int) -> tuple[Tensor, Tensor]:
     u, nxt = counter_uniform(rng.reshape(-1, 2), 2 * dim)
     (z,) = blocked(_box_muller, u)
     return z.reshape(*rng.shape[:-1], dim), nxt.reshape(rng.shape)
-
-
-def stream_key(seed: int) -> int:
-    """The ``"rng"`` key of a game seeded ``seed`` (what an env writes at seeding; any int64 works)."""
-    import numpy as np
-
-    return int(np.random.default_rng([int(seed), 1]).integers(2**62))
