@@ -4,10 +4,15 @@ Plays ``episodes`` episodes against the victim it was trained on (or ``opponent=
 the match command accepts: zoo:<v>, zero, random, a checkpoint), many games at once, and prints
 win/tie/loss and non-loss rates with 95% Wilson intervals; the last line is a JSON object.
 
+``masking=true`` plays the victim before and after Gleave et al.'s masking instead, ``repeats``
+times ``episodes`` episodes each, and prints Table 1's row (rates, mean +- std over the repeats);
+``mask_relxy`` picks how the masked Sumo victim sees the relative xy (recompute: Gleave's code; frozen).
+
 Examples::
 
     python -m torchrl_ere.evaluate checkpoint=outputs/.../checkpoint.pt episodes=200
     python -m torchrl_ere.evaluate checkpoint=... opponent=zoo:2 deterministic=true video=match.mp4
+    python -m torchrl_ere.evaluate checkpoint=... masking=true episodes=100 repeats=4 out=masking.json
 """
 
 from __future__ import annotations
@@ -45,6 +50,12 @@ class EvalConfig:
     video_episodes: int = 2
     out: Optional[str] = None
     """Also write the JSON result to this file."""
+    masking: bool = False
+    """Table 1: rates before and after masking the victim, repeats x episodes, mean +- std."""
+    repeats: int = 4
+    """masking=true: independent repeats (seeds seed + 10000 r)."""
+    mask_relxy: str = "recompute"
+    """masking=true, Sumo: relative xy recomputed from the victim's own position (Gleave's code) or frozen."""
 
 
 PROG = "torchrl_ere.evaluate"
@@ -71,7 +82,13 @@ def parse(argv: list[str]) -> EvalConfig:
         cfg = OmegaConf.to_object(cfg)
     except Exception as err:  # OmegaConf: unknown key or a value of the wrong type
         raise ValueError(" ".join(str(err).split())) from None
-    for key in ("episodes", "games", "workers", "video_episodes"):
+    from torchrl_ere.victims.masking import RELXY_MODES
+
+    if cfg.mask_relxy not in RELXY_MODES:
+        raise ValueError(f"mask_relxy must be one of {', '.join(RELXY_MODES)}, got {cfg.mask_relxy!r}")
+    if cfg.masking and cfg.video:
+        raise ValueError("masking=true plays many evaluations: leave video unset")
+    for key in ("episodes", "games", "workers", "video_episodes", "repeats"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
     return cfg
@@ -107,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     from torchrl_ere.training.metrics import format_rates
 
     torch.set_num_threads(1)
+    if cfg.masking:
+        return masking_main(cfg)
     result = evaluate(cfg.checkpoint, episodes=cfg.episodes, deterministic=cfg.deterministic, opponent=cfg.opponent,
                       victim_deterministic=cfg.victim_deterministic, games=cfg.games, workers=cfg.workers,
                       seed=cfg.seed, video=cfg.video, video_episodes=cfg.video_episodes)
@@ -114,6 +133,22 @@ def main(argv: list[str] | None = None) -> int:
           f"{'deterministic' if cfg.deterministic else 'stochastic'}) vs {result['opponent']} "
           f"({'deterministic' if result['opponent_deterministic'] else 'stochastic'}), {format_rates(result)}, "
           f"mean length {result['mean_length']:.1f}")
+    line = json.dumps(result)
+    if cfg.out:
+        with open(cfg.out, "w") as f:
+            f.write(line + "\n")
+    print(line)
+    return 0
+
+
+def masking_main(cfg: EvalConfig) -> int:
+    """``masking=true``: Table 1's row for the checkpoint; the last line is the JSON result."""
+    from torchrl_ere.defense.masking_eval import masking_table, table1_markdown
+
+    result = masking_table(cfg.checkpoint, episodes=cfg.episodes, repeats=cfg.repeats, seed=cfg.seed,
+                           mask_relxy=cfg.mask_relxy, deterministic=cfg.deterministic, opponent=cfg.opponent,
+                           victim_deterministic=cfg.victim_deterministic, games=cfg.games, workers=cfg.workers)
+    print(table1_markdown([result]), end="")
     line = json.dumps(result)
     if cfg.out:
         with open(cfg.out, "w") as f:

@@ -59,24 +59,24 @@ def hydra_main(cfg: DictConfig) -> float:
     return float(final["win_rate"])
 
 
-def compose(overrides: list[str]) -> DictConfig:
+def compose(overrides: list[str], config_name: str = "config") -> DictConfig:
     """The config Hydra would compose for ``overrides`` (``hydra.*`` left out), with the run folder."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return hydra_compose("config", overrides=[o for o in overrides if not o.startswith("hydra.")],
+        return hydra_compose(config_name, overrides=[o for o in overrides if not o.startswith("hydra.")],
                              return_hydra_config=True)
 
 
-def run_dir_of(overrides: list[str], cfg: DictConfig) -> Path:
+def run_dir_of(overrides: list[str], cfg: DictConfig, job: str = "train") -> Path:
     """``hydra.run.dir``: as given on the command line, else the config's pattern resolved now."""
     given = [o.partition("=")[2] for o in overrides if o.startswith("hydra.run.dir=")]
     if given:
         return Path(given[-1])
     from hydra.core.utils import JobRuntime
 
-    JobRuntime.instance().set("name", "train")  # ${now:...} and ${hydra:...} resolve outside a launch too
+    JobRuntime.instance().set("name", job)  # ${now:...} and ${hydra:...} resolve outside a launch too
     return Path(OmegaConf.select(cfg, "hydra.run.dir"))
 
 

@@ -6,6 +6,7 @@ finished episodes (the quotas sum to N), so short episodes are not over-represen
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -36,25 +37,18 @@ def quotas(episodes: int, games: int) -> torch.Tensor:
 
 
 @torch.no_grad()
-def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool = False, opponent: str | None = None,
-             victim_deterministic: bool | None = None, games: int = 16, workers: int = 1, seed: int = 0,
-             video: str | None = None, video_episodes: int = 2) -> dict[str, Any]:
-    """Play ``episodes`` episodes of the checkpoint's adversary; returns rates with Wilson 95% CIs."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    games = max(1, min(games, -(-episodes // workers)))
-    num_envs = workers * games
-    cfg = config_of(checkpoint)
-    opponent = opponent or cfg.victim.spec
-    victim_det = cfg.victim.deterministic if victim_deterministic is None else victim_deterministic
-    player = load_adversary_policy(checkpoint, deterministic=deterministic, seed=seed)
-    env = make_env(cfg, seed=seed, workers=workers, games_per_worker=games, victim_spec=opponent,
-                   deterministic_victim=victim_det)
+def play(env, policy, episodes: int) -> tuple[list[int], list[int]]:
+    """Outcomes and lengths of ``episodes`` episodes of ``policy`` in ``env`` (closed afterwards).
+
+    Game ``i`` of the env's ``[games]`` (or ``[workers, games]``) batch contributes its first ``m_i``
+    finished episodes, the quotas summing to ``episodes``.
+    """
+    num_envs = env.batch_size.numel()
     want = quotas(episodes, num_envs)
     outcomes: list[list[int]] = [[] for _ in range(num_envs)]
     lengths: list[list[int]] = [[] for _ in range(num_envs)]
     steps = torch.zeros(num_envs, dtype=torch.long)
-    collector = Collector(env, player, frames_per_batch=num_envs * 500, total_frames=-1, split_trajs=False,
+    collector = Collector(env, policy, frames_per_batch=num_envs * 500, total_frames=-1, split_trajs=False,
                           auto_register_policy_transforms=False)
     for batch in collector:  # [games, T] or [workers, games, T]
         done = batch["next", "done"].reshape(num_envs, -1)
@@ -73,12 +67,37 @@ def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool
     collector.shutdown()
     if not env.is_closed:
         env.close()
-    chosen = [o[: int(w)] for o, w in zip(outcomes, want)]
+    chosen = [o for os_, w in zip(outcomes, want) for o in os_[: int(w)]]
     played = [length for ls, w in zip(lengths, want) for length in ls[: int(w)]]
-    result: dict[str, Any] = outcome_rates([o for os_ in chosen for o in os_], with_ci=True)
+    return chosen, played
+
+
+@torch.no_grad()
+def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool = False, opponent: str | None = None,
+             victim_deterministic: bool | None = None, games: int = 16, workers: int = 1, seed: int = 0,
+             video: str | None = None, video_episodes: int = 2, victim_masked: bool | None = None,
+             mask_relxy: str | None = None) -> dict[str, Any]:
+    """Play ``episodes`` episodes of the checkpoint's adversary; returns rates with Wilson 95% CIs.
+
+    ``victim_masked`` / ``mask_relxy`` override the training run's victim masking (None: as trained).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    games = max(1, min(games, -(-episodes // workers)))
+    cfg = config_of(checkpoint)
+    victim = {k: v for k, v in (("masked", victim_masked), ("mask_relxy", mask_relxy)) if v is not None}
+    cfg = dataclasses.replace(cfg, victim=dataclasses.replace(cfg.victim, **victim)) if victim else cfg
+    opponent = opponent or cfg.victim.spec
+    victim_det = cfg.victim.deterministic if victim_deterministic is None else victim_deterministic
+    player = load_adversary_policy(checkpoint, deterministic=deterministic, seed=seed)
+    env = make_env(cfg, seed=seed, workers=workers, games_per_worker=games, victim_spec=opponent,
+                   deterministic_victim=victim_det)
+    chosen, played = play(env, player, episodes)
+    result: dict[str, Any] = outcome_rates(chosen, with_ci=True)
     adversary, victim_agent = cfg.env.sides()
     result.update(game=cfg.env.name, checkpoint=str(checkpoint), adversary_agent=adversary, opponent=opponent,
                   opponent_deterministic=victim_det, opponent_masked=cfg.victim.masked,
+                  opponent_mask_relxy=cfg.victim.mask_relxy if cfg.victim.masked else None,
                   adversary_deterministic=deterministic, seed=seed,
                   mean_length=sum(played) / len(played))
     if video:

@@ -11,6 +11,7 @@ Read top to bottom: seeding, setup chain, (resume), then one iteration per colle
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -24,6 +25,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
+from torchrl.modules import set_recurrent_mode
 from tqdm.auto import tqdm
 
 from torchrl_ere.training.builders import (OBS_KEY, make_buffer, make_env, make_logger, make_loss, make_normalizer,
@@ -73,18 +75,25 @@ def ere_diagnostics(data: TensorDictBase, revision) -> dict[str, float]:
     return out
 
 
-def ppo_update(data: TensorDictBase, loss_module, optimizer, cfg: TrainConfig, device) -> dict[str, float]:
-    """Epochs x minibatches of ClipPPOLoss on one batch (buffer extended once)."""
-    n = data.batch_size.numel()
+def ppo_update(data: TensorDictBase, loss_module, optimizer, cfg: TrainConfig, device, *,
+               recurrent: bool = False) -> dict[str, float]:
+    """Epochs x minibatches of ClipPPOLoss on one batch (buffer extended once).
+
+    ``recurrent``: ``data`` is ``[sequences, length]`` (:func:`torchrl_ere.defense.recurrent.sequences`),
+    minibatches are whole sequences and the networks run in recurrent mode.
+    """
+    rows = data if recurrent else data.reshape(-1)
+    n = rows.batch_size[0] if rows.batch_size.numel() > 0 else 0
     minibatch = n // cfg.ppo.num_minibatches
     if minibatch == 0:
         return {}
     buffer = make_buffer(n, minibatch, device)
-    buffer.extend(data.reshape(-1))
+    buffer.extend(rows)
     sums: dict[str, float] = {}
     for _ in range(cfg.ppo.epochs):
         for _ in range(cfg.ppo.num_minibatches):
-            losses = loss_module(buffer.sample())
+            with set_recurrent_mode(True) if recurrent else contextlib.nullcontext():
+                losses = loss_module(buffer.sample())
             total = sum(v for k, v in losses.items() if k.startswith("loss_"))
             optimizer.zero_grad()
             total.backward()
@@ -154,17 +163,24 @@ def train(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
     """
     if not isinstance(cfg, TrainConfig):
         cfg = to_train_config(cfg)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(cfg.experiment.threads)
+    with run_logging(run_dir, cfg.experiment.threads):
+        return _train(cfg, Path(run_dir))
+
+
+@contextlib.contextmanager
+def run_logging(run_dir: str | Path, threads: int):
+    """Within: ``threads`` torch threads and :func:`say` lines appended to ``<run_dir>/train.log``."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(Path(run_dir) / SUMMARY_LOG)  # appends
     handler.setFormatter(logging.Formatter("[%(asctime)s] %(message)s"))
     _summary.addHandler(handler)
     _summary.setLevel(logging.INFO)
     try:
-        return _train(cfg, Path(run_dir))
+        yield
     finally:
-        torch.set_num_threads(threads)  # closing a batched env also changes it
+        torch.set_num_threads(previous)  # closing a batched env also changes it
         _summary.removeHandler(handler)
         handler.close()
 

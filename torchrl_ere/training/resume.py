@@ -27,7 +27,7 @@ from __future__ import annotations
 import datetime
 import json
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from torchrl_ere.training.config import TrainConfig, to_train_config
@@ -35,7 +35,8 @@ from torchrl_ere.training.config import TrainConfig, to_train_config
 #: Keys (or key prefixes ending in ".") a resume may change: none changes what is trained.
 RESUMABLE = ("experiment.total_frames", "experiment.checkpoint_every", "experiment.stop_after",
              "experiment.progress_bar", "experiment.window", "experiment.threads", "experiment.threads_per_worker",
-             "logger.", "device", "victim.zoo_dir", "resume", "resume_from")
+             "logger.", "device", "victim.zoo_dir", "resume", "resume_from",
+             "evaluation.", "zoo_dir")  # the last two: victim retraining (torchrl_ere.retrain)
 RESUMES_NAME = "resumes.jsonl"
 
 
@@ -85,9 +86,12 @@ def requested_values(composed: Mapping[str, Any], overrides: Sequence[str]) -> d
     return {k: v for k, v in flat.items() if any(k == n or k.startswith(n + ".") for n in names)}
 
 
-def resume_config(run_dir: str | Path, requested: Mapping[str, Any], *, resume_from: str | None = None
+def resume_config(run_dir: str | Path, requested: Mapping[str, Any], *, resume_from: str | None = None,
+                  to_config: Callable[[Any], Any] = to_train_config
                   ) -> tuple[TrainConfig, dict[str, tuple[Any, Any]], dict[str, Any]]:
     """The config a resume of ``run_dir`` runs under: the checkpoint's, with the allowed ``requested`` changes.
+
+    ``to_config`` validates the merged config (the training run's by default; retraining passes its own).
 
     Returns ``(config, changes, checkpoint state)``; ``changes`` maps each changed key to
     ``(run's value, new value)``. Raises ``CheckpointError`` (no, corrupt or unsafe checkpoint) or
@@ -111,7 +115,7 @@ def resume_config(run_dir: str | Path, requested: Mapping[str, Any], *, resume_f
     # stop_after is a planned interruption of one process, not part of the run: a resume runs to the end.
     merged = {**saved, "experiment.stop_after": requested.get("experiment.stop_after"),
               **{k: v for k, (_, v) in changes.items()}, "resume": True, "resume_from": resume_from}
-    return to_train_config(unflatten(merged)), changes, state
+    return to_config(unflatten(merged)), changes, state
 
 
 def record_resume(run_dir: str | Path, state: Mapping[str, Any], changes: Mapping[str, tuple[Any, Any]],

@@ -16,6 +16,7 @@ from typing import Optional
 
 from tensordict.nn import TensorDictModuleBase
 
+from torchrl_ere.victims.masking import RELXY_MODES
 from torchrl_ere.victims.players import check_player, make_player, parse_player_spec
 
 
@@ -29,6 +30,9 @@ class VictimConfig:
     """Mean action (Guo et al.) instead of sampling (Gleave et al.'s published runs)."""
     masked: bool = False
     """Gleave et al.'s masked-victim defense: opponent position frozen at the initial pose."""
+    mask_relxy: str = "recompute"
+    """Masked Sumo victims: the relative xy recomputed from the frozen opponent and the victim's current
+    position (recompute, Gleave et al.'s code) or frozen at the first observation (frozen)."""
     zoo_dir: Optional[str] = None
     """Directory of the published zoo agents; None = $TORCHRL_ERE_ZOO."""
 
@@ -37,6 +41,8 @@ class VictimConfig:
             parse_player_spec(self.spec)
         except ValueError as err:
             raise ValueError(f"victim.spec: {err}") from None
+        if self.mask_relxy not in RELXY_MODES:
+            raise ValueError(f"victim.mask_relxy must be one of {', '.join(RELXY_MODES)}, got {self.mask_relxy!r}")
 
     def check(self, game: str, agent: int) -> None:
         """The files this victim needs exist for ``game``'s side ``agent`` (checked at start, not at parse)."""
@@ -46,4 +52,5 @@ class VictimConfig:
              deterministic: bool | None = None, spec: str | None = None) -> TensorDictModuleBase:
         """The victim player for side ``agent`` (``spec`` / ``deterministic`` override this config's)."""
         return make_player(spec or self.spec, game, agent, seed=seed, zoo_dir=self.zoo_dir, masked=self.masked,
+                           mask_relxy=self.mask_relxy,
                            deterministic=self.deterministic if deterministic is None else deterministic)

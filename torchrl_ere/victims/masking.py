@@ -1,9 +1,15 @@
 """The masked victim of Gleave et al. (2020): blind to where the opponent is.
 
-The opponent-position blocks of the victim's observation (``"other_qpos"`` and, where the game has
-it, ``"other_relxy"`` of ``game.observation_layout(agent)``) are frozen at their value in the
-episode's first observation, i.e. the scene's initial pose. Contact forces, the ball and the arena
-distances stay as observed.
+The opponent-position block of the victim's observation (``"other_qpos"`` of
+``game.observation_layout(agent)``) is frozen at its value in the episode's first observation, i.e.
+the scene's initial pose. Contact forces, the ball and the arena distances stay as observed.
+
+Sumo's ``"other_relxy"`` (opponent xy minus own xy) has two readings, :data:`RELXY_MODES`:
+
+* ``"recompute"`` (default, Gleave et al.'s code): gym_compete computes it as
+  ``get_other_qpos()[:2] - qpos[:2]`` and Gleave's mask replaces ``get_other_qpos``, so it is the
+  frozen opponent xy minus the victim's own *current* xy;
+* ``"frozen"``: the whole block frozen at its first observation, like ``"other_qpos"``.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 MASKED_BLOCKS = ("other_qpos", "other_relxy")
+RELXY_MODES = ("recompute", "frozen")
 
 
 def mask_indices(layout: Mapping[str, slice], blocks: Sequence[str] = MASKED_BLOCKS) -> torch.Tensor:
@@ -25,12 +32,23 @@ def mask_indices(layout: Mapping[str, slice], blocks: Sequence[str] = MASKED_BLO
     return torch.tensor(sorted(set(idx)), dtype=torch.long)
 
 
+def relxy_indices(layout: Mapping[str, slice]) -> torch.Tensor | None:
+    """``[3, 2]`` indices of (``other_relxy``, the opponent's xy in ``other_qpos``, the own xy in ``qpos``),
+    or None when the layout has no ``other_relxy`` block."""
+    if "other_relxy" not in layout:
+        return None
+    first = lambda block: layout[block].indices(layout[block].stop)[0]  # noqa: E731
+    return torch.tensor([[first(b), first(b) + 1] for b in ("other_relxy", "other_qpos", "qpos")], dtype=torch.long)
+
+
 class MaskedVictim(TensorDictModuleBase):
     """Wraps a player so it sees the opponent frozen at its initial pose.
 
     The frozen values live in the tensordict under ``state_key`` (victim protocol), captured
     wherever ``is_init`` is True. The wrapped player gets the masked observation; the caller's
-    ``"observation"`` entry is left as observed.
+    ``"observation"`` entry is left as observed. ``relxy`` (:func:`relxy_indices`) recomputes the
+    relative xy from the frozen opponent xy and the current own xy (``"recompute"``); None keeps every
+    masked index frozen.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -44,12 +62,15 @@ class MaskedVictim(TensorDictModuleBase):
     """
 
     def __init__(self, player: TensorDictModuleBase, indices: torch.Tensor | Sequence[int], *,
-                 state_key: str = "mask_frozen_obs"):
+                 state_key: str = "mask_frozen_obs", relxy: torch.Tensor | None = None):
         super().__init__()
         self.player = player
         self.register_buffer("indices", torch.as_tensor(indices, dtype=torch.long))
         if self.indices.ndim != 1 or self.indices.numel() == 0:
             raise ValueError(f"mask indices must be a non-empty 1-D list, got {self.indices.tolist()}")
+        if relxy is not None and tuple(relxy.shape) != (3, 2):
+            raise ValueError(f"relxy indices must be [3, 2] (relxy, other xy, own xy), got {tuple(relxy.shape)}")
+        self.register_buffer("relxy", relxy)
         self.state_key = state_key
         self.in_keys = [*player.in_keys, state_key]
         self.out_keys = [*player.out_keys, state_key]
@@ -75,6 +96,8 @@ class MaskedVictim(TensorDictModuleBase):
         frozen = torch.where(is_init, current, frozen)
         masked = obs.clone()
         masked[..., self.indices] = frozen
+        if self.relxy is not None:
+            masked[..., self.relxy[0]] = masked[..., self.relxy[1]] - obs[..., self.relxy[2]]
         inner = td.clone(recurse=False)
         inner.set("observation", masked)
         inner = self.player(inner)

@@ -26,7 +26,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from torchrl_ere.victims.adversary import load_adversary_policy
 from torchrl_ere.victims.batching import RNG_KEY, counter_uniform
-from torchrl_ere.victims.masking import MaskedVictim, mask_indices
+from torchrl_ere.victims.masking import RELXY_MODES, MaskedVictim, mask_indices, relxy_indices
 from torchrl_ere.victims.policies import build_zoo_policy
 from torchrl_ere.victims.zoo import Architecture, default_zoo_dir, load_zoo_params, zoo_agent, zoo_versions
 
@@ -215,7 +215,7 @@ def _checkpoint(path: str, info: GameInfo, agent: int, deterministic: bool, seed
 
 def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool = True,
                 zoo_dir: str | os.PathLike | None = None, masked: bool = False,
-                seed: int | None = None) -> TensorDictModuleBase:
+                seed: int | None = None, mask_relxy: str = "recompute") -> TensorDictModuleBase:
     """Build a player following the victim protocol.
 
     Args:
@@ -225,6 +225,8 @@ def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool =
         deterministic: zoo agents act with their mean action (True) or sample.
         zoo_dir: the zoo directory; default ``TORCHRL_ERE_ZOO``.
         masked: blind it to the opponent's position (Gleave et al.'s masked victim).
+        mask_relxy: ``"recompute"`` (Gleave's code) or ``"frozen"``: how a masked victim sees the
+            relative xy of Sumo (:mod:`torchrl_ere.victims.masking`).
         seed: seeds the player's private sampling stream (random, stochastic zoo).
 
     Examples:
@@ -236,6 +238,8 @@ def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool =
     """
     if agent not in (0, 1):
         raise ValueError(f"agent must be 0 or 1, got {agent!r}")
+    if mask_relxy not in RELXY_MODES:
+        raise ValueError(f"mask_relxy must be one of {', '.join(RELXY_MODES)}, got {mask_relxy!r}")
     info = game_info(game)
     parsed = parse_player_spec(spec)
     if parsed.kind == "checkpoint":
@@ -250,5 +254,6 @@ def make_player(spec: str, game: str | Any, agent: int, *, deterministic: bool =
         player = PLAYER_KINDS[parsed.kind](info, agent, version=parsed.version, deterministic=deterministic,
                                            zoo_dir=zoo_dir, seed=seed)
     if masked:
-        player = MaskedVictim(player, mask_indices(info.layouts[agent]))
+        relxy = relxy_indices(info.layouts[agent]) if mask_relxy == "recompute" else None
+        player = MaskedVictim(player, mask_indices(info.layouts[agent]), relxy=relxy)
     return player
