@@ -111,13 +111,15 @@ def learner_from_zoo(zoo: ZooPolicy) -> Learner:
     return Learner(actor, critic, zoo.arch.kind == "lstm", zoo.arch.kind)
 
 
-def load_zoo(game: str, agent: int, version: int, zoo_dir: str | os.PathLike | None = None) -> ZooPolicy:
-    """The frozen zoo network of ``game`` side ``agent``, version ``version`` (deterministic)."""
+def load_zoo(game: str, agent: int, version: int, zoo_dir: str | os.PathLike | None = None, **kwargs) -> ZooPolicy:
+    """The frozen zoo network of ``game`` side ``agent``, version ``version`` (deterministic unless
+    ``kwargs`` say otherwise; they go to :func:`~torchrl_ere.victims.policies.build_zoo_policy`)."""
     info = game_info(game)
     entry = zoo_agent(info.name, agent, version)
     arch = Architecture(entry.kind, info.obs_dims[agent], info.action_dims[agent])
     path = Path(zoo_dir) if zoo_dir is not None else default_zoo_dir()
-    return build_zoo_policy(load_zoo_params(path / entry.relpath, entry.sha256), arch, deterministic=True)
+    kwargs.setdefault("deterministic", True)
+    return build_zoo_policy(load_zoo_params(path / entry.relpath, entry.sha256), arch, **kwargs)
 
 
 def zoo_learner(game: str, agent: int, version: int, zoo_dir: str | os.PathLike | None = None) -> Learner:
