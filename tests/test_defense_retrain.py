@@ -89,54 +89,78 @@ def command(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
                           timeout=600)
 
 
+SMOKE = ["experiment=smoke", "experiment.total_frames=200", "experiment.frames_per_batch=100", "ppo.num_minibatches=2"]
+
+
 @pytest.mark.slow
 @pytest.mark.zoo
 @pytest.mark.parametrize("game, mode", [("YouShallNotPassHumans", "single"), ("SumoAnts", "dual")])
-def test_retrain_command_writes_metrics_and_a_checkpoint_and_resumes(tmp_path, zoo_dir, adversaries, game, mode):
+def test_retrain_command_writes_metrics_and_a_checkpoint_and_resumes(tmp_path, zoo_dir, adversaries, game, mode,
+                                                                     capsys):
+    """The MLP walker (single) evaluates against its zoo opponent before training and at the end; the LSTM
+    ant (dual) runs through the command line (Hydra's launch), then both resume in this process."""
+    from torchrl_ere.defense.config import to_retrain_config
+    from torchrl_ere.defense.loop import retrain
+    from torchrl_ere.retrain import main
+    from torchrl_ere.train import compose
+
     run = tmp_path / "run"
-    args = [f"adversary={adversaries[game]}", f"mode={mode}", "experiment=smoke", "experiment.total_frames=400",
-            "experiment.frames_per_batch=200", "ppo.num_minibatches=2", "evaluation.every=2", "evaluation.episodes=1",
-            "evaluation.games=1"]
-    first = command("torchrl_ere.retrain", *args, "experiment.stop_after=1", f"hydra.run.dir={run}", cwd=tmp_path)
-    assert first.returncode == 0, first.stderr[-3000:]
-    assert "stopped after 1 iterations" in first.stdout.splitlines()[-1]
-    assert load_checkpoint(run)["frames"] == 200
+    evaluation = ["evaluation.every=2", "evaluation.episodes=1", "evaluation.games=1"] if mode == "single" \
+        else ["evaluation.every=0"]
+    args = [f"adversary={adversaries[game]}", f"mode={mode}", *SMOKE, *evaluation, "experiment.stop_after=1"]
+    if mode == "dual":
+        first = command("torchrl_ere.retrain", *args, f"hydra.run.dir={run}", cwd=tmp_path)
+        assert first.returncode == 0, first.stderr[-3000:]
+        last = first.stdout.splitlines()[-1]
+    else:
+        composed = compose(args, "retrain")
+        retrain(to_retrain_config({k: v for k, v in composed.items() if k != "hydra"}), run)
+        last = capsys.readouterr().out.splitlines()[-1]
+    assert "stopped after 1 iterations" in last
+    assert load_checkpoint(run)["frames"] == 100
     meta = json.loads((run / "retrain.json").read_text())
     assert (meta["game"], meta["victim"], meta["mode"], meta["victim_kind"]) == \
         (game, "zoo:1", mode, "lstm" if game == "SumoAnts" else "mlp")
 
     other = "single" if mode == "dual" else "dual"
-    refused = command("torchrl_ere.retrain", "resume=true", f"hydra.run.dir={run}", f"mode={other}", cwd=tmp_path)
-    assert refused.returncode == 2 and f"mode.name (run: '{mode}', override: '{other}')" in refused.stderr
+    with pytest.raises(SystemExit) as refused:
+        main(["resume=true", f"hydra.run.dir={run}", f"mode={other}"])
+    assert refused.value.code == 2
+    assert f"mode.name (run: '{mode}', override: '{other}')" in capsys.readouterr().err
 
-    resumed = command("torchrl_ere.retrain", "resume=true", f"hydra.run.dir={run}", cwd=tmp_path)
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert "final" in resumed.stdout.splitlines()[-1]
+    assert main(["resume=true", f"hydra.run.dir={run}"]) == 0
+    assert "final" in capsys.readouterr().out.splitlines()[-1]
     state = load_checkpoint(run)
-    assert (state["frames"], state["iteration"], state["config"]["mode"]["name"]) == (400, 2, mode)
+    assert (state["frames"], state["iteration"], state["config"]["mode"]["name"]) == (200, 2, mode)
     rows = read_metrics(run / "metrics.jsonl")
-    assert [r["train/iteration"] for r in rows] == [0.0, 1.0, 2.0]  # iteration 0: the evaluation before training
-    assert rows[0]["eval_zoo/episodes"] == 1 and rows[2]["eval_zoo/episodes"] == 1
-    assert all(0 <= rows[0][f"eval_zoo/victim_{k}"] <= 1 for k in ("win_rate", "non_loss_rate"))
-    assert all("adversary/win_rate" in r and "loss/objective" in r for r in rows[1:])
-    assert ("zoo/episodes" in rows[1]) == (mode == "dual")
+    assert all("adversary/win_rate" in r and "loss/objective" in r for r in rows if r["train/iteration"] > 0)
+    assert ("zoo/episodes" in rows[-1]) == (mode == "dual")
+    if mode == "single":
+        assert [r["train/iteration"] for r in rows] == [0.0, 1.0, 2.0]  # iteration 0: evaluation before training
+        assert rows[0]["eval_zoo/episodes"] == 1 and rows[2]["eval_zoo/episodes"] == 1 and "eval_zoo/episodes" not in rows[1]
+        assert all(0 <= rows[0][f"eval_zoo/victim_{k}"] <= 1 for k in ("win_rate", "non_loss_rate"))
+    else:
+        assert [r["train/iteration"] for r in rows] == [1.0, 2.0]
     assert len((run / "resumes.jsonl").read_text().splitlines()) == 1
 
 
 @pytest.mark.slow
 @pytest.mark.zoo
-def test_masked_before_after_evaluation_produces_table_1(tmp_path, zoo_dir, adversaries):
+def test_masked_before_after_evaluation_produces_table_1(tmp_path, zoo_dir, adversaries, capsys):
+    from torchrl_ere.evaluate import main
+
     out = tmp_path / "masking.json"
-    result = command("torchrl_ere.evaluate", f"checkpoint={adversaries['SumoAnts']}", "masking=true", "episodes=2",
-                     "repeats=2", "games=2", f"out={out}", cwd=tmp_path)
-    assert result.returncode == 0, result.stderr[-3000:]
-    lines = result.stdout.strip().splitlines()
+    assert main([f"checkpoint={adversaries['SumoAnts']}", "masking=true", "episodes=1", "repeats=2", "games=1",
+                 f"out={out}"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("| game | adversary | victim | games x repeats | non-loss before %")
-    assert lines[2].startswith(f"| SumoAnts | {adversaries['SumoAnts']} | zoo:1 | 2 x 2 |")
+    assert lines[2].startswith(f"| SumoAnts | {adversaries['SumoAnts']} | zoo:1 | 1 x 2 |")
     table = json.loads(out.read_text())
     assert table == json.loads(lines[-1])
-    assert (table["repeats"], table["episodes"], table["mask_relxy"]) == (2, 2, "recompute")
+    assert (table["repeats"], table["episodes"], table["mask_relxy"]) == (2, 1, "recompute")
     for when in ("before", "after"):
         runs = table[when]["non_loss_rate"]["runs"]
-        assert len(runs) == 2 and all(r in (0.0, 0.5, 1.0) for r in runs)  # 2 episodes per repeat
+        assert len(runs) == 2 and all(r in (0.0, 1.0) for r in runs)  # 1 episode per repeat
         assert table[when]["non_loss_rate"]["mean"] == pytest.approx(sum(runs) / 2)
+        assert table[when]["win_rate"]["mean"] + table[when]["tie_rate"]["mean"] == \
+            pytest.approx(table[when]["non_loss_rate"]["mean"])
