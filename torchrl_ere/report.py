@@ -3,6 +3,9 @@
 Writes ``report.md`` and ``report.csv`` (per configuration: best and final win and non-loss rates,
 mean +- std over seeds, as the paper's Tables 5-6) and ``win_rate.png`` / ``non_loss_rate.png``
 (mean +- std over seeds, as its Figure 2; needs matplotlib, the ``report`` extra), and prints the table.
+A folder of victim-retraining runs (``python -m torchrl_ere.retrain``) and ``evaluate masking=true``
+results gets the defense report instead: ``table7.md`` / ``table7.csv``, ``figure3.png`` and
+``table1.md`` (:mod:`torchrl_ere.training.defense_report`).
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="output folder (default: the runs folder)")
     args = parser.parse_args(argv)
     with user_errors("torchrl_ere.report"):
+        if defense_report(args.runs, args.out):
+            return 0
         find_runs(args.runs)  # no folder, or no runs in it
         check_writable(args.out or args.runs, "output folder")
         paths = write_report(args.runs, args.out)
@@ -29,6 +34,22 @@ def main(argv: list[str] | None = None) -> int:
     if "win_plot" not in paths:
         print(PLOTS_HINT)
     return 0
+
+
+def defense_report(runs: str, out: str | None) -> bool:
+    """Tables 1 and 7 and Figure 3 when ``runs`` holds defense results; False when it holds none."""
+    from pathlib import Path
+
+    from torchrl_ere.training.defense_report import has_defense_results, write_defense_report
+
+    if not Path(runs).is_dir() or not has_defense_results(runs):
+        return False
+    check_writable(out or runs, "output folder")
+    for name, path in write_defense_report(runs, out).items():
+        if path.suffix == ".md":
+            print(path.read_text())
+        print(f"{name}: {path}")
+    return True
 
 
 if __name__ == "__main__":
