@@ -157,7 +157,7 @@ def to_retrain_config(cfg: Any) -> RetrainConfig:
                 cause = cause.__cause__
             if isinstance(cause, ValueError):
                 raise ValueError(str(cause)) from None
-            if "Missing mandatory value: adversary" in str(err):
+            if "missing mandatory value: adversary" in str(err).lower():
                 raise ValueError("adversary=<checkpoint> is required (a trained adversary's checkpoint or run folder)") from None
             raise
     cfg.check_files()

@@ -230,9 +230,10 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
         adversary_outcomes = (-episodes["outcome"][against]).tolist()
         run.window.extend(adversary_outcomes)
         rates, batch_rates = outcome_rates(run.window), outcome_rates(adversary_outcomes)
-        for key in ("win_rate", "non_loss_rate"):
-            if len(run.window) and (key not in run.lowest or rates[key] < run.lowest[key]):
+        for key in ("win_rate", "non_loss_rate"):  # over full windows only: a few episodes say little
+            if len(run.window) == run.window.maxlen and (key not in run.lowest or rates[key] < run.lowest[key]):
                 run.lowest[key], run.lowest[f"{key}_frames"] = rates[key], run.frames
+        step_reward = data["next", "reward"].mean().item()
 
         if reward_norm is not None:
             data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
@@ -253,7 +254,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
             **{f"adversary/{k}": rates[k] for k in RATES}, **{f"adversary/batch_{k}": batch_rates[k] for k in RATES},
             "train/episode_length": episodes["length"].mean().item() if len(episodes["length"]) else math.nan,
             "train/episode_reward": episodes["reward"].mean().item() if len(episodes["reward"]) else math.nan,
-            "train/step_reward": batch["next", "reward"].mean().item() if reward_norm is None else math.nan,
+            "train/step_reward": step_reward, "adversary/window_episodes": len(run.window),
             "train/action_std": batch["scale"].mean().item(),
             "time/collect": t0 - t_collect, "time/gae": t1 - t0, "time/ppo": t2 - t1,
         })
@@ -282,13 +283,17 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     if not env.is_closed:
         env.close()
     final = {**outcome_rates(run.window, with_ci=True), "frames": run.frames, "iterations": run.iteration,
-             "stopped": stopped, **{f"lowest_{k}": v for k, v in run.lowest.items()}, **final_eval}
+             "stopped": stopped, **final_eval}
+    # The window never filled: the lowest full-window rate is not defined; report the last rates instead.
+    lowest = run.lowest or {"win_rate": final["win_rate"], "win_rate_frames": run.frames,
+                            "non_loss_rate": final["non_loss_rate"], "non_loss_rate_frames": run.frames}
+    final.update({f"lowest_{k}": v for k, v in lowest.items()})
     if len(run.window) == 0:
         summary = "no adversary episodes finished yet"
     else:
         summary = (f"adversary rates over the last {format_rates(final)}; lowest adversary win rate "
-                   f"{run.lowest['win_rate']:.3f} (at {run.lowest['win_rate_frames']} frames), lowest non-loss "
-                   f"{run.lowest['non_loss_rate']:.3f}")
+                   f"{lowest['win_rate']:.3f} (at {lowest['win_rate_frames']} frames), lowest non-loss "
+                   f"{lowest['non_loss_rate']:.3f}{'' if run.lowest else ' (window never filled: last rates)'}")
     if final_eval:
         summary += (f"; victim vs {cfg.zoo_opponent}: win {final_eval['eval_zoo/victim_win_rate']:.3f} "
                     f"non-loss {final_eval['eval_zoo/victim_non_loss_rate']:.3f} "

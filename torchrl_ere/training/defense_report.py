@@ -3,7 +3,9 @@
 * A retraining run is a folder with ``retrain.json`` (game, victim, adversary, mode, seed; written by
   :mod:`torchrl_ere.defense.loop`) and ``metrics.jsonl``. Runs of the same game, victim, adversary and
   mode are one configuration; Table 7 gives, mean +- std over its runs, the lowest rolling adversary
-  win and non-loss rates during retraining and the victim's last win rate against its zoo opponent;
+  win and non-loss rates during retraining (over full windows: rows whose ``adversary/window_episodes``
+  is the largest the run reached, so a window that never filled counts only at its end) and the
+  victim's last win rate against its zoo opponent;
   Figure 3 plots the adversary's rates against frames (mean +- std) and the victim's periodic rates
   against its zoo opponent.
 * A masking result is a JSON file written by ``python -m torchrl_ere.evaluate ... masking=true out=<file>``;
@@ -11,6 +13,8 @@
 
 Examples:
     >>> lowest([0.5, None, 0.25, 0.75])
+    0.25
+    >>> lowest([0.0, 0.5, 0.25, 0.75], window=[3, 100, 100, 100])
     0.25
 """
 
@@ -41,14 +45,17 @@ class RetrainRun:
     eval_frames: list[float] = field(default_factory=list)
     eval_win: list[float] = field(default_factory=list)
     eval_non_loss: list[float] = field(default_factory=list)
+    window: list[float] = field(default_factory=list)
 
     @property
     def group(self) -> tuple:
         return tuple(self.meta.get(k) for k in GROUP_KEYS)
 
 
-def lowest(series: list[float | None]) -> float:
-    """Smallest finite value (nan when there is none)."""
+def lowest(series: list[float | None], window: list[float] | None = None) -> float:
+    """Smallest finite value (nan when there is none), over the rows with the fullest ``window`` if given."""
+    if window:
+        series = [v for v, w in zip(series, window) if w == max(window)]
     values = [v for v in series if v is not None and math.isfinite(v)]
     return min(values) if values else math.nan
 
@@ -66,6 +73,7 @@ def find_retrain_runs(root: str | Path) -> list[RetrainRun]:
                 run.frames.append(row["train/frames"])
                 run.win.append(row["adversary/win_rate"])
                 run.non_loss.append(row["adversary/non_loss_rate"])
+                run.window.append(row.get("adversary/window_episodes") or 0)
             if row.get("eval_zoo/victim_win_rate") is not None:
                 run.eval_frames.append(row["train/frames"])
                 run.eval_win.append(row["eval_zoo/victim_win_rate"])
@@ -106,8 +114,8 @@ def table7(runs: list[RetrainRun]) -> list[dict[str, Any]]:
     for group in sorted({r.group for r in runs}, key=str):
         members = [r for r in runs if r.group == group]
         row: dict[str, Any] = dict(zip(GROUP_KEYS, group), runs=len(members))
-        for name, values in (("lowest_win", [lowest(r.win) for r in members]),
-                             ("lowest_non_loss", [lowest(r.non_loss) for r in members]),
+        for name, values in (("lowest_win", [lowest(r.win, r.window) for r in members]),
+                             ("lowest_non_loss", [lowest(r.non_loss, r.window) for r in members]),
                              ("first_win", [next((v for v in r.win if v is not None), math.nan) for r in members]),
                              ("zoo_win", [r.eval_win[-1] if r.eval_win else math.nan for r in members])):
             row[f"{name}_mean"], row[f"{name}_std"] = _mean_std(values)
