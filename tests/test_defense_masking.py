@@ -56,3 +56,36 @@ def test_players_default_to_gleaves_reading(zoo_dir):
     assert make_player("zoo:1", "KickAndDefend", 0, masked=True, zoo_dir=zoo_dir).relxy is None  # no relxy block
     with pytest.raises(ValueError, match="mask_relxy must be one of recompute, frozen, got 'live'"):
         make_player("zoo:1", "SumoAnts", 0, masked=True, zoo_dir=zoo_dir, mask_relxy="live")
+
+
+class Const(TensorDictModuleBase):
+    def __init__(self, value: float):
+        super().__init__()
+        self.value, self.in_keys, self.out_keys = value, ["observation"], ["action"]
+
+    def forward(self, td):
+        return td.set("action", torch.full((*td.batch_size, 2), self.value))
+
+
+def test_dual_opponents_are_drawn_per_episode_from_each_games_stream():
+    from torchrl_ere.defense.opponents import OpponentMix
+    from torchrl_ere.games.victim_protocol import rng_key
+
+    mix = OpponentMix([Const(0.0), Const(1.0)], [0.25, 0.75])
+    rng = torch.tensor([[rng_key(s), 0] for s in range(400)])
+    start = TensorDict(observation=torch.zeros(400, 3), is_init=torch.ones(400, 1, dtype=torch.bool), rng=rng,
+                       batch_size=[400])
+    td = mix(start.clone())
+    choice = td["opponent"].squeeze(-1)
+    assert 0.65 < choice.float().mean() < 0.85  # P(zoo opponent) = 0.75
+    assert torch.equal(td["action"][:, 0], choice.float())  # each row played by the player it drew
+    assert torch.equal(td["rng"][:, 1], torch.ones(400, dtype=torch.long))  # one draw consumed per game
+    alone = mix(start[7:8].clone())  # a game draws the same alone as in a batch
+    assert alone["opponent"].item() == choice[7].item()
+    # Mid-episode the choice holds; a reset redraws only the games that start again.
+    step = td.clone().set("is_init", torch.zeros(400, 1, dtype=torch.bool))
+    assert torch.equal(mix(step)["opponent"].squeeze(-1), choice)
+    again = td.clone().set("is_init", (torch.arange(400) < 200)[:, None])
+    redrawn = mix(again)
+    assert torch.equal(redrawn["opponent"].squeeze(-1)[200:], choice[200:])
+    assert torch.equal(redrawn["rng"][:200, 1], torch.full((200,), 2)) and torch.equal(redrawn["rng"][200:, 1], torch.ones(200, dtype=torch.long))

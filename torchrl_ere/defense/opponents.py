@@ -58,14 +58,17 @@ class OpponentMix(TensorDictModuleBase):
             if callable(getattr(player, "set_seed", None)):
                 player.set_seed(int(np.random.default_rng([seed, 2, i]).integers(2**31 - 1)))
 
-    def _draw(self, td: TensorDictBase, n: int) -> torch.Tensor:
+    def _draw(self, td: TensorDictBase, rows: torch.Tensor) -> torch.Tensor:
+        """Player indices for ``rows`` (the games starting an episode); only their streams advance."""
         rng = td.get(RNG_KEY, None)
         if rng is None:
-            u = torch.rand(n, generator=self.generator, dtype=torch.float64)
+            u = torch.rand(rows.numel(), generator=self.generator, dtype=torch.float64)
         else:
-            u, rng = counter_uniform(rng.reshape(-1, 2), 1)
+            u, drawn = counter_uniform(rng[rows].reshape(-1, 2), 1)
             u = u.reshape(-1).to(torch.float64)
-            td.set(RNG_KEY, rng.reshape(*td.batch_size, 2))
+            rng = rng.clone()
+            rng[rows] = drawn.reshape(-1, 2)
+            td.set(RNG_KEY, rng)
         return torch.bucketize(u, self.cdf, right=True)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
@@ -79,8 +82,9 @@ class OpponentMix(TensorDictModuleBase):
                                    "the victim's extra tensordict keys back in (victim protocol)")
             choice = torch.zeros(td.batch_size[0], 1, dtype=torch.long)
         choice = choice.reshape(-1).clone()
-        if bool(is_init.any()):
-            choice[is_init] = self._draw(td, td.batch_size[0])[is_init]
+        starting = is_init.nonzero().squeeze(-1)
+        if starting.numel():
+            choice[starting] = self._draw(td, starting)
         action = None
         for k, player in enumerate(self.players):
             rows = (choice == k).nonzero().squeeze(-1)
