@@ -137,6 +137,13 @@ def test_masked_zoo_victim_keeps_its_lstm_state(zoo_dir):
     a, b = plain(a), masked(b)
     assert not torch.allclose(a["action"], b["action"])
     blind = obs[1].clone()
-    blind[107:124] = obs[0, 107:124]
+    blind[107:122] = obs[0, 107:122]  # other_qpos frozen; other_relxy recomputed from the own current xy
+    blind[122:124] = obs[0, 107:109] - obs[1, 0:2]
     ref = plain(plain(_td(obs[0])).set("observation", blind).set("is_init", torch.tensor([False])))
     torch.testing.assert_close(b["action"], ref["action"])
+    frozen = make_player("zoo:1", info, 0, zoo_dir=zoo_dir, masked=True, mask_relxy="frozen")
+    c = frozen(_td(obs[0]))
+    c = frozen(c.set("observation", moved).set("is_init", torch.tensor([False])))
+    blind[122:124] = obs[0, 122:124]  # mask_relxy=frozen: the first relative xy
+    ref = plain(plain(_td(obs[0])).set("observation", blind).set("is_init", torch.tensor([False])))
+    torch.testing.assert_close(c["action"], ref["action"])

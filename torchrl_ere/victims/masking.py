@@ -96,8 +96,9 @@ class MaskedVictim(TensorDictModuleBase):
         frozen = torch.where(is_init, current, frozen)
         masked = obs.clone()
         masked[..., self.indices] = frozen
-        if self.relxy is not None:
-            masked[..., self.relxy[0]] = masked[..., self.relxy[1]] - obs[..., self.relxy[2]]
+        if self.relxy is not None:  # at the first step nothing is masked yet: keep the observed value there
+            masked[..., self.relxy[0]] = torch.where(is_init, obs[..., self.relxy[0]],
+                                                     masked[..., self.relxy[1]] - obs[..., self.relxy[2]])
         inner = td.clone(recurse=False)
         inner.set("observation", masked)
         inner = self.player(inner)
