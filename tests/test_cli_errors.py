@@ -141,8 +141,8 @@ def test_report_and_download_user_errors(tmp_path):
                       "cannot write the zoo folder")
 
 
-@pytest.mark.parametrize("command", ["torchrl_ere.train", "torchrl_ere.retrain", "torchrl_ere.evaluate", "torchrl_ere.match",
-                                     "torchrl_ere.report", "torchrl_ere.victims.download"])
+@pytest.mark.parametrize("command", ["torchrl_ere.train", "torchrl_ere.retrain", "torchrl_ere.evaluate",
+                                     "torchrl_ere.match", "torchrl_ere.report", "torchrl_ere.victims.download"])
 def test_help_works_for_every_command(command, tmp_path):
     res = run(command, "--help", cwd=tmp_path)
     assert res.returncode == 0 and "Traceback" not in res.stderr and len(res.stdout.splitlines()) > 3, res.stderr

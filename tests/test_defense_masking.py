@@ -88,4 +88,4 @@ def test_dual_opponents_are_drawn_per_episode_from_each_games_stream():
     again = td.clone().set("is_init", (torch.arange(400) < 200)[:, None])
     redrawn = mix(again)
     assert torch.equal(redrawn["opponent"].squeeze(-1)[200:], choice[200:])
-    assert torch.equal(redrawn["rng"][:200, 1], torch.full((200,), 2)) and torch.equal(redrawn["rng"][200:, 1], torch.ones(200, dtype=torch.long))
+    assert torch.equal(redrawn["rng"][:, 1], torch.cat([torch.full((200,), 2), torch.ones(200, dtype=torch.long)]))

@@ -158,7 +158,8 @@ def to_retrain_config(cfg: Any) -> RetrainConfig:
             if isinstance(cause, ValueError):
                 raise ValueError(str(cause)) from None
             if "missing mandatory value: adversary" in str(err).lower():
-                raise ValueError("adversary=<checkpoint> is required (a trained adversary's checkpoint or run folder)") from None
+                raise ValueError("adversary=<checkpoint> is required (a trained adversary's checkpoint or run "
+                                 "folder)") from None
             raise
     cfg.check_files()
     return cfg

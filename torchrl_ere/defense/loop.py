@@ -197,7 +197,8 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     say(f"[{name}] retraining {adv.env.name} zoo victim {victim} (agent {victim_side}, {learner.kind.upper()}"
         f"{', recurrent PPO on ' + str(length) + '-frame sequences' if learner.recurrent else ''}) against adversary "
         f"{cfg.adversary} (agent {adversary_side}), mode {cfg.mode.name}"
-        + (f" (adversary in {cfg.mode.adversary_prob:.0%} of episodes, else {cfg.zoo_opponent})" if cfg.mode.name == "dual" else "")
+        + (f" (adversary in {cfg.mode.adversary_prob:.0%} of episodes, else {cfg.zoo_opponent})"
+           if cfg.mode.name == "dual" else "")
         + f", {total_frames} frames, run dir {run_dir}")
 
     def evaluation(step: int) -> dict[str, float]:
