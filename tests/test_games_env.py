@@ -135,9 +135,9 @@ def test_keys_two_player_view():
     env = TwoPlayerEnv(SUMO, seed=0)
     td = env.rollout(3)
     for group in ("agent0", "agent1"):
-        assert td[group, "observation"].shape == (3, 137)
-        assert td[group, "action"].shape == (3, 8)
-        assert td["next", group, "reward"].shape == (3, 1)
+        assert td[group, "observation"].shape == (3, 1, 137)
+        assert td[group, "action"].shape == (3, 1, 8)
+        assert td["next", group, "reward"].shape == (3, 1, 1)
         assert td["next", group, "outcome"].dtype == torch.int64
     assert td["next", "winner"].shape == (3, 1)
 
@@ -265,7 +265,7 @@ def test_two_player_rewards_match_game():
     td = env.rollout(4)
     for agent in (0, 1):
         rm = np.array([r.reward_move[agent] for r in game.results])
-        assert torch.equal(td["next", f"agent{agent}", "reward"].squeeze(-1), torch.as_tensor(0.1 * rm, dtype=torch.float32))
+        assert torch.equal(td["next", f"agent{agent}", "reward"].reshape(-1), torch.as_tensor(0.1 * rm, dtype=torch.float32))
 
 
 # -- outcomes --------------------------------------------------------------------------------------
@@ -276,8 +276,10 @@ def _outcome_of(winner: int, agent: int) -> int:
 
 
 def still(dim: int, key="action") -> TensorDictModule:
-    """A policy that plays zeros (a lifeless player)."""
-    return TensorDictModule(Zeros(dim), in_keys=["observation" if key == "action" else (key[0], "observation")],
+    """A policy that plays zeros (a lifeless player); for a group key, with the group's agent dimension."""
+    if key == "action":
+        return TensorDictModule(Zeros(dim), in_keys=["observation"], out_keys=[key])
+    return TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], dim), in_keys=[(key[0], "observation")],
                             out_keys=[key])
 
 

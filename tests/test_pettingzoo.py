@@ -12,7 +12,7 @@ pytest.importorskip("pettingzoo", reason="the pettingzoo extra is not installed"
 
 from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
 from tensordict.nn import TensorDictModule, TensorDictSequential  # noqa: E402
-from torchrl.envs import SerialEnv, TransformedEnv, UnsqueezeTransform  # noqa: E402
+from torchrl.envs import RewardSum, SerialEnv, TransformedEnv  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 from torchrl.modules import MultiAgentMLP  # noqa: E402
 
@@ -52,26 +52,31 @@ def test_episode_ends_for_both_with_outcomes():
 
 @pytest.mark.parametrize("num_games", [None, 3])
 def test_two_player_env_group_map_and_group_done_keys(num_games):
-    env = TwoPlayerEnv("SumoAnts", num_games=num_games, seed=0)
+    env = TwoPlayerEnv("SumoAnts", num_games=num_games, reward="dense", seed=0)
     check_env_specs(env)
     assert env.group_map == {"agent0": ["agent0"], "agent1": ["agent1"]}
     for group in env.group_map:
         for flag in ("done", "terminated", "truncated"):
             assert (group, flag) in env.done_keys and flag in env.done_keys
-    td = env.rollout(500, break_when_any_done=False)
+    # A multi-agent transform with per-group reset keys: episode returns per group.
+    env = TransformedEnv(env, RewardSum(in_keys=[(g, "reward") for g in env.group_map],
+                                        out_keys=[(g, "episode_reward") for g in env.group_map]))
+    td = env.rollout(510, break_when_any_done=False).reshape(-1, 510)[0]  # the first game
+    end = td["next", "done"].reshape(-1).nonzero()[0].item()
     for group in env.group_map:
-        torch.testing.assert_close(td["next", group, "done"], td["next", "done"])
+        assert td["next", group, "done"].shape == (510, 1, 1)  # [T, n_agents=1, 1]
+        torch.testing.assert_close(td["next", group, "done"].squeeze(-2), td["next", "done"])
         assert td["next", group, "reward"].shape == td["next", group, "done"].shape
-    assert td["next", "done"].any()  # an episode ended (500 steps at most) and was reset
+        reward, ret = td["next", group, "reward"].reshape(-1), td["next", group, "episode_reward"].reshape(-1)
+        torch.testing.assert_close(ret[end], reward[:end + 1].sum(), rtol=1e-5, atol=1e-4)
+        assert ret[end + 1] == reward[end + 1]  # reset with the episode
     check_env_specs(SerialEnv(2, functools.partial(TwoPlayerEnv, "SumoAnts", num_games=num_games)))
 
 
 def test_multi_agent_mlp_policy_per_group_rolls_out():
     env = TwoPlayerEnv("SumoAnts", num_games=2, seed=0)
     groups = env.group_map
-    # TorchRL's multi-agent modules take [..., n_agents, features]: add the agent dim per group.
-    env = TransformedEnv(env, UnsqueezeTransform(-2, in_keys=[(g, "observation") for g in groups],
-                                                 in_keys_inv=[(g, "action") for g in groups]))
+    # The group entries carry the agent dimension: TorchRL's multi-agent modules apply as they are.
     modules = []
     for group, agents in groups.items():
         obs_dim = env.observation_spec[group, "observation"].shape[-1]
@@ -82,7 +87,7 @@ def test_multi_agent_mlp_policy_per_group_rolls_out():
     td = env.rollout(5, TensorDictSequential(*modules))
     for group in groups:
         assert td[group, "observation"].shape == (2, 5, 1, 137) and td[group, "action"].shape == (2, 5, 1, 8)
-        assert td["next", group, "reward"].shape == (2, 5, 1)
+        assert td["next", group, "reward"].shape == (2, 5, 1, 1)
     assert td[("agent0", "action")].abs().sum() > 0
 
 

@@ -2,8 +2,8 @@
 
 * :class:`TwoPlayerEnv` exposes both players, one group per agent (``group_map``:
   ``{"agent0": ["agent0"], "agent1": ["agent1"]}``; ``("agent0", "observation")``,
-  ``("agent0", "action")``, ``("agent0", "reward")``, ``("agent0", "done")``, ...), done flags also
-  at the root, as torchrl's tic-tac-toe env does.
+  ``("agent0", "action")``, ``("agent0", "reward")``, ``("agent0", "done")``, ..., each with the
+  group's agent dimension of size 1, as TorchRL's multi-agent envs have), done flags also at the root.
 * :class:`AdversaryEnv` embeds a fixed victim (:mod:`torchrl_ere.games.victim_protocol`) so the
   adversary sees a plain single-agent env (``"observation"``, ``"action"``, ``("next", "reward")``,
   done flags, ``("next", "outcome")``): the shape GAE, ClipPPOLoss, collectors and loggers expect.
@@ -202,17 +202,19 @@ class _CompetitiveEnv(EnvBase):
 
 
 class TwoPlayerEnv(_CompetitiveEnv):
-    """Both players of a game, one group per agent.
+    """Both players of a game, one group per agent, under TorchRL's multi-agent conventions.
 
-    Keys: ``("agentI", "observation")`` float32, ``("agentI", "action")`` bounded,
-    ``("next", "agentI", "reward")`` [1] float32 (training reward, see :mod:`~torchrl_ere.games.rewards`),
-    ``("agentI", "reward_remaining")`` / ``("agentI", "reward_move")`` [1] float32 (raw parts),
-    ``("agentI", "outcome")`` int64 [1] (+1 win, -1 loss, 0 tie, set at the last step, 0 before),
-    ``"winner"`` int64 [1] (0, 1, or -1 for none/tie), ``"done"``/``"terminated"``/``"truncated"`` at
-    the root and per group (``("agentI", "done")``, ...; both players' episode ends together);
-    each with a leading ``[N]`` when ``num_games=N``. :attr:`group_map` maps each group to its agent,
-    as TorchRL's multi-agent envs do (``MarlGroupMapType.ONE_GROUP_PER_AGENT``); a group's entries
-    carry no agent dimension (one agent per group).
+    :attr:`group_map` is ``{"agent0": ["agent0"], "agent1": ["agent1"]}``
+    (``MarlGroupMapType.ONE_GROUP_PER_AGENT``), and a group's entries carry the agent dimension of
+    size 1 after the batch dims, as in TorchRL's VMAS / PettingZoo wrappers, so ``MultiAgentMLP`` and
+    the other multi-agent modules apply as they are. Keys (``[*B]`` = ``[N]`` with ``num_games=N``,
+    ``[]`` otherwise): ``("agentI", "observation")`` ``[*B, 1, D]`` float32, ``("agentI", "action")``
+    ``[*B, 1, A]`` bounded, ``("next", "agentI", "reward")`` ``[*B, 1, 1]`` float32 (training reward, see
+    :mod:`~torchrl_ere.games.rewards`), ``("agentI", "reward_remaining")`` / ``("agentI", "reward_move")``
+    ``[*B, 1, 1]`` (raw parts), ``("agentI", "outcome")`` int64 ``[*B, 1, 1]`` (+1 win, -1 loss, 0 tie,
+    set at the last step, 0 before), per-group ``("agentI", "done" | "terminated" | "truncated")``
+    ``[*B, 1, 1]``; at the root ``"winner"`` int64 ``[*B, 1]`` (0, 1, or -1 for none/tie) and
+    ``"done"``/``"terminated"``/``"truncated"`` ``[*B, 1]``. Both players' episode ends together.
 
     Args:
         game: a registered game name, a ``CompetitiveGame`` or a factory returning one.
@@ -230,8 +232,9 @@ class TwoPlayerEnv(_CompetitiveEnv):
         >>> from torchrl.envs.utils import check_env_specs
         >>> env = TwoPlayerEnv("SumoAnts", seed=0)
         >>> check_env_specs(env)
-        >>> env.rollout(3)["next", "agent1", "reward"].shape
-        torch.Size([3, 1])
+        >>> td = env.rollout(3)
+        >>> td["agent0", "observation"].shape, td["next", "agent1", "reward"].shape
+        (torch.Size([3, 1, 137]), torch.Size([3, 1, 1]))
         >>> TwoPlayerEnv("SumoAnts", num_games=4, seed=0).rollout(3)["next", "winner"].shape
         torch.Size([4, 3, 1])
         >>> env.group_map, env.done_keys[:2]
@@ -245,25 +248,37 @@ class TwoPlayerEnv(_CompetitiveEnv):
         """Group name -> agent names (one group per agent, TorchRL's ``ONE_GROUP_PER_AGENT``)."""
         return {group: [group] for group in self.groups}
 
+    def _group(self, **specs) -> Composite:
+        """A group's composite: its entries carry the agent dimension (1) after the batch dims."""
+        return Composite(**specs, shape=(*self.batch_size, 1), device=self.device)
+
+    def _flag(self, agent_dim: bool = False) -> Categorical:
+        return Categorical(2, shape=(*self.batch_size, *((1,) if agent_dim else ()), 1), dtype=torch.bool,
+                           device=self.device)
+
     def _set_done_spec(self) -> None:
-        flag = Categorical(2, shape=(*self.batch_size, 1), dtype=torch.bool, device=self.device)
-        flags = dict(done=flag, terminated=flag.clone(), truncated=flag.clone())
+        flags = ("done", "terminated", "truncated")
         self.full_done_spec = self._composite(
-            **{k: v.clone() for k, v in flags.items()},
-            **{group: self._composite(**{k: v.clone() for k, v in flags.items()}) for group in self.groups})
+            **{k: self._flag() for k in flags},
+            **{group: self._group(**{k: self._flag(True) for k in flags}) for group in self.groups})
 
     def __init__(self, game: GameLike, **kwargs):
         super().__init__(game, **kwargs)
-        scalar = self._scalar_spec()
+
+        def agent_dim(spec):  # [*B, D] -> [*B, 1, D]
+            return spec.unsqueeze(len(self.batch_size))
+
         self.full_observation_spec = self._composite(
-            {group: self._composite(observation=self._obs_spec(agent), reward_remaining=scalar.clone(),
-                                    reward_move=scalar.clone(), outcome=self._outcome_spec())
+            {group: self._group(observation=agent_dim(self._obs_spec(agent)),
+                                reward_remaining=agent_dim(self._scalar_spec()),
+                                reward_move=agent_dim(self._scalar_spec()), outcome=agent_dim(self._outcome_spec()))
              for agent, group in enumerate(self.groups)},
             winner=self._outcome_spec(),
         )
         self.full_action_spec = self._composite(
-            {g: self._composite(action=self._action_spec(a)) for a, g in enumerate(self.groups)})
-        self.full_reward_spec = self._composite({g: self._composite(reward=scalar.clone()) for g in self.groups})
+            {g: self._group(action=agent_dim(self._action_spec(a))) for a, g in enumerate(self.groups)})
+        self.full_reward_spec = self._composite(
+            {g: self._group(reward=agent_dim(self._scalar_spec())) for g in self.groups})
         self._set_done_spec()
         n = self.num_games
         self._last = {"remaining": np.zeros((n, 2)), "move": np.zeros((n, 2)), "outcome": np.zeros((n, 2), np.int64),
@@ -271,50 +286,55 @@ class TwoPlayerEnv(_CompetitiveEnv):
         if self._seed is not None:
             self.set_seed(self._seed)
 
+    def _td_of(self, winner: np.ndarray, flags: tuple[np.ndarray, np.ndarray, np.ndarray],
+               per_agent: dict[str, tuple[list[np.ndarray], torch.dtype]]) -> TensorDict:
+        """The env's output: root flags and winner, and one group per agent (``per_agent[key][0][agent]``
+        is that agent's ``[N, D]`` array), its entries with the agent dimension added."""
+        flags = dict(zip(("done", "terminated", "truncated"), (self._tensor(f, torch.bool) for f in flags)))
+        data = {"winner": self._tensor(winner, torch.int64), **flags}
+        agent_dim = len(self.batch_size)
+        for agent, group in enumerate(self.groups):
+            entries = {k: self._tensor(arrays[agent], dtype) for k, (arrays, dtype) in per_agent.items()}
+            entries.update({k: f.clone() for k, f in flags.items()})
+            data[group] = TensorDict({k: v.unsqueeze(agent_dim) for k, v in entries.items()},
+                                     batch_size=(*self.batch_size, 1), device=self.device)
+        return self._td(data)
+
+    @staticmethod
+    def _per_agent(obs, remaining, move, outcome) -> dict[str, tuple[list[np.ndarray], torch.dtype]]:
+        columns = lambda x: [x[:, a:a + 1] for a in range(2)]  # noqa: E731  ([N, 2] -> per agent [N, 1])
+        return {"observation": (obs, torch.float32), "reward_remaining": (columns(remaining), torch.float32),
+                "reward_move": (columns(move), torch.float32), "outcome": (columns(outcome), torch.int64)}
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = self._reset_mask(tensordict)
         obs = self._game_reset(mask)
         last = self._last
         for key, fresh in (("remaining", 0.0), ("move", 0.0), ("outcome", 0), ("winner", -1)):
             last[key] = np.where(mask[:, None], fresh, last[key]).astype(last[key].dtype)  # results may be shared
-        data = {"winner": self._tensor(last["winner"], torch.int64)}
-        for agent, group in enumerate(self.groups):
-            data[group] = {
-                "observation": self._tensor(obs[agent], torch.float32),
-                "reward_remaining": self._tensor(last["remaining"][:, agent:agent + 1], torch.float32),
-                "reward_move": self._tensor(last["move"][:, agent:agent + 1], torch.float32),
-                "outcome": self._tensor(last["outcome"][:, agent:agent + 1], torch.int64),
-            }
-        flag = self._tensor(np.zeros((self.num_games, 1), bool), torch.bool)
-        data.update(done=flag, terminated=flag.clone(), truncated=flag.clone())
-        for group in self.groups:
-            data[group].update(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone())
-        return self._td(data)
+        no = np.zeros((self.num_games, 1), bool)
+        return self._td_of(last["winner"], (no, no, no),
+                           self._per_agent(obs, last["remaining"], last["move"], last["outcome"]))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = [self._action(tensordict.get((group, "action")), agent, "player")
+        actions = [self._action(self._agent_action(tensordict, group), agent, "player")
                    for agent, group in enumerate(self.groups)]
         res, done, rewards = self._game_step(actions)
         winner = np.where(done, res.winner, -1)[:, None]
         outcome = np.concatenate([self._outcome(res.winner, agent, done) for agent in range(2)], axis=1)
         self._last.update(remaining=res.reward_remaining, move=res.reward_move, outcome=outcome, winner=winner)
-        data = {
-            "winner": self._tensor(winner, torch.int64),
-            "done": self._tensor(done[:, None], torch.bool),
-            "terminated": self._tensor(res.terminated[:, None], torch.bool),
-            "truncated": self._tensor(res.truncated[:, None], torch.bool),
-        }
-        for agent, group in enumerate(self.groups):
-            data[group] = {
-                "observation": self._tensor(res.observations[agent], torch.float32),
-                "reward": self._tensor(rewards[:, agent:agent + 1], torch.float32),
-                "reward_remaining": self._tensor(res.reward_remaining[:, agent:agent + 1], torch.float32),
-                "reward_move": self._tensor(res.reward_move[:, agent:agent + 1], torch.float32),
-                "outcome": self._tensor(outcome[:, agent:agent + 1], torch.int64),
-                **{key: data[key].clone() for key in ("done", "terminated", "truncated")},
-            }
-        return self._td(data)
+        per_agent = self._per_agent(res.observations, res.reward_remaining, res.reward_move, outcome)
+        per_agent["reward"] = ([rewards[:, a:a + 1] for a in range(2)], torch.float32)
+        return self._td_of(winner, (done[:, None], res.terminated[:, None], res.truncated[:, None]), per_agent)
 
+    def _agent_action(self, tensordict: TensorDictBase, group: str) -> torch.Tensor:
+        """``(group, "action")`` ``[*B, 1, A]`` -> ``[*B, A]``; a missing agent dimension fails loudly."""
+        action = tensordict.get((group, "action"))
+        agent_dim = len(self.batch_size)
+        if action.ndim != agent_dim + 2 or action.shape[agent_dim] != 1:
+            raise ValueError(f"({group!r}, 'action') must have shape {(*self.batch_size, 1, 'A')} (the group's agent "
+                             f"dimension after the batch dims), got {tuple(action.shape)}")
+        return action.squeeze(agent_dim)
 
 
 class AdversaryEnv(_CompetitiveEnv):
