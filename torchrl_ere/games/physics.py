@@ -4,9 +4,11 @@ Each game owns an ``MjData`` (and, when the rules edit the model per game as Sum
 its own ``MjModel`` copy). A step writes every game's controls, runs ``mj_step`` for the frame skip
 and ``mj_rnePostConstraint`` (so ``cfrc_ext`` holds the contact forces at the final state, games.md),
 then copies the fields the rules read into ``[N, ...]`` buffers and records which coded geom pairs
-penetrate. ``mj_step`` releases the GIL, so ``threads`` workers, each over a contiguous chunk of the
-games, run in parallel; every game runs exactly the calls a lone game would, so results are bit for
-bit the same for any ``N`` and any ``threads``.
+penetrate. ``mj_step`` releases the GIL, so ``threads`` workers (the calling thread and ``threads - 1``
+pool threads) run in parallel, each taking the next unstepped game until none is left: games whose
+physics costs more (contacts, solver iterations) do not leave the other workers idle behind a fixed
+split. Every game runs exactly the calls a lone game would, so results are bit for bit the same for
+any ``N``, any ``threads`` and any order in which the workers happen to take the games.
 
 ``mujoco.batch`` was not used: it does not run ``mj_rnePostConstraint`` after the last substep and
 keeps ``d.contact`` out of reach, so its trajectories and contact bookkeeping would differ from a
@@ -84,23 +86,22 @@ class Physics:
         self._copies = [[(self.fields[name][i], getattr(d, name).reshape(self.fields[name].shape[1:]))
                          for name in FIELDS] for i, d in enumerate(self.datas)]
         self._ctrl_views = [d.ctrl for d in self.datas]
-        bounds = np.linspace(0, self.num_games, self.threads + 1).round().astype(int)
-        self._chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
-        self._pool = ThreadPoolExecutor(self.threads, "physics") if self.threads > 1 else None
+        self._pool = ThreadPoolExecutor(self.threads - 1, "physics") if self.threads > 1 else None
 
     def step(self, ctrl: np.ndarray, nstep: int) -> None:
         """Set every game's controls ``ctrl`` ``[N, nu]`` and advance all games ``nstep`` substeps."""
         np.copyto(self.ctrl, ctrl)
-        if self._pool is None:
-            self._advance(0, self.num_games, nstep)
-            self._check_finite()
-            return
-        for future in [self._pool.submit(self._advance, a, b, nstep) for a, b in self._chunks]:
+        games = iter(range(self.num_games))  # shared by the workers; next() is atomic under the GIL
+        helpers = [] if self._pool is None else [self._pool.submit(self._advance, games, nstep)
+                                                 for _ in range(self.threads - 1)]
+        self._advance(games, nstep)
+        for future in helpers:
             future.result()
         self._check_finite()
 
-    def _advance(self, start: int, stop: int, nstep: int) -> None:
-        for i in range(start, stop):
+    def _advance(self, games, nstep: int) -> None:
+        """Step games taken one at a time from the shared iterator ``games`` until it is exhausted."""
+        for i in games:
             m, d = self.models[i], self.datas[i]
             self._ctrl_views[i][:] = self.ctrl[i]
             warned = _warnings(d)
