@@ -86,6 +86,8 @@ class Physics:
         self._copies = [[(self.fields[name][i], getattr(d, name).reshape(self.fields[name].shape[1:]))
                          for name in FIELDS] for i, d in enumerate(self.datas)]
         self._ctrl_views = [d.ctrl for d in self.datas]
+        # live views of each data's unstable-warning counters (reading them is ~10x cheaper than indexing d.warning)
+        self._warning_stats = [[d.warning[int(w)] for w in UNSTABLE_WARNINGS] for d in self.datas]
         self._pool = ThreadPoolExecutor(self.threads - 1, "physics") if self.threads > 1 else None
 
     def step(self, ctrl: np.ndarray, nstep: int) -> None:
@@ -104,9 +106,10 @@ class Physics:
         for i in games:
             m, d = self.models[i], self.datas[i]
             self._ctrl_views[i][:] = self.ctrl[i]
-            warned = _warnings(d)
+            stats = self._warning_stats[i]
+            warned = sum(stat.number for stat in stats)
             mujoco.mj_step(m, d, nstep)
-            self.unstable[i] = _warnings(d) > warned
+            self.unstable[i] = sum(stat.number for stat in stats) > warned
             mujoco.mj_rnePostConstraint(m, d)
             self._gather(i)
             if len(self._pairs):
@@ -149,7 +152,3 @@ class Physics:
             self._pool.shutdown()
             self._pool = None
 
-
-def _warnings(d: mujoco.MjData) -> int:
-    """How many :data:`UNSTABLE_WARNINGS` ``d`` has raised since its last reset."""
-    return sum(d.warning[w].number for w in UNSTABLE_WARNINGS)
