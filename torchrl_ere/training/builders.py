@@ -1,7 +1,7 @@
 """The setup chain of a training run: one ``make_*`` per component, each from its config group.
 
 make_env (adversary views with their victims, batched, normalised) -> make_policy (actor, critic) ->
-revision (``cfg.revision.make``) -> make_loss (the objective, GAE, Adam) -> make_logger.
+revision (``cfg.revision.make``) -> make_objective (loss, advantage step, Adam) -> make_logger.
 """
 
 from __future__ import annotations
@@ -17,13 +17,17 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from torchrl_ere.games.config import EnvConfig
 from torchrl_ere.training.config import TrainConfig
+from torchrl_ere.training.objectives import Objective
 from torchrl_ere.training.networks import GaussianPolicyNet, ValueNet
 from torchrl_ere.training.normalization import ObservationNormalization
 from torchrl_ere.victims.config import VictimConfig
+from torchrl_ere.victims.masking import mask_indices
 from torchrl_ere.victims.normalization import ObservationNormalizer
+from torchrl_ere.victims.players import game_info
 
 OBS_KEY = "observation"
 NORM_OBS_KEY = "observation_norm"
+VICTIM_KEY = "victim"
 
 
 def resolve_device(name: str) -> torch.device:
@@ -37,9 +41,10 @@ def resolve_device(name: str) -> torch.device:
 
 def adversary_env(env_cfg: EnvConfig, victim_cfg: VictimConfig, seed: int, *, num_games: int | None = None,
                   threads: int = 1, victim_spec: str | None = None, deterministic_victim: bool | None = None,
-                  anneal_frames: int | None = None) -> EnvBase:
+                  anneal_frames: int | None = None, expose_victim: bool = False) -> EnvBase:
     """``num_games`` adversary views (None: one, ``batch_size=[]``) with their victim, game ``i`` seeded
-    ``seed + i``; built inside the worker process."""
+    ``seed + i``; built inside the worker process. ``expose_victim``: also the victim's observation,
+    action and reward (``("victim", ...)``, for the objectives that need them)."""
     from torchrl_ere.games import AdversaryEnv
 
     adversary, victim_agent = env_cfg.sides()
@@ -48,11 +53,12 @@ def adversary_env(env_cfg: EnvConfig, victim_cfg: VictimConfig, seed: int, *, nu
     if env_cfg.reward == "anneal":
         kwargs["anneal_frames"] = anneal_frames or env_cfg.anneal_frames
     return AdversaryEnv(env_cfg.name, victim, adversary_agent=adversary, num_games=num_games, threads=threads,
-                        seed=seed, **kwargs)
+                        seed=seed, expose_victim=expose_victim, **kwargs)
 
 
 def make_env(cfg: TrainConfig, *, seed: int, workers: int | None = None, games_per_worker: int | None = None,
-             victim_spec: str | None = None, deterministic_victim: bool | None = None) -> EnvBase:
+             victim_spec: str | None = None, deterministic_victim: bool | None = None,
+             expose_victim: bool = False) -> EnvBase:
     """The adversary's games, ``batch_size=[games]`` in one process or ``[workers, games_per_worker]`` in a
     ``ParallelEnv``; game ``g`` (in worker-major order) is seeded ``seed + g``, its victim too."""
     e = cfg.experiment
@@ -61,7 +67,8 @@ def make_env(cfg: TrainConfig, *, seed: int, workers: int | None = None, games_p
     # The env's reward schedule counts its own frames (all its games): split the anneal over the workers.
     anneal = max(1, cfg.env.anneal_frames // workers) if cfg.env.reward == "anneal" else None
     maker = functools.partial(adversary_env, cfg.env, cfg.victim, num_games=games, threads=e.threads_per_worker,
-                              victim_spec=victim_spec, deterministic_victim=deterministic_victim, anneal_frames=anneal)
+                              victim_spec=victim_spec, deterministic_victim=deterministic_victim, anneal_frames=anneal,
+                              expose_victim=expose_victim)
     if workers == 1:
         return maker(seed)
     return ParallelEnv(workers, [functools.partial(maker, seed + w * games) for w in range(workers)])
@@ -101,11 +108,27 @@ def make_policy(cfg: TrainConfig, obs_dim: int, action_dim: int, device: torch.d
     return Policy(actor, critic, policy_net, value_net)
 
 
-def make_loss(cfg: TrainConfig, actor, critic):
-    """The objective's loss module, GAE on the critic, one Adam over both networks."""
-    loss, gae = cfg.objective.make(actor, critic, gamma=cfg.ppo.gamma, gae_lambda=cfg.ppo.gae_lambda)
-    optimizer = torch.optim.Adam(loss.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
-    return loss, gae, optimizer
+def make_objective(cfg: TrainConfig, actor, critic, env: EnvBase) -> tuple[Objective, torch.optim.Optimizer]:
+    """The objective (loss module, per-batch advantage step) and one Adam over what its loss trains.
+
+    ``env`` gives the sizes; the victim's come from its ``("victim", ...)`` outputs when the objective
+    asked for them (``cfg.objective.expose_victim``), the opponent-position entries of the victim's
+    observation from the game's observation layout (the blocks the masked victim freezes).
+    """
+    sizes: dict[str, Any] = {}
+    if cfg.objective.expose_victim:
+        spec = env.full_observation_spec
+        if (VICTIM_KEY, OBS_KEY) not in spec.keys(True):
+            raise ValueError(f"objective {cfg.objective.name} needs the env's ('victim', ...) outputs "
+                             "(make_env(..., expose_victim=True))")
+        _, victim_agent = cfg.env.sides()
+        sizes = dict(obs_dim=spec[OBS_KEY].shape[-1], action_dim=env.action_spec.shape[-1],
+                     victim_obs_dim=spec[VICTIM_KEY, OBS_KEY].shape[-1],
+                     victim_action_dim=spec[VICTIM_KEY, "action"].shape[-1],
+                     opponent_indices=mask_indices(game_info(cfg.env.name).layouts[victim_agent]))
+    objective = cfg.objective.make(actor, critic, cfg.ppo, obs_key=NORM_OBS_KEY, **sizes)
+    optimizer = torch.optim.Adam(objective.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
+    return objective, optimizer
 
 
 def make_buffer(size: int, minibatch: int, device: torch.device) -> ReplayBuffer:

@@ -1,11 +1,13 @@
-"""The training loop: Collector -> ERE revision -> reward scaling -> GAE -> buffer -> ClipPPOLoss.
+"""The training loop: Collector -> ERE revision -> reward scaling -> advantages -> buffer -> the objective's loss.
 
 Read top to bottom: seeding, setup chain, (resume), then one iteration per collected batch:
 1. collect ``frames_per_batch`` frames of all games with the current policy;
 2. revise: the ERE transform returns the batch's finished episodes with revised rewards (unfinished
    fragments wait for a later batch); plain PPO uses the batch as collected;
-3. scale rewards VecNormalize-style, then GAE on the revised, scaled rewards;
-4. extend a fresh buffer once with the batch; ClipPPOLoss for epochs x minibatches;
+3. scale rewards VecNormalize-style, then the objective's per-batch step on the revised, scaled
+   rewards (GAE; Guo: both critics' GAE; Wu: also fits the victim models and the attention weights);
+4. extend a fresh buffer once with the batch; the objective's loss (ClipPPOLoss and its extra terms)
+   for epochs x minibatches, at the objective's learning rate;
 5. log, checkpoint.
 """
 
@@ -26,12 +28,13 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
-from torchrl_ere.training.builders import (OBS_KEY, make_buffer, make_env, make_logger, make_loss, make_normalizer,
+from torchrl_ere.training.builders import (OBS_KEY, make_buffer, make_env, make_logger, make_normalizer, make_objective,
                                            make_policy, make_training_env, resolve_device)
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from torchrl_ere.training.config import TrainConfig, method_name, to_train_config, victim_name
 from torchrl_ere.training.metrics import MetricSink, format_rates, outcome_rates
 from torchrl_ere.training.normalization import ReturnNormalizer
+from torchrl_ere.training.objectives import Objective
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 
@@ -74,7 +77,8 @@ def ere_diagnostics(data: TensorDictBase, revision) -> dict[str, float]:
 
 
 def ppo_update(data: TensorDictBase, loss_module, optimizer, cfg: TrainConfig, device) -> dict[str, float]:
-    """Epochs x minibatches of ClipPPOLoss on one batch (buffer extended once)."""
+    """Epochs x minibatches of the objective's loss (every ``loss_*`` term summed) on one batch (buffer
+    extended once)."""
     n = data.batch_size.numel()
     minibatch = n // cfg.ppo.num_minibatches
     if minibatch == 0:
@@ -100,13 +104,15 @@ def ppo_update(data: TensorDictBase, loss_module, optimizer, cfg: TrainConfig, d
 
 @dataclasses.dataclass
 class Run:
-    """Everything a checkpoint holds: the learners, the normalisers, the revision, the counters."""
+    """Everything a checkpoint holds: the learners, the normalisers, the revision, the objective's own
+    state (Guo's victim critic, Wu's victim models and their optimiser), the counters."""
 
     cfg: TrainConfig
     obs_norm: ObservationNormalizer
     policy_net: torch.nn.Module
     value_net: torch.nn.Module
     optimizer: torch.optim.Optimizer
+    objective: Objective
     reward_norm: ReturnNormalizer | None
     revision: Any
     obs_dim: int
@@ -128,6 +134,7 @@ class Run:
             "obs_norm_state": self.obs_norm.state_dict(),
             "reward_norm_state": None if self.reward_norm is None else self.reward_norm.state_dict(),
             "revision_state": None if self.revision is None else self.revision.state_dict(),
+            "objective_state": self.objective.state_dict(),
             "rng": rng_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -135,6 +142,7 @@ class Run:
         self.value_net.load_state_dict(state["value_state_dict"])
         self.optimizer.load_state_dict(state["optimizer_state_dict"])
         self.obs_norm.load_state_dict(state["obs_norm_state"])
+        self.objective.load_state_dict(state.get("objective_state"))
         if self.reward_norm is not None:
             self.reward_norm.load_state_dict(state["reward_norm_state"])
         if self.revision is not None:
@@ -181,7 +189,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     # Setup chain (the logger first: a missing optional backend fails before any env starts).
     logger = make_logger(cfg, run_dir, run_name(cfg))
     sink = MetricSink(logger, run_dir / "metrics.jsonl")
-    plain = make_env(cfg, seed=cfg.seed)
+    plain = make_env(cfg, seed=cfg.seed, expose_victim=cfg.objective.expose_victim)
     obs_dim, action_dim = plain.observation_spec[OBS_KEY].shape[-1], plain.action_spec.shape[-1]
     obs_norm = make_normalizer(cfg, obs_dim)
     env = make_training_env(plain, obs_norm)
@@ -190,9 +198,9 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     if revision is not None:
         revision = revision.to(device)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
-    loss_module, gae, optimizer = make_loss(cfg, actor, critic)
-    run = Run(cfg, obs_norm, policy_net, value_net, optimizer, reward_norm, revision, obs_dim, action_dim, adversary,
-              window=deque(maxlen=cfg.experiment.window))
+    objective, optimizer = make_objective(cfg, actor, critic, plain)
+    run = Run(cfg, obs_norm, policy_net, value_net, optimizer, objective, reward_norm, revision, obs_dim, action_dim,
+              adversary, window=deque(maxlen=cfg.experiment.window))
     window = run.window
     ckpt_path = run_dir / CHECKPOINT_NAME
     if cfg.resume:
@@ -238,16 +246,18 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         timings["time/revise"] = t1 - t0
         metrics = ere_diagnostics(data, revision) if revision is not None else {}
 
-        # Reward scaling and advantages on the revised rewards.
+        # Reward scaling, then the objective's per-batch step (advantages) on the revised rewards.
         if data.batch_size.numel() > 0:
             if reward_norm is not None:
                 data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
-            with torch.no_grad():
-                gae(data)
+            metrics.update(objective.prepare(data))
         t2 = time.perf_counter()
         timings["time/gae"] = t2 - t1
 
-        metrics.update(ppo_update(data, loss_module, optimizer, cfg, device))
+        lr = cfg.objective.learning_rate(cfg.ppo.lr, run.frames - batch.numel(), total_frames)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        metrics.update(ppo_update(data, objective.loss, optimizer, cfg, device))
         t3 = time.perf_counter()
         timings["time/ppo"] = t3 - t2
 
@@ -262,7 +272,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
             "train/episode_length": episodes["length"].mean().item() if len(episodes["length"]) else math.nan,
             "train/episode_reward": episodes["reward"].mean().item() if len(episodes["reward"]) else math.nan,
             "train/step_reward": step_reward,
-            "train/action_std": policy_net.log_std.exp().mean().item(),
+            "train/action_std": policy_net.log_std.exp().mean().item(), "train/lr": lr,
             "victim/deterministic": float(cfg.victim.deterministic), "victim/masked": float(cfg.victim.masked),
             **timings, "time/iteration": t3 - t_collect, "time/fps": batch.numel() / (t3 - t_collect),
         })
