@@ -18,12 +18,11 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 from torchrl_ere.games.config import EnvConfig
 from torchrl_ere.training.config import TrainConfig
 from torchrl_ere.training.objectives import Objective
+from torchrl_ere.training.wu import opponent_indices
 from torchrl_ere.training.networks import GaussianPolicyNet, ValueNet
 from torchrl_ere.training.normalization import ObservationNormalization
 from torchrl_ere.victims.config import VictimConfig
-from torchrl_ere.victims.masking import mask_indices
 from torchrl_ere.victims.normalization import ObservationNormalizer
-from torchrl_ere.victims.players import game_info
 
 OBS_KEY = "observation"
 NORM_OBS_KEY = "observation_norm"
@@ -125,7 +124,7 @@ def make_objective(cfg: TrainConfig, actor, critic, env: EnvBase) -> tuple[Objec
         sizes = dict(obs_dim=spec[OBS_KEY].shape[-1], action_dim=env.action_spec.shape[-1],
                      victim_obs_dim=spec[VICTIM_KEY, OBS_KEY].shape[-1],
                      victim_action_dim=spec[VICTIM_KEY, "action"].shape[-1],
-                     opponent_indices=mask_indices(game_info(cfg.env.name).layouts[victim_agent]))
+                     opponent_indices=opponent_indices(cfg.env.name, victim_agent))
     objective = cfg.objective.make(actor, critic, cfg.ppo, obs_key=NORM_OBS_KEY, **sizes)
     optimizer = torch.optim.Adam(objective.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
     return objective, optimizer

@@ -45,9 +45,18 @@ from torchrl.objectives import ClipPPOLoss, LossModule
 from torchrl.objectives.value import GAE
 
 from torchrl_ere.victims.adversary import tanh_mlp
+from torchrl_ere.victims.masking import mask_indices
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 VICTIM = "victim"
+
+
+def opponent_indices(game: str, victim_agent: int) -> torch.Tensor:
+    """Indices of the opponent-position entries of ``victim_agent``'s observation in ``game`` (from the
+    game's observation layout: the blocks the masked victim freezes)."""
+    from torchrl_ere.victims.players import game_info
+
+    return mask_indices(game_info(game).layouts[victim_agent])
 
 
 def relu_mlp(in_dim: int, out_dim: int, hidden: Sequence[int]) -> nn.Sequential:
