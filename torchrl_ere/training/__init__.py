@@ -1,7 +1,7 @@
 """Training, evaluation and reporting pieces behind the ``train`` / ``evaluate`` / ``report`` commands.
 
 The run's config composed from the components' own configs (``config``), the policy objectives
-(``objectives``), the setup chain (``builders``), the loop (``loop``), training-time normalisation
+(``objectives``: PPO, with Guo et al.'s in ``guo`` and Wu et al.'s in ``wu``), the setup chain (``builders``), the loop (``loop``), training-time normalisation
 (``normalization``), atomic checkpoints (``checkpoint``), outcome rates with confidence intervals
 (``metrics``), evaluation (``evaluation``) and multirun reports (``reporting``). A trained adversary
 as a player is :func:`torchrl_ere.victims.load_adversary_policy`.

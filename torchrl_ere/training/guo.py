@@ -126,7 +126,8 @@ def make_guo(cfg, loss: ClipPPOLoss, gae: GAE, ppo, *, obs_key: NestedKey, obs_d
     """Guo's :class:`~torchrl_ere.training.objectives.Objective` around the adversary's ``loss`` and ``gae``."""
     from torchrl_ere.training.objectives import Objective
 
-    critic = make_victim_critic(obs_dim, ppo.hidden, obs_key=obs_key)
+    device = next(loss.parameters()).device
+    critic = make_victim_critic(obs_dim, ppo.hidden, obs_key=obs_key).to(device)
     reward_norm = ReturnNormalizer(ppo.gamma, clip=ppo.clip_reward) if ppo.norm_reward else None
     clip_value = cfg.clip_epsilon if cfg.clip_value else None
     guo_loss = GuoLoss(loss, critic, AdvantageDifference(cfg.guo.victim_coeff, normalize=cfg.normalize_advantage),

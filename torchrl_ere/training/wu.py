@@ -79,6 +79,7 @@ def attention_weights(surrogate: nn.Module, obs: torch.Tensor, indices: torch.Te
         x = obs.detach().requires_grad_(True)
         action = frozen(surrogate, x)
         (grad,) = torch.autograd.grad(action.sum(), x)
+    indices = indices.to(obs.device)
     saliency = grad.abs()
     saliency = saliency / saliency.amax(-1, keepdim=True).clamp_min(1e-16)
     kept = torch.zeros_like(saliency)
@@ -194,6 +195,7 @@ def make_wu(cfg, loss: ClipPPOLoss, gae: GAE, actor, ppo, *, obs_key: NestedKey,
     w = cfg.wu
     models = VictimModels(obs_dim, action_dim, victim_obs_dim, victim_action_dim, surrogate_hidden=w.surrogate_hidden,
                           model_hidden=w.model_hidden, clip_obs=ppo.clip_obs, norm_obs=ppo.norm_obs)
+    models = models.to(next(actor.parameters()).device)
     fit = VictimModelFit(models, opponent_indices, epochs=ppo.epochs, num_minibatches=ppo.num_minibatches,
                          surrogate_lr=w.surrogate_lr, model_lr=w.model_lr, adam_eps=ppo.adam_eps,
                          max_grad_norm=ppo.max_grad_norm, margin=w.model_margin, obs_key=obs_key)
