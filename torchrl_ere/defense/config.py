@@ -106,6 +106,8 @@ class RetrainConfig:
                    f"evaluation.{key} must be >= {0 if key == 'every' else 1}, got {getattr(self.evaluation, key)}")
         _check(bool(DEVICES.match(self.device)), f"device must be cpu, cuda, cuda:<i> or auto, got {self.device!r}")
         _check(self.resume or self.resume_from is None, "resume_from is set but resume=false")
+        _check(self.objective.name == "ppo", f"objective.name: victim retraining trains with ppo (Gleave et al.'s "
+               f"fine-tuning), got {self.objective.name!r}")
         try:
             parse_player_spec(self.zoo_opponent)
         except ValueError as err:

@@ -35,7 +35,7 @@ from torchrl_ere.defense.config import RetrainConfig, to_retrain_config
 from torchrl_ere.defense.learner import Learner, zoo_learner
 from torchrl_ere.defense.opponents import CHOICE_KEY, OpponentMix, RetrainEnv
 from torchrl_ere.defense.recurrent import bootstrap_values, sequences
-from torchrl_ere.training.builders import make_logger, make_loss, resolve_device
+from torchrl_ere.training.builders import make_logger, make_objective, resolve_device
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from torchrl_ere.training.config import TrainConfig, _victim_label
 from torchrl_ere.training.evaluation import play
@@ -174,7 +174,8 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     env = make_retrain_env(cfg, adv, learner, seed=cfg.seed, specs=opponent_specs(cfg), probs=cfg.mode.probs)
     frames_per_game = cfg.experiment.frames_per_game
     length = cfg.sequence_length or frames_per_game
-    loss_module, _, optimizer = make_loss(cfg, learner.actor, learner.critic)
+    objective, optimizer = make_objective(cfg, learner.actor, learner.critic, env)  # objective=ppo: its loss
+    loss_module = objective.loss
     gae = GAE(gamma=cfg.ppo.gamma, lmbda=cfg.ppo.gae_lambda, value_network=None, average_gae=False)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
     run = RetrainRun(cfg, learner, optimizer, reward_norm, adv.env.name, victim_side, version,
@@ -242,6 +243,9 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
         with torch.no_grad():
             gae(data)
         t1 = time.perf_counter()
+        lr = cfg.objective.learning_rate(cfg.ppo.lr, run.frames - data.numel(), total_frames)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
         if learner.recurrent:
             metrics = ppo_update(sequences(data, length, state_keys=learner.state_keys), loss_module, optimizer, cfg,
                                  device, recurrent=True)
@@ -256,7 +260,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
             "train/episode_length": episodes["length"].mean().item() if len(episodes["length"]) else math.nan,
             "train/episode_reward": episodes["reward"].mean().item() if len(episodes["reward"]) else math.nan,
             "train/step_reward": step_reward, "adversary/window_episodes": len(run.window),
-            "train/action_std": batch["scale"].mean().item(),
+            "train/action_std": batch["scale"].mean().item(), "train/lr": lr,
             "time/collect": t0 - t_collect, "time/gae": t1 - t0, "time/ppo": t2 - t1,
         })
         if cfg.mode.name == "dual":
