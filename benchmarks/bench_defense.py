@@ -48,6 +48,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=25)
     parser.add_argument("--repeats", type=int, default=4)
     parser.add_argument("--work", default="/tmp/torchrl_ere_bench_defense")
+    parser.add_argument("--adversary-command", default=None, help="how the adversary was trained (recorded)")
     args = parser.parse_args()
     work = Path(args.work)
     shutil.rmtree(work, ignore_errors=True)
@@ -72,7 +73,7 @@ def main() -> None:
     table7 = (work / "report" / "table7.md").read_text()
     table1 = (work / "report" / "table1.md").read_text()
     result = {
-        "commands": {"retrain": "python -m " + shlex.join(retrain), "masking": "python -m " + shlex.join(masking),
+        "commands": {"adversary": args.adversary_command or "(not given)", "retrain": "python -m " + shlex.join(retrain), "masking": "python -m " + shlex.join(masking),
                      "report": "python -m " + shlex.join(report),
                      "this script": "python " + shlex.join(["benchmarks/bench_defense.py", *sys.argv[1:]])},
         "retrain_last_line": out_retrain.strip().splitlines()[-1], "retrain_seconds": round(t_retrain, 1),
