@@ -86,11 +86,11 @@ def ppo_update(data: TensorDictBase, loss_module, optimizer, cfg: TrainConfig, d
     ``recurrent``: ``data`` is ``[sequences, length]`` (:func:`torchrl_ere.defense.recurrent.sequences`),
     minibatches are whole sequences and the networks run in recurrent mode.
     """
-    rows = data if recurrent else data.reshape(-1)
-    n = rows.batch_size[0] if rows.batch_size.numel() > 0 else 0
+    n = data.batch_size[0] if recurrent else data.batch_size.numel()
     minibatch = n // cfg.ppo.num_minibatches
     if minibatch == 0:
         return {}
+    rows = data if recurrent else data.reshape(-1)
     buffer = make_buffer(n, minibatch, device)
     buffer.extend(rows)
     sums: dict[str, float] = {}
