@@ -3,16 +3,18 @@
 Knows nothing about MuJoCo or the games: it reads observations, rewards, done flags, outcomes and
 trajectory ids from collected TensorDicts. One module per job: ``patterns`` (k-step windows),
 ``episodes`` (whole episodes out of batches), ``memory`` (M and its fit), ``feedback`` (Eq. 3-5),
-``revision`` (the TorchRL transform), ``config`` (the Hydra groups ``revision`` and ``memory``).
+``revision`` (the TorchRL transform), ``necsa`` (NECSA's tabular memory and its revision, the Table 8
+baseline), ``config`` (the Hydra groups ``revision`` and ``memory``).
 """
 
 from torchrl_ere.ere.collector import RevisedCollector
-from torchrl_ere.ere.config import MemoryConfig, RevisionConfig
+from torchrl_ere.ere.config import MemoryConfig, NecsaConfig, RevisionConfig
 from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.ere.feedback import MODES, GroupMean, conditional_revision
 from torchrl_ere.ere.memory import ENCODERS, EpisodicMemory
+from torchrl_ere.ere.necsa import GridAbstraction, NecsaMemory, NecsaRevision
 from torchrl_ere.ere.patterns import PADS, EpisodeLayout, episode_layout, extract_patterns, pattern_index
-from torchrl_ere.ere.revision import ERE_KEYS, EpisodicRewardRevision
+from torchrl_ere.ere.revision import ERE_KEYS, REVISION_MODES, EpisodicRewardRevision
 
 __all__ = [
     "ENCODERS",
@@ -23,8 +25,13 @@ __all__ = [
     "EpisodeLayout",
     "EpisodicMemory",
     "EpisodicRewardRevision",
+    "GridAbstraction",
     "GroupMean",
     "MemoryConfig",
+    "NecsaConfig",
+    "NecsaMemory",
+    "NecsaRevision",
+    "REVISION_MODES",
     "RevisedCollector",
     "RevisionConfig",
     "conditional_revision",

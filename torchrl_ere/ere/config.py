@@ -19,10 +19,11 @@ Examples:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 from torchrl_ere.ere.memory import EpisodicMemory, check_memory_args
+from torchrl_ere.ere.necsa import NecsaMemory, NecsaRevision, check_necsa_args
 from torchrl_ere.ere.revision import EpisodicRewardRevision, check_revision_args
 
 
@@ -62,13 +63,53 @@ class MemoryConfig:
 
 
 @dataclass
+class NecsaConfig:
+    """NECSA's memory and revision (``mode=necsa``): the typical settings of Li et al. 2023."""
+
+    grid_num: int = 6
+    """Bins per state entry."""
+    low: float = -6.0
+    """Observation range binned (entries outside are clipped to the edge bins)."""
+    high: float = 6.0
+    proj_dim: Optional[int] = 24
+    """Width of NECSA's fixed random projection (uniform [0, 0.1) matrix), for states wider than project_above;
+    null: never project."""
+    project_above: int = 200
+    """Project only states wider than this (the humanoid games' ~380-entry observations; SumoAnts' 137 stay as
+    they are); 0: always."""
+    action: bool = False
+    """Append the action to each step's state (NECSA's state_action mode)."""
+    action_low: float = -1.0
+    action_high: float = 1.0
+    scale: float = 10.0
+    """NECSA's fixed factor: r += (score - mean score) * eps * scale."""
+
+    def __post_init__(self):
+        _prefixed("necsa", check_necsa_args, grid_num=self.grid_num, low=self.low, high=self.high,
+                  proj_dim=self.proj_dim, project_above=self.project_above, action_low=self.action_low,
+                  action_high=self.action_high, scale=self.scale)
+
+    def make(self, obs_dim: int, action_dim: int | None = None, *, seed: int = 0) -> NecsaMemory:
+        """The table for states of ``obs_dim`` entries (plus ``action_dim`` when ``action``)."""
+        if self.action and not action_dim:
+            raise ValueError("revision.necsa.action=true needs the action width (action_dim)")
+        extra = action_dim if self.action else 0
+        low = [self.low] * obs_dim + [self.action_low] * extra
+        high = [self.high] * obs_dim + [self.action_high] * extra
+        project = self.proj_dim is not None and obs_dim + extra > self.project_above
+        return NecsaMemory(obs_dim + extra, grid_num=self.grid_num, low=low, high=high,
+                           proj_dim=self.proj_dim if project else None, seed=seed)
+
+
+@dataclass
 class RevisionConfig:
     """The reward revision (``EpisodicRewardRevision`` arguments); mode=none means no revision at all."""
 
     name: str = "ere"
     """Label used in run names and reports."""
     mode: str = "two_case"
-    """two_case (ERE), all_case / historical_score (ablations), none (no revision: Gleave et al.'s PPO)."""
+    """two_case (ERE), all_case / historical_score (ablations), none (no revision: Gleave et al.'s PPO), necsa
+    (NECSA's table and unconditional revision, settings in ``necsa``; the ``memory`` group is not used)."""
     k: int = 3
     """Pattern length in states; k=1 is the 'state' ablation."""
     n: int = 100
@@ -77,18 +118,26 @@ class RevisionConfig:
     """Revision strength (Eq. 3)."""
     pad: Optional[str] = None
     """null (steps without a full pattern stay unrevised) or edge (repeat the final state)."""
+    necsa: NecsaConfig = field(default_factory=NecsaConfig)
+    """NECSA's settings, read when mode=necsa."""
 
     def __post_init__(self):
         _prefixed("revision", check_revision_args, k=self.k, group_size=self.n, eps=self.eps, mode=self.mode,
                   pad=self.pad)
+        if self.mode == "necsa" and self.pad is not None:
+            raise ValueError("revision: mode=necsa takes whole k-step windows only, pad must be null")
 
     @property
     def enabled(self) -> bool:
         return self.mode != "none"
 
-    def make(self, obs_dim: int, memory: MemoryConfig, *, seed: int = 0) -> EpisodicRewardRevision | None:
+    def make(self, obs_dim: int, memory: MemoryConfig, *, seed: int = 0,
+             action_dim: int | None = None) -> EpisodicRewardRevision | None:
         """The revision transform with its memory; ``None`` when ``mode=none``."""
         if not self.enabled:
             return None
+        if self.mode == "necsa":
+            return NecsaRevision(self.necsa.make(obs_dim, action_dim, seed=seed), k=self.k, eps=self.eps,
+                                 scale=self.necsa.scale, action_key="action" if self.necsa.action else None)
         return EpisodicRewardRevision(memory.make(obs_dim, seed=seed), k=self.k, group_size=self.n, eps=self.eps,
                                       mode=self.mode, pad=self.pad)

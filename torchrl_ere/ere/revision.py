@@ -16,14 +16,18 @@ from torch import Tensor, nn
 from torchrl.envs.transforms import Transform
 
 from torchrl_ere.ere.episodes import EpisodeAssembler
-from torchrl_ere.ere.feedback import GroupMean, check_group_size, check_mode, conditional_revision
-from torchrl_ere.ere.patterns import check_pattern_args, pattern_index
+from torchrl_ere.ere.feedback import MODES, GroupMean, check_group_size, conditional_revision
+from torchrl_ere.ere.patterns import PatternIndex, check_pattern_args, pattern_index
+
+REVISION_MODES = (*MODES, "necsa")
+
 
 def check_revision_args(*, k: int = 3, group_size: int = 100, eps: float = 0.1, mode: str = "two_case",
                         pad: str | None = None) -> None:
     """Validate the revision's arguments (also used by its config, before anything is built)."""
     check_pattern_args(k, pad)
-    check_mode(mode)
+    if mode not in REVISION_MODES:
+        raise ValueError(f"unknown revision mode {mode!r}; valid: {', '.join(REVISION_MODES)}")
     check_group_size(group_size)
     if not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps < 0:
         raise ValueError(f"revision coefficient eps must be a finite number >= 0, got {eps!r}")
@@ -105,6 +109,9 @@ class EpisodicRewardRevision(Transform):
         torch.Size([6])
     """
 
+    modes = MODES
+    """The modes this class implements (``"necsa"`` is :class:`~torchrl_ere.ere.necsa.NecsaRevision`)."""
+
     def __init__(
         self,
         memory: nn.Module,
@@ -125,6 +132,9 @@ class EpisodicRewardRevision(Transform):
         if not isinstance(memory, nn.Module):
             raise TypeError(f"memory must be an nn.Module, got {type(memory).__name__}")
         check_revision_args(k=k, group_size=group_size, eps=eps, mode=mode, pad=pad)
+        if mode not in self.modes:
+            raise ValueError(f"{type(self).__name__} does not implement mode {mode!r} (valid: {', '.join(self.modes)}); "
+                             "mode 'necsa' is NecsaRevision(NecsaMemory(...))")
         reward_key, observation_key = unravel_key(reward_key), unravel_key(observation_key)
         if next_observation_key is None:
             obs = observation_key if isinstance(observation_key, tuple) else (observation_key,)
@@ -231,29 +241,13 @@ class EpisodicRewardRevision(Transform):
             return out
 
         end = episodes.get(self.done_key).reshape(-1).to(torch.bool)
-        idx = pattern_index(
-            episodes.get(self.observation_key), episodes.get(self.next_observation_key), end, self.k, pad=self.pad
-        )
-        layout, step = idx.layout, idx.step
+        idx = self._pattern_index(episodes, end)
+        layout = idx.layout
         returns = torch.zeros(layout.length.shape[0], dtype=torch.float64, device=device)
         returns.index_add_(0, layout.episode, reward_env.reshape(-1).to(torch.float64))
         outcome = episodes.get(self.outcome_key).reshape(-1)[layout.end].long()
-
-        targets = returns[layout.episode[step]]
-        fit = getattr(self.memory, "fit", None)
-        loss = fit(idx.states, idx.index, targets) if callable(fit) and step.numel() else float("nan")
-        h = self._predict(idx.states, idx.index).to(device)
-        group_mean = self.group(returns)
-        delta = h.to(torch.float64) - group_mean[layout.episode[step]]
-
-        h_step = torch.zeros(n, dtype=torch.float64, device=device)
-        delta_step = torch.zeros(n, dtype=torch.float64, device=device)
-        has_pattern = torch.zeros(n, dtype=torch.bool, device=device)
-        h_step[step], delta_step[step], has_pattern[step] = h.to(torch.float64), delta, True
-        revised, mask = conditional_revision(
-            reward_env.reshape(-1), h_step, delta_step, outcome[layout.episode], has_pattern,
-            eps=self.eps, mode=self.mode,
-        )
+        revised, h_step, delta_step, mask, has_pattern, stats = self._feedback(idx, returns, outcome, reward_env.reshape(-1))
+        h, delta = h_step[idx.step], delta_step[idx.step]
         shape, dtype = reward_env.shape, reward_env.dtype
         episodes.set(self.reward_env_key, reward_env)
         episodes.set(self.reward_key, revised.reshape(shape))
@@ -263,13 +257,12 @@ class EpisodicRewardRevision(Transform):
         self._stats = {
             "ere/episodes": float(returns.numel()),
             "ere/held_steps": float(held_steps),
-            "ere/memory_loss": loss,
+            **stats,
             "ere/revised_frac": mask.float().mean().item(),
             "ere/pattern_frac": has_pattern.float().mean().item(),
             "ere/h_mean": h.mean().item() if h.numel() else float("nan"),
             "ere/delta_mean": delta.mean().item() if delta.numel() else float("nan"),
             "ere/delta_abs_mean": delta.abs().mean().item() if delta.numel() else float("nan"),
-            "ere/group_mean": group_mean[-1].item(),
             "ere/return_mean": returns.mean().item(),
             "ere/win_frac": (outcome == 1).double().mean().item(),
             "ere/loss_frac": (outcome == -1).double().mean().item(),
@@ -277,6 +270,38 @@ class EpisodicRewardRevision(Transform):
         }
         self.episodes.hold(held)
         return episodes
+
+    def _pattern_index(self, episodes: TensorDictBase, end: Tensor) -> PatternIndex:
+        """The k-step patterns of the finished episodes (over s_0..s_T, the final next-observation included)."""
+        return pattern_index(episodes.get(self.observation_key), episodes.get(self.next_observation_key), end,
+                             self.k, pad=self.pad)
+
+    def _feedback(self, idx: PatternIndex, returns: Tensor, outcome: Tensor, reward: Tensor):
+        """Fit M, predict h, group mean and delta (Eq. 4-5), revise (Eq. 3).
+
+        Returns ``(revised reward, h, delta, revised mask, has pattern, stats)``, per step ``[N]``.
+        """
+        layout, step = idx.layout, idx.step
+        n, device = reward.shape[0], reward.device
+        targets = returns[layout.episode[step]]
+        fit = getattr(self.memory, "fit", None)
+        loss = fit(idx.states, idx.index, targets) if callable(fit) and step.numel() else float("nan")
+        h = self._predict(idx.states, idx.index).to(device)
+        group_mean = self.group(returns)
+        delta = h.to(torch.float64) - group_mean[layout.episode[step]]
+        h_step = torch.zeros(n, dtype=torch.float64, device=device)
+        delta_step = torch.zeros(n, dtype=torch.float64, device=device)
+        has_pattern = torch.zeros(n, dtype=torch.bool, device=device)
+        h_step[step], delta_step[step], has_pattern[step] = h.to(torch.float64), delta, True
+        revised, mask = conditional_revision(reward, h_step, delta_step, outcome[layout.episode], has_pattern,
+                                             eps=self.eps, mode=self.mode)
+        return revised, h_step, delta_step, mask, has_pattern, {"ere/memory_loss": loss,
+                                                                "ere/group_mean": group_mean[-1].item()}
+
+    @property
+    def coefficient(self) -> float:
+        """The factor on delta where a reward is revised (eps)."""
+        return self.eps
 
     def _outcome_stats(self, outcome: Tensor, delta: Tensor, change: Tensor, mask: Tensor) -> dict[str, float]:
         """Per-outcome aggregates of the revision (the sign check of Eq. 3 on real batches).
@@ -301,7 +326,7 @@ class EpisodicRewardRevision(Transform):
             out[f"ere/{name}_delta_max"] = d.max().item() if some else math.nan
             out[f"ere/{name}_change_min"] = c.min().item() if some else math.nan
             out[f"ere/{name}_change_max"] = c.max().item() if some else math.nan
-        residual = (change - self.eps * delta)[mask]
+        residual = (change - self.coefficient * delta)[mask]
         out["ere/eps_residual_max"] = residual.abs().max().item() if residual.numel() else math.nan
         untouched = change[~mask]
         out["ere/unrevised_change_absmax"] = untouched.abs().max().item() if untouched.numel() else math.nan

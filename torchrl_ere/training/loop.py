@@ -194,7 +194,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     obs_norm = make_normalizer(cfg, obs_dim)
     env = make_training_env(plain, obs_norm)
     actor, critic, policy_net, value_net = make_policy(cfg, obs_dim, action_dim, device)
-    revision = cfg.revision.make(obs_dim, cfg.memory, seed=cfg.seed)
+    revision = cfg.revision.make(obs_dim, cfg.memory, seed=cfg.seed, action_dim=action_dim)
     if revision is not None:
         revision = revision.to(device)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
