@@ -18,7 +18,7 @@ Examples:
     >>> grid = GridAbstraction(2, grid_num=4, low=[-2.0, -2.0], high=[2.0, 2.0])
     >>> grid.bins(torch.tensor([[-3.0, 0.5], [1.9, -0.1]])).tolist()
     [[0, 2], [3, 1]]
-    >>> grid.state_codes(torch.tensor([[0, 2], [3, 1]]))[0].tolist()   # 0 + 2*4, 3 + 1*4
+    >>> grid.state_codes(torch.tensor([[0, 2], [3, 1]]))[:, 0].tolist()   # 0 + 2*4, 3 + 1*4
     [8, 7]
 """
 
@@ -97,37 +97,45 @@ class GridAbstraction(nn.Module):
         else:
             self.projection = None
         self.dim = low_t.shape[0]
+        if self.dim * (grid_num - 1) >= 2**22:
+            raise ValueError(f"GridAbstraction: {self.dim} entries x {grid_num} bins is too wide for exact keys")
         self.register_buffer("low", low_t)
-        self.register_buffer("unit", (high_t - low_t) / grid_num)
-        # Place values of the k*dim bins of a pattern in its mixed-radix code, modulo each prime.
-        self.register_buffer("place_a", _powers(grid_num, self.dim, PRIME_A))
-        self.register_buffer("place_b", _powers(grid_num, self.dim, PRIME_B))
+        self.register_buffer("inv_unit", grid_num / (high_t - low_t))
+        # Place values of a state's bins in its mixed-radix code, mod A and mod B: [dim, 2]. A code's two
+        # residues are one float64 product, exact while every partial sum stays below 2**53.
+        self.register_buffer("place", torch.stack([_powers(grid_num, self.dim, PRIME_A),
+                                                   _powers(grid_num, self.dim, PRIME_B)], -1).double())
+        self.register_buffer("primes", torch.tensor([PRIME_A, PRIME_B], dtype=torch.int64))
         self.register_buffer("state_shift", torch.tensor([pow(grid_num, self.dim, PRIME_A),
                                                           pow(grid_num, self.dim, PRIME_B)], dtype=torch.int64))
 
-    def bins(self, x: Tensor) -> Tensor:
+    def _bins(self, x: Tensor) -> Tensor:
+        """Bin indices as float64 (small exact integers)."""
         if x.shape[-1] != self.in_dim:
             raise ValueError(f"GridAbstraction expects states [..., {self.in_dim}], got {tuple(x.shape)}")
         x = x.to(self.low.device, torch.float64)
         if self.projection is not None:
             x = x @ self.projection
-        return torch.floor((x - self.low) / self.unit).clamp_(0, self.grid_num - 1).long()
+        z = (x - self.low).mul_(self.inv_unit)
+        return z.floor_().clamp_(0, self.grid_num - 1)
 
-    def state_codes(self, bins: Tensor) -> tuple[Tensor, Tensor]:
-        """Residues mod A and mod B of each state's mixed-radix code ``sum_i b_i * grid_num**i``."""
-        return (bins * self.place_a).sum(-1) % PRIME_A, (bins * self.place_b).sum(-1) % PRIME_B
+    def bins(self, x: Tensor) -> Tensor:
+        """``[..., dim]`` int64 bin index of every (projected) entry."""
+        return self._bins(x).long()
+
+    def state_codes(self, bins: Tensor) -> Tensor:
+        """``[..., 2]`` residues mod A and mod B of each state's mixed-radix code ``sum_i b_i * grid_num**i``."""
+        return (bins.to(torch.float64) @ self.place).long() % self.primes
 
     def pattern_keys(self, states: Tensor, index: Tensor) -> Tensor:
         """``[P]`` int64 keys of the patterns ``states[index]`` (``index [P, k]`` rows of ``states``)."""
-        code_a, code_b = self.state_codes(self.bins(states))
+        codes = self.state_codes(self._bins(states))  # [S, 2]
         k = index.shape[-1]
-        keys = []
-        for code, prime, shift in ((code_a, PRIME_A, self.state_shift[0]), (code_b, PRIME_B, self.state_shift[1])):
-            place = torch.ones(k, dtype=torch.int64, device=code.device)
-            for j in range(1, k):  # shift**j mod prime, k steps (not per pattern)
-                place[j] = place[j - 1] * shift % prime
-            keys.append((code[index] * place % prime).sum(-1) % prime)
-        return keys[0] * (1 << _SHIFT) + keys[1]
+        place = torch.ones(k, 2, dtype=torch.int64, device=codes.device)
+        for j in range(1, k):  # shift**j mod prime: k steps, not one per pattern
+            place[j] = place[j - 1] * self.state_shift % self.primes
+        residues = (codes[index] * place % self.primes).sum(-2) % self.primes  # [P, 2]
+        return residues[..., 0] * (1 << _SHIFT) + residues[..., 1]
 
 
 class NecsaMemory(nn.Module):
@@ -178,11 +186,11 @@ class NecsaMemory(nn.Module):
         return pos, self._keys[pos] == keys
 
     @torch.no_grad()
-    def fit(self, states: Tensor, index: Tensor, targets: Tensor) -> None:
-        """Add every pattern ``states[index]`` with its episode's return ``targets [P]``."""
+    def fit(self, states: Tensor, index: Tensor, targets: Tensor, *, keys: Tensor | None = None) -> None:
+        """Add every pattern ``states[index]`` (or its precomputed ``keys``) with its episode's return ``targets [P]``."""
         if index.shape[0] == 0:
             return
-        keys = self.keys(states, index).to(self._keys.device)
+        keys = (self.keys(states, index) if keys is None else keys).to(self._keys.device)
         unique, inverse = torch.unique(keys, return_inverse=True)  # sorted
         sums = torch.zeros(unique.shape[0], dtype=torch.float64, device=keys.device)
         sums.index_add_(0, inverse, targets.to(keys.device, torch.float64))
@@ -284,9 +292,10 @@ class NecsaRevision(EpisodicRewardRevision):
     def _feedback(self, idx: PatternIndex, returns: Tensor, outcome: Tensor, reward: Tensor):
         memory, step, layout = self.memory, idx.step, idx.layout
         n, device = reward.shape[0], reward.device
-        score, stored = memory.score_keys(memory.keys(idx.states, idx.index))
+        keys = memory.keys(idx.states, idx.index)
+        score, stored = memory.score_keys(keys)
         mean_score = memory.mean_score()
-        memory.fit(idx.states, idx.index, returns[layout.episode[step]])
+        memory.fit(idx.states, idx.index, returns[layout.episode[step]], keys=keys)
         h_step = torch.zeros(n, dtype=torch.float64, device=device)
         delta_step = torch.zeros(n, dtype=torch.float64, device=device)
         mask = torch.zeros(n, dtype=torch.bool, device=device)
