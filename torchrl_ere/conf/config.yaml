@@ -13,6 +13,8 @@ defaults:
   - logger: csv
   - _self_
   - experiment: default
+  - optional method: null
+  - optional sweep: null
 
 seed: 0
 device: cpu          # cpu, cuda, cuda:<i> or auto

@@ -1,0 +1,94 @@
+"""Sweep presets: each expands to the paper's jobs and every job composes (as Hydra's ``--cfg job``)."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from torchrl_ere import CONFIG_DIR
+from torchrl_ere.training.config import method_name
+from torchrl_ere.training.sweeps import compose_job, presets, sweep_config, sweep_jobs
+
+GAMES = ["YouShallNotPassHumans", "KickAndDefend", "SumoAnts", "SumoHumans"]
+SEEDS = [str(s) for s in range(5)]
+# preset -> its swept keys and values, in launch order (the last key varies fastest)
+EXPECTED = {
+    "table5_6": {"env": GAMES, "method": ["ere", "ppo", "guo", "wu"], "seed": SEEDS},
+    "table8": {"env": GAMES, "method": ["ppo", "ere", "necsa"], "seed": SEEDS},
+    "table9": {"env": GAMES, "revision.k": ["1", "3", "5", "7", "10", "20"], "seed": SEEDS},
+    "table10": {"env": GAMES, "revision": ["ere", "ere_historical_score"], "seed": SEEDS},
+    "table11": {"env": GAMES, "revision": ["ere", "ere_all_case"], "seed": SEEDS},
+    "figure10": {"env": GAMES, "revision.n": ["50", "100", "150", "200", "300"], "seed": SEEDS},
+    "figure11": {"env": ["YouShallNotPassHumans", "KickAndDefend"], "revision": ["ere", "none"],
+                 "objective": ["guo", "wu"], "seed": SEEDS},
+}
+COUNTS = {"table5_6": 80, "table8": 60, "table9": 120, "table10": 40, "table11": 40, "figure10": 100, "figure11": 40}
+
+
+def _available(job: list[str]) -> bool:
+    """Whether this checkout has the objective a job names (guo / wu come with the objectives branch)."""
+    objective = dict(o.split("=", 1) for o in job).get("objective") or {"guo": "guo", "wu": "wu"}.get(
+        dict(o.split("=", 1) for o in job).get("method", ""), "ppo")
+    return (CONFIG_DIR / "objective" / f"{objective}.yaml").is_file()
+
+
+def _check(job: list[str]) -> None:
+    cfg = compose_job(job)
+    values = dict(o.split("=", 1) for o in job)
+    assert cfg.experiment.total_frames == 20_000_000 and cfg.experiment.frames_per_batch == 16_384  # experiment=paper
+    assert cfg.env.name == values["env"] and str(cfg.seed) == values["seed"]
+    if "method" in values:
+        assert method_name(cfg) == values["method"]
+    for key in ("revision.k", "revision.n"):
+        if key in values:
+            assert str(getattr(cfg.revision, key.split(".")[1])) == values[key]
+    if "revision" in values:
+        assert cfg.revision.name == values["revision"]
+    if "objective" in values:
+        assert cfg.objective.name == values["objective"]
+
+
+@pytest.mark.parametrize("preset", sorted(EXPECTED))
+def test_preset_expands_to_the_papers_jobs(preset):
+    assert preset in presets()
+    jobs = sweep_jobs([f"sweep={preset}"])
+    expected = [[f"{k}={v}" for k, v in zip(EXPECTED[preset], combo)] + [f"sweep={preset}"]
+                for combo in itertools.product(*EXPECTED[preset].values())]
+    assert len(jobs) == COUNTS[preset] and jobs == expected
+    last = jobs[-1]  # the slow test composes every job
+    if _available(last):
+        _check(last)
+
+
+def test_command_line_overrides_replace_the_presets_values():
+    jobs = sweep_jobs(["sweep=table8", "seed=0", "env=SumoAnts", "experiment=smoke"])
+    assert [j[1] for j in jobs] == ["method=ppo", "method=ere", "method=necsa"]
+    cfg = compose_job(jobs[2])
+    assert cfg.experiment.total_frames == 2000 and cfg.revision.mode == "necsa" and cfg.env.name == "SumoAnts"
+
+
+@pytest.mark.parametrize("launcher, target", [("basic", "BasicLauncher"), ("joblib", "JoblibLauncher"),
+                                              ("submitit_slurm_cluster", "SlurmLauncher")])
+def test_presets_run_with_the_basic_joblib_and_slurm_launchers(launcher, target):
+    if launcher != "basic":
+        pytest.importorskip("hydra_plugins.hydra_joblib_launcher" if launcher == "joblib"
+                            else "hydra_plugins.hydra_submitit_launcher")
+    overrides = ["sweep=table8", f"hydra/launcher={launcher}"]
+    assert sweep_config(overrides).hydra.launcher._target_.endswith(target)
+    assert len(sweep_jobs(overrides)) == 60
+
+
+@pytest.mark.slow
+def test_every_job_of_every_preset_composes():
+    """Seed aside, each distinct job composes; 96 compositions."""
+    skipped = 0
+    for preset in sorted(EXPECTED):
+        distinct = {tuple(o for o in job if not o.startswith("seed=")): job for job in sweep_jobs([f"sweep={preset}"])}
+        for job in distinct.values():
+            if _available(job):
+                _check(job)
+            else:
+                skipped += 1
+    if skipped:
+        pytest.skip(f"{skipped} jobs name objective guo/wu, which this checkout does not have")
