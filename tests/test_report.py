@@ -81,9 +81,10 @@ def test_curves_figure_titles_labels_spread_and_low_rates(tmp_path):
 
     for i, (seed, wins) in enumerate([(0, [0.01, 0.03, 0.05]), (1, [0.02, 0.04, 0.02])]):
         _fake_run(tmp_path, str(i), ["revision=ere", f"seed={seed}"], wins, wins)
+    _fake_run(tmp_path, "2", ["revision=none", "seed=0"], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    for i in range(3):  # one game: one panel
         (tmp_path / str(i) / ".hydra" / "config.yaml").write_text(
             "env: {name: SumoAnts}\nvictim: {spec: 'zoo:1', masked: true, deterministic: false}\n")
-    _fake_run(tmp_path, "2", ["revision=none", "seed=0"], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     fig = curves_figure(find_runs(tmp_path), "win")
     ax = fig.axes[0]
     assert ax.get_title() == "SumoAnts vs zoo:1, masked: win rate"
@@ -108,3 +109,63 @@ def test_report_without_matplotlib_writes_tables_and_says_how(tmp_path, monkeypa
     assert (tmp_path / "report.md").is_file() and (tmp_path / "report.csv").is_file()
     assert not (tmp_path / "win_rate.png").exists()
     assert out[-1] == 'plots skipped: matplotlib is not installed; get them with pip install "torchrl_ere[report]"'
+
+
+def _game_run(root: Path, name: str, game: str, overrides: list[str], wins: list[float], non_loss: list[float]) -> None:
+    _fake_run(root, name, [f"env={game}", *overrides, "sweep=table8"], wins, non_loss)
+    (root / name / ".hydra" / "config.yaml").write_text(f"env: {{name: {game}}}\nvictim: {{spec: 'zoo:1'}}\n")
+
+
+def test_paper_tables_rows_are_games_columns_are_methods(tmp_path):
+    from torchrl_ere.training.reporting import _fmt_frames, paper_tables
+
+    _game_run(tmp_path, "0", "KickAndDefend", ["method=ere", "seed=0"], [0.2, 0.6, 0.5], [0.3, 0.7, 0.6])
+    _game_run(tmp_path, "1", "KickAndDefend", ["method=ere", "seed=1"], [0.4, 0.3, 0.2], [0.5, 0.4, 0.9])
+    _game_run(tmp_path, "2", "KickAndDefend", ["method=ppo", "seed=0"], [0.1, 0.3, 0.2], [0.1, 0.3, 0.2])
+    _game_run(tmp_path, "3", "SumoAnts", ["method=ere", "seed=0"], [0.05, 0.1, 0.0], [0.8, 0.6, 0.7])
+    _game_run(tmp_path, "10", "SumoAnts", ["method=ppo", "seed=0"], [0.0, 0.05], [0.5, 0.8])
+    runs = find_runs(tmp_path)
+    assert [r.path.name for r in runs] == ["0", "1", "2", "3", "10"]  # launch order, not "10" < "2"
+    tables = paper_tables(runs).split("### ")[1:]
+    assert [t.splitlines()[0] for t in tables] == [
+        "Best win rate (%), Table 5", "Best non-loss rate (%), Table 6", "Final win rate (%)",
+        "Final non-loss rate (%)", "Best win rate (%; non-loss rate in SumoAnts), Tables 7-11"]
+    best_win, best_nl, final_win, final_nl, paper = (t.strip().splitlines() for t in tables)
+    assert best_win[2] == "rows: game; columns: method; cells: mean +- std over seeds [seeds, frames per run]"
+    assert best_win[4:] == ["| game | ere | ppo |", "| --- | --- | --- |",
+                            "| KickAndDefend | 50.0 +- 14.1 [2, 3000] | 30.0 +- 0.0 [1, 3000] |",
+                            "| SumoAnts | 10.0 +- 0.0 [1, 3000] | 5.0 +- 0.0 [1, 2000] |"]
+    assert best_nl[6:] == ["| KickAndDefend | 80.0 +- 14.1 [2, 3000] | 30.0 +- 0.0 [1, 3000] |",
+                           "| SumoAnts | 80.0 +- 0.0 [1, 3000] | 80.0 +- 0.0 [1, 2000] |"]
+    assert final_win[6] == "| KickAndDefend | 35.0 +- 21.2 [2, 3000] | 20.0 +- 0.0 [1, 3000] |"
+    assert final_nl[6:] == ["| KickAndDefend | 75.0 +- 21.2 [2, 3000] | 20.0 +- 0.0 [1, 3000] |",
+                            "| SumoAnts | 70.0 +- 0.0 [1, 3000] | 80.0 +- 0.0 [1, 2000] |"]
+    assert paper[6:] == [best_win[6], best_nl[7]]  # win rate, but the non-loss rate in SumoAnts
+    assert (_fmt_frames([2e7, 2e7]), _fmt_frames([16384, 32768]), _fmt_frames([])) == ("20.0M", "16.4k-32.8k",
+                                                                                       "no frames")
+    paths = write_report(tmp_path, tmp_path / "out")
+    with open(paths["cells_csv"]) as f:
+        cells = {(r["game"], r["setting"]): r for r in csv.DictReader(f)}
+    assert float(cells["KickAndDefend", "method=ere"]["best_win_mean"]) == pytest.approx(0.5)
+    assert cells["SumoAnts", "method=ppo"]["frames_max"] == "2000.0"
+    assert best_win[6] in paths["markdown"].read_text()
+
+
+def test_two_key_settings_and_one_panel_per_game(tmp_path):
+    pytest.importorskip("matplotlib")
+    from torchrl_ere.training.reporting import curves_figure, paper_tables
+
+    for i, (game, revision, objective, seed) in enumerate([
+            ("YouShallNotPassHumans", "ere", "guo", 0), ("YouShallNotPassHumans", "ere", "guo", 1),
+            ("YouShallNotPassHumans", "none", "wu", 0), ("KickAndDefend", "none", "wu", 0)]):
+        _game_run(tmp_path, str(i), game, [f"revision={revision}", f"objective={objective}", f"seed={seed}"],
+                  [0.1, 0.2], [0.3, 0.4])
+    runs = find_runs(tmp_path)
+    table = paper_tables(runs).splitlines()
+    assert table[4] == "| game | revision=ere,objective=guo | revision=none,objective=wu |"  # Figure 11's columns
+    assert table[6:8] == ["| YouShallNotPassHumans | 20.0 +- 0.0 [2, 2000] | 20.0 +- 0.0 [1, 2000] |",
+                          "| KickAndDefend | n/a | 20.0 +- 0.0 [1, 2000] |"]
+    fig = curves_figure(runs, "win")
+    assert [ax.get_title() for ax in fig.axes] == ["YouShallNotPassHumans vs zoo:1: win rate", "KickAndDefend vs zoo:1: win rate"]
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
+        "revision=ere,objective=guo (mean +- std over 2 seeds)", "revision=none,objective=wu (1 seed)"]

@@ -1,8 +1,10 @@
 """Summarise a sweep: ``python -m torchrl_ere.report <multirun dir> [--out DIR]``.
 
-Writes ``report.md`` and ``report.csv`` (per configuration: best and final win and non-loss rates,
-mean +- std over seeds, as the paper's Tables 5-6) and ``win_rate.png`` / ``non_loss_rate.png``
-(mean +- std over seeds, as its Figure 2; needs matplotlib, the ``report`` extra), and prints the table.
+Writes ``report.md`` (the paper's tables: rows = games, columns = methods or settings, cells = mean
++- std over seeds of the best and of the final win / non-loss rate with the seeds and frames; then one
+row per configuration), ``report.csv`` and ``report_cells.csv`` (the same numbers) and
+``win_rate.png`` / ``non_loss_rate.png`` (a panel per game, mean +- std over seeds, as its Figures 2
+and 11; needs matplotlib, the ``report`` extra), and prints the tables.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from torchrl_ere.cli import check_writable, user_errors
-from torchrl_ere.training.reporting import PLOTS_HINT, find_runs, summarise, to_markdown, write_report
+from torchrl_ere.training.reporting import PLOTS_HINT, find_runs, report_markdown, write_report
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
         find_runs(args.runs)  # no folder, or no runs in it
         check_writable(args.out or args.runs, "output folder")
         paths = write_report(args.runs, args.out)
-    print(to_markdown(summarise(find_runs(args.runs))))
+    print(report_markdown(find_runs(args.runs)))
     for name, path in paths.items():
         print(f"{name}: {path}")
     if "win_plot" not in paths:

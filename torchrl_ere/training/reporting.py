@@ -1,9 +1,16 @@
-"""Aggregate training runs into the paper's kind of table (Tables 5-6) and curves (Figure 2).
+"""Aggregate training runs into the paper's tables (Tables 5-11) and curves (Figures 2 and 11).
 
 A run is a directory holding ``metrics.jsonl`` (written by the loop) and Hydra's
 ``.hydra/overrides.yaml``. Runs are grouped into configurations by their overrides minus ``seed``
-(and Hydra's own); per configuration the table gives mean +- std over seeds of the best and the final
-win and non-loss rates (rolling over the last ``experiment.window`` episodes, as logged).
+(and Hydra's own); per configuration the summary gives mean +- std over seeds of the best and the
+final win and non-loss rates (rolling over the last ``experiment.window`` episodes, as logged).
+
+The paper's layout (:func:`paper_tables`): rows = games (the paper's order), columns = settings (a
+configuration's overrides minus ``env``, ``seed`` and ``sweep``, and minus what all runs share, so a
+``sweep=table8`` multirun has the columns ppo, ere, necsa), one table per statistic: best win rate
+(Table 5), best non-loss rate (Table 6), final win and final non-loss rates, and the paper's metric of
+Tables 7-11 (win rate, non-loss rate in SumoAnts). Each cell: mean +- std over seeds, with the number
+of seeds and the frames each run reached.
 """
 
 from __future__ import annotations
@@ -20,6 +27,16 @@ import yaml
 from torchrl_ere.training.metrics import read_metrics
 
 CURVES = ("train/win_rate", "train/non_loss_rate")
+GAME_ORDER = ("YouShallNotPassHumans", "KickAndDefend", "SumoAnts", "SumoHumans")  # the paper's rows
+NON_LOSS_GAMES = ("SumoAnts",)  # where the paper's Tables 7-11 give the non-loss rate
+SETTING_DROPS = ("seed", "env", "sweep")  # rows, spread and the preset are not columns
+STATISTICS = (  # (title, statistic, metric or None for the paper's choice per game)
+    ("Best win rate (%), Table 5", "best", "win"),
+    ("Best non-loss rate (%), Table 6", "best", "non_loss"),
+    ("Final win rate (%)", "final", "win"),
+    ("Final non-loss rate (%)", "final", "non_loss"),
+    ("Best win rate (%; non-loss rate in SumoAnts), Tables 7-11", "best", None),
+)
 
 
 PLOTS_HINT = 'plots skipped: matplotlib is not installed; get them with pip install "torchrl_ere[report]"'
@@ -36,6 +53,8 @@ class Run:
     non_loss: list[float] = field(default_factory=list)
     game: str | None = None
     victim: str | None = None
+    overrides: list[str] = field(default_factory=list)
+    setting: str = "(defaults)"
 
     def best(self, series: list[float]) -> float:
         values = [v for v in series if v is not None and math.isfinite(v)]
@@ -58,13 +77,27 @@ def _label(overrides: list[str]) -> tuple[str, int | None]:
     return (",".join(sorted(kept)) or "(defaults)"), seed
 
 
+def _natural(path: Path) -> list:
+    """Sort key putting job folders 2 before 10 (Hydra's job numbers: the sweep's launch order)."""
+    return [int(part) if part.isdigit() else part for part in path.parts]
+
+
+def _setting_parts(overrides: list[str]) -> list[str]:
+    kept = []
+    for item in overrides:
+        key = item.partition("=")[0].lstrip("+~")
+        if not key.startswith("hydra") and key not in (*SETTING_DROPS, "resume", "resume_from"):
+            kept.append(item.lstrip("+~"))
+    return kept
+
+
 def find_runs(root: str | Path) -> list[Run]:
-    """Every run under ``root`` (a multirun directory, or one run directory)."""
+    """Every run under ``root`` (a multirun directory, or one run directory), in launch order."""
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"no such directory: {root}")
     runs = []
-    for metrics in sorted(root.rglob("metrics.jsonl")):
+    for metrics in sorted(root.rglob("metrics.jsonl"), key=lambda m: _natural(m.relative_to(root))):
         run_dir = metrics.parent
         overrides_file = run_dir / ".hydra" / "overrides.yaml"
         overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.is_file() else []
@@ -72,9 +105,14 @@ def find_runs(root: str | Path) -> list[Run]:
         rows = read_metrics(metrics)
         game, victim = _game_and_victim(run_dir / ".hydra" / "config.yaml")
         runs.append(Run(run_dir, label, seed, [r.get("train/frames") for r in rows],
-                        [r.get(CURVES[0]) for r in rows], [r.get(CURVES[1]) for r in rows], game, victim))
+                        [r.get(CURVES[0]) for r in rows], [r.get(CURVES[1]) for r in rows], game, victim,
+                        list(overrides or [])))
     if not runs:
         raise FileNotFoundError(f"no training runs (metrics.jsonl) under {root}")
+    parts = [_setting_parts(r.overrides) for r in runs]
+    shared = set.intersection(*map(set, parts)) if len({tuple(p) for p in parts}) > 1 else set()
+    for r, p in zip(runs, parts):
+        r.setting = ",".join(x for x in p if x not in shared) or "(defaults)"
     common = set.intersection(*(set(r.label.split(",")) for r in runs)) if len(runs) > 1 else set()
     if len({r.label for r in runs}) > 1:  # name configurations by what differs between them
         for r in runs:
@@ -115,6 +153,84 @@ def summarise(runs: list[Run]) -> list[dict]:
     return rows
 
 
+def _fmt_frames(frames: list[float]) -> str:
+    def one(n: float) -> str:
+        return f"{n / 1e6:.1f}M" if n >= 1e6 else f"{n / 1e3:.1f}k" if n >= 1e4 else f"{n:.0f}"
+
+    frames = [f for f in frames if f is not None and math.isfinite(f)]
+    if not frames:
+        return "no frames"
+    lo, hi = min(frames), max(frames)
+    return one(lo) if lo == hi else f"{one(lo)}-{one(hi)}"
+
+
+def layout(runs: list[Run]) -> tuple[list[str], list[str], dict[tuple[str, str], dict]]:
+    """``(games, settings, cells)``: the paper's rows and columns, and per (game, setting) the seeds, the
+    frames each run reached and mean/std over seeds of the best and final win and non-loss rates."""
+    present = list(dict.fromkeys(r.game or "unknown game" for r in runs))
+    games = [g for g in GAME_ORDER if g in present] + [g for g in present if g not in GAME_ORDER]
+    settings = list(dict.fromkeys(r.setting for r in runs))
+    cells = {}
+    for game in games:
+        for setting in settings:
+            group = [r for r in runs if (r.game or "unknown game") == game and r.setting == setting]
+            if not group:
+                continue
+            cell = {"seeds": len(group), "frames": [r.final(r.frames) for r in group]}
+            for metric in ("win", "non_loss"):
+                for which in ("best", "final"):
+                    cell[f"{which}_{metric}"] = _mean_std([getattr(r, which)(getattr(r, metric)) for r in group])
+            cells[game, setting] = cell
+    return games, settings, cells
+
+
+def _headers(settings: list[str]) -> tuple[list[str], str]:
+    """Column headers: the values alone when every setting is one ``key=value`` of the same key."""
+    keys = {s.partition("=")[0] for s in settings}
+    if len(keys) == 1 and all("=" in s and "," not in s for s in settings):
+        return [s.partition("=")[2] for s in settings], next(iter(keys))
+    return settings, "setting"
+
+
+def paper_tables(runs: list[Run]) -> str:
+    """The paper's tables (rows = games, columns = settings), one per statistic, as markdown."""
+    games, settings, cells = layout(runs)
+    headers, named = _headers(settings)
+    out = []
+    for title, which, metric in STATISTICS:
+        lines = [f"### {title}", "",
+                 f"rows: game; columns: {named}; cells: mean +- std over seeds [seeds, frames per run]", "",
+                 "| game | " + " | ".join(headers) + " |", "| --- |" + " --- |" * len(headers)]
+        for game in games:
+            row = []
+            for setting in settings:
+                cell = cells.get((game, setting))
+                if cell is None:
+                    row.append("n/a")
+                    continue
+                chosen = metric or ("non_loss" if game in NON_LOSS_GAMES else "win")
+                mean, std = cell[f"{which}_{chosen}"]
+                value = "n/a" if math.isnan(mean) else f"{100 * mean:.1f} +- {100 * std:.1f}"
+                row.append(f"{value} [{cell['seeds']}, {_fmt_frames(cell['frames'])}]")
+            lines.append(f"| {game} | " + " | ".join(row) + " |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out) + "\n"
+
+
+def write_cells_csv(runs: list[Run], path: Path) -> None:
+    """One row per (game, setting): seeds, frames and mean/std of every statistic (fractions, not %)."""
+    _, _, cells = layout(runs)
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        stats = [f"{w}_{m}" for m in ("win", "non_loss") for w in ("best", "final")]
+        writer.writerow(["game", "setting", "seeds", "frames_min", "frames_max",
+                         *(f"{s}_{x}" for s in stats for x in ("mean", "std"))])
+        for (game, setting), cell in cells.items():
+            frames = [v for v in cell["frames"] if v is not None and math.isfinite(v)] or [math.nan]
+            writer.writerow([game, setting, cell["seeds"], min(frames), max(frames),
+                             *(v for s in stats for v in cell[s])])
+
+
 def to_markdown(rows: list[dict]) -> str:
     def cell(row, key):
         mean, std = row[f"{key}_mean"], row[f"{key}_std"]
@@ -128,6 +244,12 @@ def to_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def report_markdown(runs: list[Run]) -> str:
+    """The paper's tables, then one row per configuration."""
+    return (f"## As the paper lays them out\n\n{paper_tables(runs)}\n"
+            f"## Per configuration (all games)\n\n{to_markdown(summarise(runs))}")
+
+
 def write_csv(rows: list[dict], path: Path) -> None:
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -136,23 +258,40 @@ def write_csv(rows: list[dict], path: Path) -> None:
 
 
 def curves_figure(runs: list[Run], metric: str = "win"):
-    """The rolling win (or non-loss) rate per configuration: mean over seeds, shaded mean +- std.
+    """The rolling win (or non-loss) rate per setting, one panel per game (Figures 2 and 11): mean over
+    seeds, shaded mean +- std, the spread named in the legend.
 
-    Titled with the game(s), victim(s) and metric; the y-range follows the data (low rates stay
-    readable) and starts below 0 so a 0% curve shows above the axis.
+    Each panel is titled with its game, victim(s) and metric; the y-range follows the data (low rates
+    stay readable) and starts below 0 so a 0% curve shows above the axis.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     if metric not in METRIC_NAMES:
         raise ValueError(f"metric must be one of {sorted(METRIC_NAMES)}, got {metric!r}")
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    games, settings, _ = layout(runs)
+    cols = min(2, len(games))
+    rows = -(-len(games) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(7 * cols, 4.5 * rows), squeeze=False)
+    for ax in axes.flat[len(games):]:
+        ax.remove()
+    for ax, game in zip(axes.flat, games):
+        panel = [r for r in runs if (r.game or "unknown game") == game]
+        _panel(ax, panel, [s for s in settings if any(r.setting == s for r in panel)], metric)
+        victims = sorted({r.victim for r in panel if r.victim}) or ["unknown victim"]
+        ax.set_title(f"{game} vs {'; '.join(victims)}: {METRIC_NAMES[metric]}")
+    fig.tight_layout()
+    return fig
+
+
+def _panel(ax, runs: list[Run], settings: list[str], metric: str) -> None:
+    import numpy as np
+
     top = 0.0
-    for label in sorted({r.label for r in runs}):
-        group = [r for r in runs if r.label == label]
+    for setting in settings:
+        group = [r for r in runs if r.setting == setting]
         grid = np.unique(np.concatenate([np.asarray(r.frames, dtype=float) for r in group]))
         curves = []
         for r in group:
@@ -166,8 +305,8 @@ def curves_figure(runs: list[Run], metric: str = "win"):
             mean, std = np.nanmean(curves, 0), np.nanstd(curves, 0, ddof=1 if len(group) > 1 else 0)
         n = len(group)
         spread = f"mean +- std over {n} seeds" if n > 1 else "1 seed"
-        line, = ax.plot(grid, mean, marker="o" if len(grid) < 20 else None, markersize=3, label=f"{label} ({spread})",
-                        zorder=3)
+        line, = ax.plot(grid, mean, marker="o" if len(grid) < 20 else None, markersize=3,
+                        label=f"{setting} ({spread})", zorder=3)
         if n > 1:
             ax.fill_between(grid, mean - std, mean + std, alpha=0.2, color=line.get_color(), linewidth=0)
         finite = (mean + (std if n > 1 else 0))[np.isfinite(mean)]
@@ -176,13 +315,8 @@ def curves_figure(runs: list[Run], metric: str = "win"):
     ax.set_ylim(-0.04 * top, top)
     ax.set_xlabel("environment frames")
     ax.set_ylabel(f"{METRIC_NAMES[metric]} (%)")
-    games = sorted({r.game for r in runs if r.game}) or ["unknown game"]
-    victims = sorted({r.victim for r in runs if r.victim}) or ["unknown victim"]
-    ax.set_title(f"{', '.join(games)} vs {'; '.join(victims)}: {METRIC_NAMES[metric]}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    return fig
 
 
 def plot_curves(runs: list[Run], path: Path, metric: str = "win") -> None:
@@ -195,15 +329,16 @@ def plot_curves(runs: list[Run], path: Path, metric: str = "win") -> None:
 
 
 def write_report(root: str | Path, out_dir: str | Path | None = None) -> dict[str, Path]:
-    """Table (markdown + CSV) and win / non-loss curves (PNG, when matplotlib is installed) for the
-    runs under ``root``; returns what it wrote."""
+    """The paper's tables and the per-configuration summary (markdown + CSV) and win / non-loss curves
+    (PNG, when matplotlib is installed) for the runs under ``root``; returns what it wrote."""
     runs = find_runs(root)
     out = Path(out_dir) if out_dir is not None else Path(root)
     out.mkdir(parents=True, exist_ok=True)
     rows = summarise(runs)
-    paths = {"markdown": out / "report.md", "csv": out / "report.csv"}
-    paths["markdown"].write_text(f"# Runs under {root}\n\n" + to_markdown(rows))
+    paths = {"markdown": out / "report.md", "csv": out / "report.csv", "cells_csv": out / "report_cells.csv"}
+    paths["markdown"].write_text(f"# Runs under {root}\n\n" + report_markdown(runs))
     write_csv(rows, paths["csv"])
+    write_cells_csv(runs, paths["cells_csv"])
     try:
         import matplotlib  # noqa: F401
     except ImportError:
