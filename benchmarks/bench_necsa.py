@@ -3,8 +3,8 @@
 The batch is bench_ere's stream: ``[8, 2048]`` steps of 500-step episodes with 380-dim observations
 (the humanoid games' width), random, so nearly every pattern is new and the table grows by ~16k
 patterns per batch (the worst case for the table). Timed per batch after ``--warmup`` batches, for
-NECSA's default (24-wide random projection above 200 entries) and without the projection (keys
-hashed over all 380 entries); median of ``--repeats`` batches, with the table size at the end.
+NECSA's default (the 24-wide random projection) and without the projection (keys hashed over all
+380 entries); median of ``--repeats`` batches, with the table size at the end.
 
 Run: ``python benchmarks/bench_necsa.py`` (``--help`` for sizes). Writes benchmarks/results/bench_necsa.json.
 """

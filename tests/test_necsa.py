@@ -149,16 +149,51 @@ def test_bad_input_fails_loudly():
 
 
 def test_revision_necsa_composes_with_the_typical_settings():
+    from omegaconf import OmegaConf
+
     register_configs()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         plain = compose("config", overrides=["revision=necsa"])
-        projected = compose("config", overrides=["revision=necsa_projected"])
-    from omegaconf import OmegaConf
+        raw = compose("config", overrides=["revision=necsa_unprojected", "revision.necsa.action=true"])
     cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), plain)).revision
     assert (cfg.name, cfg.mode, cfg.k, cfg.eps) == ("necsa", "necsa", 3, 0.2)
-    assert (cfg.necsa.grid_num, cfg.necsa.low, cfg.necsa.high, cfg.necsa.scale) == (6, -6.0, 6.0, 10.0)
-    ants, humans = cfg.make(137, None, action_dim=8), cfg.make(380, None, action_dim=17)
-    assert isinstance(ants, NecsaRevision) and ants.memory.abstraction.projection is None
-    assert humans.memory.abstraction.projection.shape == (380, 24)
-    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), projected)).revision
-    assert cfg.name == "necsa_projected" and cfg.make(137, None).memory.abstraction.dim == 24
+    assert (cfg.necsa.grid_num, cfg.necsa.low, cfg.necsa.high, cfg.necsa.proj_dim, cfg.necsa.scale) == (6, -6.0, 6.0, 24, 10.0)
+    humans = cfg.make(380, None, action_dim=17)
+    assert isinstance(humans, NecsaRevision) and humans.memory.abstraction.projection.shape == (380, 24)
+    assert humans.action_key is None and humans.coefficient == 2.0
+    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), raw)).revision
+    ants = cfg.make(137, None, action_dim=8)
+    assert cfg.name == "necsa_unprojected" and ants.memory.abstraction.projection is None
+    assert ants.memory.abstraction.dim == 145 and ants.action_key == "action"
+    with pytest.raises(ValueError, match="action_dim"):
+        cfg.make(137, None)
+
+
+@pytest.mark.slow
+@pytest.mark.zoo
+def test_necsa_trains_against_a_zoo_victim_checkpoints_and_resumes(zoo_dir, tmp_path):
+    """SumoAnts vs zoo:1, 2 batches of 1,000 frames (2 games: episodes finish in each batch), stopped and resumed."""
+    from torchrl_ere.training import train
+    from torchrl_ere.training.checkpoint import load_checkpoint
+    from torchrl_ere.training.config import to_train_config
+    from torchrl_ere.training.metrics import read_metrics
+
+    def config(*extra):
+        register_configs()
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            return to_train_config(compose("config", overrides=[
+                "revision=necsa", "experiment=smoke", "experiment.total_frames=2000", "experiment.frames_per_batch=1000",
+                f"victim.zoo_dir={zoo_dir}", *extra]))
+
+    first = train(config("experiment.stop_after=1"), tmp_path)
+    assert first["stopped"] and first["frames"] == 1000
+    table1 = load_checkpoint(tmp_path)["revision_state"]["memory._extra_state"]
+    assert table1["keys"].numel() > 0 and table1["count"].sum() > 0
+    final = train(config("resume=true"), tmp_path)
+    assert final["frames"] == 2000 and not final["stopped"]
+    rows = read_metrics(tmp_path / "metrics.jsonl")
+    assert [r["train/iteration"] for r in rows] == [1.0, 2.0]
+    assert rows[0]["ere/revised_frac"] == 0.0 and rows[1]["ere/stored_frac"] > 0  # patterns recur (projected)
+    assert rows[1]["ere/memory_size"] >= rows[0]["ere/memory_size"] == table1["keys"].numel()
+    table2 = load_checkpoint(tmp_path)["revision_state"]["memory._extra_state"]
+    assert table2["count"].sum() == table1["count"].sum() + round(rows[1]["ere/pattern_frac"] * rows[1]["train/trained_frames"])

@@ -72,11 +72,8 @@ class NecsaConfig:
     """Observation range binned (entries outside are clipped to the edge bins)."""
     high: float = 6.0
     proj_dim: Optional[int] = 24
-    """Width of NECSA's fixed random projection (uniform [0, 0.1) matrix), for states wider than project_above;
-    null: never project."""
-    project_above: int = 200
-    """Project only states wider than this (the humanoid games' ~380-entry observations; SumoAnts' 137 stay as
-    they are); 0: always."""
+    """Width of NECSA's fixed random projection (uniform [0, 0.1) matrix); null: bin the raw entries. Unprojected,
+    a 137-entry SumoAnts state is almost never seen twice (no pattern recurs, nothing is revised)."""
     action: bool = False
     """Append the action to each step's state (NECSA's state_action mode)."""
     action_low: float = -1.0
@@ -86,7 +83,7 @@ class NecsaConfig:
 
     def __post_init__(self):
         _prefixed("necsa", check_necsa_args, grid_num=self.grid_num, low=self.low, high=self.high,
-                  proj_dim=self.proj_dim, project_above=self.project_above, action_low=self.action_low,
+                  proj_dim=self.proj_dim, action_low=self.action_low,
                   action_high=self.action_high, scale=self.scale)
 
     def make(self, obs_dim: int, action_dim: int | None = None, *, seed: int = 0) -> NecsaMemory:
@@ -96,9 +93,8 @@ class NecsaConfig:
         extra = action_dim if self.action else 0
         low = [self.low] * obs_dim + [self.action_low] * extra
         high = [self.high] * obs_dim + [self.action_high] * extra
-        project = self.proj_dim is not None and obs_dim + extra > self.project_above
-        return NecsaMemory(obs_dim + extra, grid_num=self.grid_num, low=low, high=high,
-                           proj_dim=self.proj_dim if project else None, seed=seed)
+        return NecsaMemory(obs_dim + extra, grid_num=self.grid_num, low=low, high=high, proj_dim=self.proj_dim,
+                           seed=seed)
 
 
 @dataclass

@@ -39,8 +39,7 @@ _SHIFT = 31
 
 
 def check_necsa_args(*, grid_num: int = 6, low: float = -6.0, high: float = 6.0, proj_dim: int | None = None,
-                     project_above: int = 0, action_low: float = -1.0, action_high: float = 1.0,
-                     scale: float = 10.0) -> None:
+                     action_low: float = -1.0, action_high: float = 1.0, scale: float = 10.0) -> None:
     """Validate NECSA's settings (also used by its config, before anything is built)."""
     if not isinstance(grid_num, int) or isinstance(grid_num, bool) or grid_num < 2:
         raise ValueError(f"necsa: grid_num must be an integer >= 2, got {grid_num!r}")
@@ -49,8 +48,6 @@ def check_necsa_args(*, grid_num: int = 6, low: float = -6.0, high: float = 6.0,
             raise ValueError(f"necsa: {name} must satisfy low < high, got {lo!r} and {hi!r}")
     if proj_dim is not None and (not isinstance(proj_dim, int) or proj_dim < 1):
         raise ValueError(f"necsa: proj_dim must be null (no projection) or a positive integer, got {proj_dim!r}")
-    if not isinstance(project_above, int) or project_above < 0:
-        raise ValueError(f"necsa: project_above must be an integer >= 0, got {project_above!r}")
     if not scale > 0:
         raise ValueError(f"necsa: scale must be > 0, got {scale!r}")
 
