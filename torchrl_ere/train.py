@@ -3,6 +3,8 @@
 With no overrides this is the main job: SumoAnts, ERE against zoo victim 1, about ten minutes on a
 2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``torchrl_ere/conf/``; add your own with ``--config-dir <dir>``) map one to one
 to components: ``env``, ``victim``, ``revision``, ``memory``, ``objective``, ``ppo``, ``logger``, ``experiment``.
+``method`` picks a revision and an objective together (``ppo``, ``ere``, ``necsa``, ``guo``, ``wu``);
+``sweep`` holds the paper's multiruns (``-m sweep=table8``; see :mod:`torchrl_ere.training.sweeps`).
 
 Examples::
 
@@ -11,6 +13,7 @@ Examples::
     python -m torchrl_ere.train experiment=paper env=KickAndDefend victim.spec=zoo:2
     python -m torchrl_ere.train -m revision.k=1,3,5 revision.n=50,100 revision.eps=0.05,0.1 seed=0,1,2 \\
         hydra/launcher=joblib                                     # a sweep, then: python -m torchrl_ere.report multirun/<date>
+    python -m torchrl_ere.train -m sweep=table8 hydra/launcher=joblib   # Table 8: PPO / ERE / NECSA, 60 jobs
     python -m torchrl_ere.train resume=true hydra.run.dir=<run dir of a killed run>
 
 Before Hydra starts (and makes the run folder) a single run's config is composed and validated here,
