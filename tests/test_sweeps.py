@@ -80,12 +80,19 @@ def test_presets_run_with_the_basic_joblib_and_slurm_launchers(launcher, target)
 
 
 @pytest.mark.slow
-def test_every_job_of_every_preset_composes():
-    """Seed aside, each distinct job composes; 96 compositions."""
+def test_every_setting_of_every_preset_composes():
+    """Each preset's settings (its swept values other than env and seed, every combination of them) and each of its
+    games compose: 45 compositions at ~0.3 s. Hydra composes every job itself before launching any, and
+    ``python -m torchrl_ere.training.sweeps sweep=<preset>`` composes all of a preset's jobs."""
     skipped = 0
     for preset in sorted(EXPECTED):
-        distinct = {tuple(o for o in job if not o.startswith("seed=")): job for job in sweep_jobs([f"sweep={preset}"])}
-        for job in distinct.values():
+        settings, games = set(), set()
+        for job in sweep_jobs([f"sweep={preset}"]):
+            setting = tuple(o for o in job if not o.startswith(("seed=", "env=")))
+            if setting in settings and job[0] in games:
+                continue
+            settings.add(setting)
+            games.add(job[0])
             if _available(job):
                 _check(job)
             else:
