@@ -96,8 +96,8 @@ class ExperimentConfig:
     of consecutive frames of every game.
     """
 
-    total_frames: int = 409_600
-    """The main job: 100 batches of 4,096, about ten minutes on a 2-core CPU at the batched env's speed."""
+    total_frames: int = 360_448
+    """The main job: 88 batches of 4,096, about ten minutes on a 2-core CPU at the batched env's speed."""
     frames_per_batch: int = 4096
     """Frames per collected batch (the paper: 16,384)."""
     workers: Optional[int] = 1
