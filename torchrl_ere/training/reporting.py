@@ -290,7 +290,8 @@ def _panel(ax, runs: list[Run], settings: list[str], metric: str) -> None:
     import numpy as np
 
     top = 0.0
-    for setting in settings:
+    styles, markers = ("-", "--", "-.", ":"), ("o", "s", "^", "D", "v", "P")
+    for i, setting in enumerate(settings):
         group = [r for r in runs if r.setting == setting]
         grid = np.unique(np.concatenate([np.asarray(r.frames, dtype=float) for r in group]))
         curves = []
@@ -305,8 +306,11 @@ def _panel(ax, runs: list[Run], settings: list[str], metric: str) -> None:
             mean, std = np.nanmean(curves, 0), np.nanstd(curves, 0, ddof=1 if len(group) > 1 else 0)
         n = len(group)
         spread = f"mean +- std over {n} seeds" if n > 1 else "1 seed"
-        line, = ax.plot(grid, mean, marker="o" if len(grid) < 20 else None, markersize=3,
-                        label=f"{setting} ({spread})", zorder=3)
+        # Curves that coincide (e.g. several at 0%) stay visible: each setting has its own dash and
+        # marker, and the ones drawn first are wider, so later ones lie on top of them.
+        line, = ax.plot(grid, mean, marker=markers[i % len(markers)] if len(grid) < 20 else None,
+                        markersize=3 + 1.5 * (len(settings) - 1 - i), linestyle=styles[i % len(styles)],
+                        linewidth=1.2 + 1.2 * (len(settings) - 1 - i), label=f"{setting} ({spread})", zorder=3 + i)
         if n > 1:
             ax.fill_between(grid, mean - std, mean + std, alpha=0.2, color=line.get_color(), linewidth=0)
         finite = (mean + (std if n > 1 else 0))[np.isfinite(mean)]
