@@ -21,18 +21,17 @@ Examples::
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import hydra  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
 
-from torchrl_ere.cli import check_writable, fail, user_errors  # noqa: E402
+from torchrl_ere.cli import fail, user_errors  # noqa: E402
 from torchrl_ere.defense.config import register_configs, to_retrain_config  # noqa: E402
-from torchrl_ere.train import CONFIG_ERRORS, compose, run_dir_of  # noqa: E402
+from torchrl_ere.train import command  # noqa: E402
 
 PROG = "torchrl_ere.retrain"
 CONFIG_NAME = "retrain"
@@ -53,50 +52,12 @@ def hydra_main(cfg: DictConfig) -> float:
     return float(final.get("lowest_win_rate", float("nan")))
 
 
-def resume(overrides: list[str], argv: list[str]) -> int:
-    """Continue the run in ``hydra.run.dir`` under the config in its checkpoint (as ``train`` does)."""
-    from torchrl_ere.defense.loop import retrain
-    from torchrl_ere.training.resume import record_resume, requested_values, resume_config
-
-    run_dir = [o.partition("=")[2] for o in overrides if o.startswith("hydra.run.dir=")]
-    if not run_dir:
-        fail(PROG, "resume=true needs the run folder: python -m torchrl_ere.retrain resume=true hydra.run.dir=<run dir>")
-    run_dir = Path(run_dir[-1])
-    with user_errors(PROG, CONFIG_ERRORS):
-        if not run_dir.is_dir():
-            raise FileNotFoundError(f"no run folder {str(run_dir)!r} to resume")
-        check_writable(run_dir, "run folder")
-        composed = OmegaConf.to_container(compose(overrides, CONFIG_NAME), resolve=False)
-        composed.pop("hydra", None)
-        requested = requested_values(OmegaConf.to_container(OmegaConf.create(composed), resolve=True), overrides)
-        cfg, changes, state = resume_config(run_dir, requested, resume_from=requested.get("resume_from"),
-                                            to_config=to_retrain_config)
-        record_resume(run_dir, state, changes, argv)
-    if changes:
-        print(f"[torchrl_ere] resume changes {', '.join(f'{k}: {a!r} -> {b!r}' for k, (a, b) in changes.items())}")
-    retrain(cfg, run_dir)
-    return 0
-
-
 def main(argv: list[str] | None = None) -> int:
-    """Command-line entry (also the ``torchrl_ere-retrain`` script)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    flags = [a for a in argv if a.startswith("-")]
-    overrides = [a for a in argv if not a.startswith("-")]
-    wants_resume = any(o.lower() in ("resume=true", "resume=1", "resume=yes") for o in overrides)
-    if wants_resume and flags:
-        fail(PROG, f"resume=true continues one run and takes no {' '.join(flags)}: "
-                   "python -m torchrl_ere.retrain resume=true hydra.run.dir=<run dir>")
-    if wants_resume:
-        return resume(overrides, argv)
-    if not flags:  # a single run: validate before Hydra makes its folder (sweeps validate per job)
-        with user_errors(PROG, CONFIG_ERRORS):
-            composed = compose(overrides, CONFIG_NAME)
-            to_retrain_config(OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]))
-            check_writable(run_dir_of(overrides, composed, job="retrain"), "run folder")
-    sys.argv = [sys.argv[0], *argv]
-    hydra_main()
-    return 0
+    """Command-line entry (also the ``torchrl_ere-retrain`` script); resume and validation as in ``train``."""
+    from torchrl_ere.defense.loop import retrain
+
+    return command(argv, prog=PROG, config_name=CONFIG_NAME, to_config=to_retrain_config, job="retrain",
+                   launch=hydra_main, run=retrain)
 
 
 if __name__ == "__main__":

@@ -83,49 +83,59 @@ def run_dir_of(overrides: list[str], cfg: DictConfig, job: str = "train") -> Pat
     return Path(OmegaConf.select(cfg, "hydra.run.dir"))
 
 
-def resume(overrides: list[str], argv: list[str]) -> int:
-    """Continue the run in ``hydra.run.dir`` under its own config (see :mod:`torchrl_ere.training.resume`)."""
-    from torchrl_ere.training.loop import train
+def resume(overrides: list[str], argv: list[str], *, prog: str = PROG, config_name: str = "config",
+           to_config=to_train_config, run=None) -> int:
+    """Continue the run in ``hydra.run.dir`` under its own config (see :mod:`torchrl_ere.training.resume`);
+    ``run(cfg, run_dir)`` is the command's loop (default: training)."""
     from torchrl_ere.training.resume import record_resume, requested_values, resume_config
 
+    if run is None:
+        from torchrl_ere.training.loop import train as run
     run_dir = [o.partition("=")[2] for o in overrides if o.startswith("hydra.run.dir=")]
     if not run_dir:
-        fail(PROG, "resume=true needs the run folder: python -m torchrl_ere.train resume=true hydra.run.dir=<run dir>")
+        fail(prog, f"resume=true needs the run folder: python -m {prog} resume=true hydra.run.dir=<run dir>")
     run_dir = Path(run_dir[-1])
-    with user_errors(PROG, CONFIG_ERRORS):
+    with user_errors(prog, CONFIG_ERRORS):
         if not run_dir.is_dir():
             raise FileNotFoundError(f"no run folder {str(run_dir)!r} to resume")
         check_writable(run_dir, "run folder")
-        composed = OmegaConf.to_container(compose(overrides), resolve=False)
+        composed = OmegaConf.to_container(compose(overrides, config_name), resolve=False)
         composed.pop("hydra", None)
         requested = requested_values(OmegaConf.to_container(OmegaConf.create(composed), resolve=True), overrides)
-        cfg, changes, state = resume_config(run_dir, requested, resume_from=requested.get("resume_from"))
+        cfg, changes, state = resume_config(run_dir, requested, resume_from=requested.get("resume_from"),
+                                            to_config=to_config)
         record_resume(run_dir, state, changes, argv)
     if changes:
         print(f"[torchrl_ere] resume changes {', '.join(f'{k}: {a!r} -> {b!r}' for k, (a, b) in changes.items())}")
-    train(cfg, run_dir)
+    run(cfg, run_dir)
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry (also the ``torchrl_ere-train`` script)."""
+def command(argv: list[str] | None, *, prog: str, config_name: str, to_config, job: str, launch, run=None) -> int:
+    """A Hydra command's entry: ``resume=true`` continues a run (:func:`resume`); otherwise a single run is
+    validated before Hydra makes its folder (sweeps validate per job), then ``launch()`` (the Hydra main) runs."""
     argv = list(sys.argv[1:] if argv is None else argv)
     flags = [a for a in argv if a.startswith("-")]
     overrides = [a for a in argv if not a.startswith("-")]
     wants_resume = any(o.lower() in ("resume=true", "resume=1", "resume=yes") for o in overrides)
     if wants_resume and flags:
-        fail(PROG, f"resume=true continues one run and takes no {' '.join(flags)}: "
-                   "python -m torchrl_ere.train resume=true hydra.run.dir=<run dir>")
+        fail(prog, f"resume=true continues one run and takes no {' '.join(flags)}: "
+                   f"python -m {prog} resume=true hydra.run.dir=<run dir>")
     if wants_resume:
-        return resume(overrides, argv)
-    if not flags:  # a single run: validate before Hydra makes its folder (sweeps validate per job)
-        with user_errors(PROG, CONFIG_ERRORS):
-            composed = compose(overrides)
-            to_train_config(OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]))
-            check_writable(run_dir_of(overrides, composed), "run folder")
+        return resume(overrides, argv, prog=prog, config_name=config_name, to_config=to_config, run=run)
+    if not flags:
+        with user_errors(prog, CONFIG_ERRORS):
+            composed = compose(overrides, config_name)
+            to_config(OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]))
+            check_writable(run_dir_of(overrides, composed, job=job), "run folder")
     sys.argv = [sys.argv[0], *argv]
-    hydra_main()
+    launch()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry (also the ``torchrl_ere-train`` script)."""
+    return command(argv, prog=PROG, config_name="config", to_config=to_train_config, job="train", launch=hydra_main)
 
 
 if __name__ == "__main__":
