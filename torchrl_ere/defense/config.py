@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from torchrl_ere.games.rewards import REWARD_MODES
-from torchrl_ere.training.config import ExperimentConfig, LoggerConfig, PPOConfig, TrainConfig, _check, DEVICES
+from torchrl_ere.training.config import ExperimentConfig, LoggerConfig, PPOConfig, TrainConfig, _check, DEVICES, structured
 from torchrl_ere.training.objectives import ObjectiveConfig
 from torchrl_ere.victims.players import parse_player_spec
 
@@ -149,16 +149,9 @@ def register_configs() -> None:
 def to_retrain_config(cfg: Any) -> RetrainConfig:
     """Composed DictConfig (or a RetrainConfig) -> validated dataclasses; checks the files once."""
     if not isinstance(cfg, RetrainConfig):
-        from omegaconf import OmegaConf
-
         try:
-            cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(RetrainConfig), cfg))
-        except Exception as err:  # OmegaConf wraps __post_init__ errors: surface the original message
-            cause = err
-            while cause.__cause__ is not None:
-                cause = cause.__cause__
-            if isinstance(cause, ValueError):
-                raise ValueError(str(cause)) from None
+            cfg = structured(RetrainConfig, cfg)
+        except Exception as err:
             if "missing mandatory value: adversary" in str(err).lower():
                 raise ValueError("adversary=<checkpoint> is required (a trained adversary's checkpoint or run "
                                  "folder)") from None

@@ -218,19 +218,25 @@ def register_configs() -> None:
         OmegaConf.register_new_resolver("victim", _victim_label)
 
 
+def structured(schema: type, cfg: Any):
+    """A composed DictConfig merged into the dataclass ``schema`` and built (``__post_init__`` validates);
+    OmegaConf wraps a validator's ``ValueError``: it is re-raised with its own message."""
+    from omegaconf import OmegaConf
+
+    try:
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), cfg))
+    except Exception as err:
+        cause = err
+        while cause.__cause__ is not None:
+            cause = cause.__cause__
+        if isinstance(cause, ValueError):
+            raise ValueError(str(cause)) from None
+        raise
+
+
 def to_train_config(cfg: Any) -> TrainConfig:
     """Composed DictConfig (or a TrainConfig) -> validated TrainConfig dataclasses; checks the files once."""
     if not isinstance(cfg, TrainConfig):
-        from omegaconf import OmegaConf
-
-        try:
-            cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg))
-        except Exception as err:  # OmegaConf wraps __post_init__ errors: surface the original message
-            cause = err
-            while cause.__cause__ is not None:
-                cause = cause.__cause__
-            if isinstance(cause, ValueError):
-                raise ValueError(str(cause)) from None
-            raise
+        cfg = structured(TrainConfig, cfg)
     cfg.check_files()
     return cfg
