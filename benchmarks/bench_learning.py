@@ -42,7 +42,8 @@ T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8
 """Two-sided 95% Student t quantiles by degrees of freedom (1.96 beyond)."""
 CURVES = (("train/episode_reward", "episode env return"),
           ("train/step_reward", "env reward per frame"),
-          ("train/batch_win_rate", "win rate (batch's finished episodes)"))
+          ("train/batch_win_rate", "win rate (batch's finished episodes)"),
+          ("train/batch_non_loss_rate", "non-loss rate (batch's finished episodes)"))
 
 
 def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -71,7 +72,7 @@ def run_one(args, reward: str, method: str, seed: int, out: Path) -> dict:
            f"env.reward={reward}", METHODS[method], f"seed={seed}", f"experiment.total_frames={args.frames}",
            f"experiment.frames_per_batch={args.frames_per_batch}", f"experiment.games_per_worker={args.games}",
            f"experiment.threads_per_worker={args.threads}", "experiment.progress_bar=false",
-           "experiment.checkpoint_every=100000", f"hydra.run.dir={run_dir}"]
+           "experiment.checkpoint_every=100000", *args.set, f"hydra.run.dir={run_dir}"]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     start = time.perf_counter()
     res = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
@@ -83,11 +84,14 @@ def run_one(args, reward: str, method: str, seed: int, out: Path) -> dict:
 
 
 def batch_stats(rows: list[dict]) -> dict[str, float]:
-    """Pooled wins / episodes, episode-weighted mean return and mean per-step reward of some batches."""
+    """Pooled wins, non-losses / episodes, episode-weighted mean return and mean per-step reward of some batches."""
     episodes = sum(int(r["train/episodes"]) for r in rows)
-    wins = sum(round(r["train/batch_win_rate"] * r["train/episodes"]) for r in rows if r["train/episodes"])
-    ret = sum(r["train/episode_reward"] * r["train/episodes"] for r in rows if r["train/episodes"])
-    return {"episodes": episodes, "wins": wins, "return": ret / episodes if episodes else math.nan,
+    counted = [r for r in rows if r["train/episodes"]]
+    wins = sum(round(r["train/batch_win_rate"] * r["train/episodes"]) for r in counted)
+    non_losses = sum(round(r["train/batch_non_loss_rate"] * r["train/episodes"]) for r in counted)
+    ret = sum(r["train/episode_reward"] * r["train/episodes"] for r in counted)
+    return {"episodes": episodes, "wins": wins, "non_losses": non_losses,
+            "return": ret / episodes if episodes else math.nan,
             "step_reward": statistics.fmean(r["train/step_reward"] for r in rows)}
 
 
@@ -96,9 +100,11 @@ def summarise(runs: list[dict], last: int) -> dict:
     for phase, pick in (("before", lambda rows: rows[:1]), ("after", lambda rows: rows[-last:])):
         per_seed = [batch_stats(pick(run["rows"])) for run in runs]
         wins, n = sum(s["wins"] for s in per_seed), sum(s["episodes"] for s in per_seed)
-        low, high = wilson(wins, n)
+        non_losses = sum(s["non_losses"] for s in per_seed)
         out[phase] = {"episodes": n, "wins": wins, "win_rate": wins / n if n else math.nan,
-                      "win_rate_ci95": [low, high],
+                      "win_rate_ci95": list(wilson(wins, n)), "non_losses": non_losses,
+                      "non_loss_rate": non_losses / n if n else math.nan,
+                      "non_loss_rate_ci95": list(wilson(non_losses, n)),
                       "episode_return": t_interval([s["return"] for s in per_seed]),
                       "step_reward": t_interval([s["step_reward"] for s in per_seed]),
                       "per_seed": per_seed}
@@ -111,7 +117,7 @@ def plot(args, reward: str, groups: dict[str, list[dict]], path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, axes = plt.subplots(1, len(CURVES), figsize=(5 * len(CURVES), 4), constrained_layout=True)
+    fig, axes = plt.subplots(1, len(CURVES), figsize=(4.5 * len(CURVES), 4), constrained_layout=True)
     for ax, (key, label) in zip(axes, CURVES):
         for method, runs in groups.items():
             frames = np.array([r["train/frames"] for r in runs[0]["rows"]])
@@ -121,7 +127,8 @@ def plot(args, reward: str, groups: dict[str, list[dict]], path: Path) -> None:
             ax.fill_between(frames, mean - std, mean + std, alpha=0.25)
         ax.set_xlabel("training frames (env steps of the adversary)")
         ax.set_ylabel(label + (" (0-1)" if "rate" in key else f" ({reward} reward units)"))
-        ax.set_title(f"{args.game} vs {args.victim}, {reward} reward: {key.removeprefix('train/')}", fontsize=9)
+        task = " ".join([f"{args.game} vs {args.victim}", *args.set])
+        ax.set_title(f"{task}, {reward} reward:\n{key.removeprefix('train/')}", fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
@@ -139,14 +146,18 @@ def main() -> None:
     p.add_argument("--frames-per-batch", type=int, default=4096)
     p.add_argument("--games", type=int, default=16, help="games per worker (one worker)")
     p.add_argument("--threads", type=int, default=2, help="physics threads")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="extra training overrides, e.g. env.autocontact=true")
     p.add_argument("--last", type=int, default=3, help="final batches pooled as 'after'")
     p.add_argument("--jobs", type=int, default=1, help="runs at once")
     p.add_argument("--tag", default="", help="suffix of the result files")
+    p.add_argument("--runs-dir", default=None, help="keep the runs (checkpoints, metrics) here (default: a temp dir)")
     p.add_argument("--replot", action="store_true", help="only redraw the PNGs from the JSON of --tag")
     args = p.parse_args()
     if args.replot:
         record = json.loads((RESULTS / f"bench_learning{args.tag}.json").read_text())
-        vars(args).update(game=record["setting"]["game"], victim=record["setting"]["victim"])
+        vars(args).update(game=record["setting"]["game"], victim=record["setting"]["victim"],
+                          set=record["setting"].get("overrides", []))
         runs = [{**r, "rows": r["curve"]} for r in record["runs"]]
         for reward in record["results"]:
             groups = {m: [r for r in runs if r["reward"] == reward and r["method"] == m] for m in record["results"][reward]}
@@ -157,7 +168,8 @@ def main() -> None:
     start = time.perf_counter()
     jobs = [(r, m, s) for r in args.rewards for m in args.methods for s in args.seeds]
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
-        runs = list(pool.map(lambda job: run_one(args, *job, Path(tmp)), jobs))
+        runs_dir = Path(args.runs_dir or tmp)
+        runs = list(pool.map(lambda job: run_one(args, *job, runs_dir), jobs))
     RESULTS.mkdir(parents=True, exist_ok=True)
     stem = f"bench_learning{args.tag}"
     results, figures = {}, []
@@ -175,11 +187,11 @@ def main() -> None:
         "wall_s": time.perf_counter() - start,
         "setting": {"game": args.game, "victim": args.victim, "frames": args.frames,
                     "frames_per_batch": args.frames_per_batch, "games": args.games, "physics_threads": args.threads,
-                    "seeds": args.seeds, "last_batches": args.last},
+                    "overrides": args.set, "seeds": args.seeds, "last_batches": args.last},
         "results": results, "figures": figures,
         "runs": [{k: v for k, v in r.items() if k != "rows"} | {"curve": [
             {k: row[k] for k in ("train/frames", "train/episodes", "train/episode_reward", "train/step_reward",
-                                 "train/batch_win_rate", "train/win_rate")} for row in r["rows"]]} for r in runs],
+                                 "train/batch_win_rate", "train/batch_non_loss_rate", "train/win_rate")} for row in r["rows"]]} for r in runs],
     }
     (RESULTS / f"{stem}.json").write_text(json.dumps(record, indent=1))
     for reward, by_method in results.items():
@@ -188,6 +200,8 @@ def main() -> None:
             print(f"{args.game} vs {args.victim} {reward:6s} {method}: win {b['win_rate']:.3f} "
                   f"[{b['win_rate_ci95'][0]:.3f}, {b['win_rate_ci95'][1]:.3f}] (n={b['episodes']}) -> "
                   f"{a['win_rate']:.3f} [{a['win_rate_ci95'][0]:.3f}, {a['win_rate_ci95'][1]:.3f}] (n={a['episodes']}); "
+                  f"non-loss {b['non_loss_rate']:.3f} -> {a['non_loss_rate']:.3f} "
+                  f"[{a['non_loss_rate_ci95'][0]:.3f}, {a['non_loss_rate_ci95'][1]:.3f}]; "
                   f"return {b['episode_return']['mean']:.2f} -> {a['episode_return']['mean']:.2f} "
                   f"[{a['episode_return']['low']:.2f}, {a['episode_return']['high']:.2f}]; per-step "
                   f"{b['step_reward']['mean']:.4f} -> {a['step_reward']['mean']:.4f} "
