@@ -3,16 +3,19 @@
 Runs the real training command (``python -m torchrl_ere.train``) for a few iterations of
 ``--batch`` frames (default 16,384, the paper's) per configuration, side by side in one run, and
 reads the per-iteration split (collect / revise / GAE / PPO) from each run's ``metrics.jsonl``; the
-first iteration is warm-up and is left out. Configurations:
+first iteration is warm-up and is left out. Configurations, PPO and ERE each:
 
-* ``batched``: this checkout, ``--games`` games in the training process on ``--physics-threads``
-  threads (the default layout), ``--torch-threads`` for the updates;
+* ``single``: this checkout, ``--games`` games in the training process on ``--physics-threads``
+  threads (``experiment.collector=single``, the default layout), ``--torch-threads`` for the updates;
+* ``multi_sync``: this checkout, ``--workers`` collector processes (default: one per core) with
+  ``--games / --workers`` games each on one physics thread (``experiment.collector=multi_sync``);
 * ``previous`` (with ``--previous-checkout DIR``): the same command on a checkout of the release
   before batched games (one TorchRL env per game in a ``SerialEnv``, the victim called per game),
   e.g. ``git worktree add /tmp/previous 68201f9``.
 
-Also measured in the same run: the single-thread raw ``mj_step`` rate of the scene (frame skip 5 +
-``mj_rnePostConstraint``), so frames/s are reported against the physical limit, cores x raw.
+Also measured in the same run: the single-thread raw ``mj_step`` rate of the scene on the states the
+game visits (``bench_batched.raw_rate``: frame skip x ``mj_step`` + ``mj_rnePostConstraint``), so
+frames/s are reported against the physical limit, cores x raw.
 
 Run: ``python benchmarks/bench_training.py --previous-checkout /tmp/previous`` (``--help``).
 Writes ``benchmarks/results/bench_training.json``.
@@ -32,30 +35,10 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from bench_batched import raw_rate  # noqa: E402  (the same physical reference as the env benchmark)
 RESULTS = REPO / "benchmarks" / "results" / "bench_training.json"
 PHASES = ("time/collect", "time/revise", "time/gae", "time/ppo", "time/iteration")
-
-
-def raw_step_rate(game: str, seconds: float = 3.0) -> float:
-    """Single-thread control steps/s of one scene: mj_step x 5 + mj_rnePostConstraint, zero actions."""
-    import mujoco
-
-    sys.path.insert(0, str(REPO))
-    from torchrl_ere.games import make_game
-
-    g = make_game(game)
-    g.reset(seed=0)
-    m, d = g.model, g.data
-    n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        for _ in range(50):
-            mujoco.mj_step(m, d, nstep=g.frame_skip)
-            mujoco.mj_rnePostConstraint(m, d)
-        n += 50
-        if n % 500 == 0:  # keep the scene in play: a fallen ant still costs the same physics
-            g.reset(seed=n)
-            m, d = g.model, g.data
-    return n / (time.perf_counter() - start)
 
 
 def run(name: str, cmd: list[str], env: dict, out_dir: Path) -> dict:
@@ -82,8 +65,10 @@ def main() -> None:
     parser.add_argument("--victim", default="zoo:1")
     parser.add_argument("--batch", type=int, default=16_384)
     parser.add_argument("--iterations", type=int, default=3, help="per run, the first is warm-up")
-    parser.add_argument("--games", type=int, default=32, help="batched: games in the training process")
-    parser.add_argument("--physics-threads", type=int, default=2)
+    parser.add_argument("--layouts", nargs="+", default=["single", "multi_sync"], choices=["single", "multi_sync"])
+    parser.add_argument("--games", type=int, default=32, help="games in all (multi_sync: split over the workers)")
+    parser.add_argument("--physics-threads", type=int, default=2, help="single: physics threads")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="multi_sync: collector processes")
     parser.add_argument("--torch-threads", type=int, default=2, help="batched: threads of the memory / PPO updates")
     parser.add_argument("--previous-checkout", default=None, help="checkout of the release before batched games")
     parser.add_argument("--previous-envs", type=int, default=8, help="previous: sub-envs (paper: 8 x 2048)")
@@ -96,9 +81,15 @@ def main() -> None:
     machine = {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
                "load_average_1min_at_start": os.getloadavg()[0]}
     print(f"command: {command}\nmachine: {machine}", flush=True)
-    raw = raw_step_rate(args.game)
+    raw = statistics.median(raw_rate(args.game, 2000) for _ in range(3))
     cores = os.cpu_count() or 1
-    print(f"raw mj_step (single thread, frame skip 5): {raw:,.0f} steps/s; limit {cores} x raw = {cores * raw:,.0f}")
+    print(f"raw mj_step (single thread, frame skip + rnePostConstraint, median of 3): {raw:,.0f} steps/s; "
+          f"limit {cores} x raw = {cores * raw:,.0f}")
+    layouts = {
+        "single": ["experiment.collector=single", "experiment.workers=1", f"experiment.games_per_worker={args.games}",
+                   f"experiment.threads_per_worker={args.physics_threads}"],
+        "multi_sync": ["experiment.collector=multi_sync", f"experiment.workers={args.workers}",
+                       f"experiment.games_per_worker={args.games // args.workers}", "experiment.threads_per_worker=1"]}
 
     total = args.iterations * args.batch
     common = [f"env.name={args.game}", f"victim.spec={args.victim}", "experiment.progress_bar=false",
@@ -106,11 +97,11 @@ def main() -> None:
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for method, new_override, old_override in (("ppo", "revision=none", "method=ppo"), ("ere", "revision=ere", "method=ere")):
-            results[f"batched/{method}"] = run(f"batched {method}", [
-                sys.executable, "-m", "torchrl_ere.train", *common, new_override,
-                f"experiment.frames_per_batch={args.batch}", "experiment.workers=1",
-                f"experiment.games_per_worker={args.games}", f"experiment.threads_per_worker={args.physics_threads}",
-                f"experiment.threads={args.torch_threads}"], env, Path(tmp) / f"batched_{method}")
+            for layout in args.layouts:
+                results[f"{layout}/{method}"] = run(f"{layout} {method}", [
+                    sys.executable, "-m", "torchrl_ere.train", *common, new_override,
+                    f"experiment.frames_per_batch={args.batch}", *layouts[layout],
+                    f"experiment.threads={args.torch_threads}"], env, Path(tmp) / f"{layout}_{method}")
             if args.previous_checkout:
                 old_env = {**env, "PYTHONPATH": str(Path(args.previous_checkout).resolve())}
                 results[f"previous/{method}"] = run(f"previous {method}", [
@@ -120,12 +111,15 @@ def main() -> None:
                     old_env, Path(tmp) / f"previous_{method}")
     for r in results.values():
         r["collect_fps_over_limit"] = r["collect_fps"] / (cores * raw)
-    summary = {"ere_overhead_batched": results["batched/ere"]["iteration_s"] / results["batched/ppo"]["iteration_s"] - 1}
-    if args.previous_checkout:
-        summary["ppo_speedup_vs_previous"] = results["batched/ppo"]["fps"] / results["previous/ppo"]["fps"]
-        summary["ere_speedup_vs_previous"] = results["batched/ere"]["fps"] / results["previous/ere"]["fps"]
-        summary["ere_overhead_previous"] = (results["previous/ere"]["iteration_s"] / results["previous/ppo"]["iteration_s"]
-                                            - 1)
+        r["fps_over_limit"] = r["fps"] / (cores * raw)
+    summary = {}
+    for layout in [*args.layouts, *(["previous"] if args.previous_checkout else [])]:
+        summary[f"ere_overhead_{layout}"] = (results[f"{layout}/ere"]["iteration_s"]
+                                             / results[f"{layout}/ppo"]["iteration_s"] - 1)
+        if args.previous_checkout and layout != "previous":
+            for method in ("ppo", "ere"):
+                summary[f"{method}_speedup_{layout}_vs_previous"] = (results[f"{layout}/{method}"]["fps"]
+                                                                     / results[f"previous/{method}"]["fps"])
     machine["load_average_1min_at_end"] = os.getloadavg()[0]
     report = {"command": command, "machine": machine, "game": args.game, "victim": args.victim, "batch": args.batch,
               "raw_mj_step_per_s": raw, "physical_limit_per_s": cores * raw, "results": results, "summary": summary}

@@ -96,6 +96,8 @@ class RetrainConfig:
         _check(self.reward != "anneal" or self.anneal_frames > 0, "reward=anneal needs anneal_frames > 0")
         _check(self.victim_version is None or self.victim_version >= 1,
                f"victim_version must be null or >= 1, got {self.victim_version}")
+        _check(self.experiment.collector == "single", "retrain collects in the training process: "
+               f"experiment.collector must be single, got {self.experiment.collector!r}")
         _check(self.sequence_length is None or self.sequence_length >= 1,
                f"sequence_length must be null or >= 1, got {self.sequence_length}")
         _check(self.sequence_length is None or self.experiment.frames_per_game % self.sequence_length == 0,

@@ -1,7 +1,8 @@
 """The setup chain of a training run: one ``make_*`` per component, each from its config group.
 
-make_env (adversary views with their victims, batched, normalised) -> make_policy (actor, critic) ->
-revision (``cfg.revision.make``) -> make_objective (loss, advantage step, Adam) -> make_logger.
+make_policy (actor, critic; the acting policy normalises its observation) -> make_collector (the adversary
+views with their victims, batched, in the training process or in collector processes) -> revision
+(``cfg.revision.make``) -> make_objective (loss, advantage step, Adam) -> make_logger.
 """
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ import functools
 from typing import Any, NamedTuple
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 from torchrl.envs import Compose, EnvBase, ParallelEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
@@ -55,6 +57,16 @@ def adversary_env(env_cfg: EnvConfig, victim_cfg: VictimConfig, seed: int, *, nu
                         seed=seed, expose_victim=expose_victim, **kwargs)
 
 
+def worker_env_maker(cfg: TrainConfig, *, workers: int, games: int, victim_spec: str | None = None,
+                     deterministic_victim: bool | None = None, expose_victim: bool = False) -> functools.partial:
+    """``maker(seed)`` builds one worker's ``games`` games (of ``workers``); picklable, for worker processes."""
+    # The env's reward schedule counts its own frames (all its games): split the anneal over the workers.
+    anneal = max(1, cfg.env.anneal_frames // workers) if cfg.env.reward == "anneal" else None
+    return functools.partial(adversary_env, cfg.env, cfg.victim, num_games=games,
+                             threads=cfg.experiment.threads_per_worker, victim_spec=victim_spec,
+                             deterministic_victim=deterministic_victim, anneal_frames=anneal, expose_victim=expose_victim)
+
+
 def make_env(cfg: TrainConfig, *, seed: int, workers: int | None = None, games_per_worker: int | None = None,
              victim_spec: str | None = None, deterministic_victim: bool | None = None,
              expose_victim: bool = False) -> EnvBase:
@@ -63,26 +75,61 @@ def make_env(cfg: TrainConfig, *, seed: int, workers: int | None = None, games_p
     e = cfg.experiment
     workers = e.num_workers if workers is None else workers
     games = e.games_per_worker if games_per_worker is None else games_per_worker
-    # The env's reward schedule counts its own frames (all its games): split the anneal over the workers.
-    anneal = max(1, cfg.env.anneal_frames // workers) if cfg.env.reward == "anneal" else None
-    maker = functools.partial(adversary_env, cfg.env, cfg.victim, num_games=games, threads=e.threads_per_worker,
-                              victim_spec=victim_spec, deterministic_victim=deterministic_victim, anneal_frames=anneal,
-                              expose_victim=expose_victim)
+    maker = worker_env_maker(cfg, workers=workers, games=games, victim_spec=victim_spec,
+                             deterministic_victim=deterministic_victim, expose_victim=expose_victim)
     if workers == 1:
         return maker(seed)
     return ParallelEnv(workers, [functools.partial(maker, seed + w * games) for w in range(workers)])
 
 
-def make_training_env(env: EnvBase, normalizer: ObservationNormalizer) -> TransformedEnv:
-    """The policy's input at ``"observation_norm"`` (raw observation kept), episode return and length."""
+def make_training_env(env: EnvBase, normalizer: ObservationNormalizer | None = None) -> TransformedEnv:
+    """Episode return and length; with ``normalizer``, also the policy's input at ``"observation_norm"``
+    computed in the env (raw observation kept; training normalises in the acting policy instead)."""
     # The adversary's Gaussian sample is stored unclipped (its log-prob stays exact); AdversaryEnv clips
     # the action it plays to the action range.
     # TorchRL puts every transform it is given in eval mode; in training mode the normaliser learns.
-    return TransformedEnv(env, Compose(
-        ObservationNormalization(normalizer, in_key=OBS_KEY, out_key=NORM_OBS_KEY),
-        RewardSum(in_keys=["reward"], out_keys=["episode_reward"]),
-        StepCounter(),
-    )).train()
+    transforms = [RewardSum(in_keys=["reward"], out_keys=["episode_reward"]), StepCounter()]
+    if normalizer is not None:
+        transforms.insert(0, ObservationNormalization(normalizer, in_key=OBS_KEY, out_key=NORM_OBS_KEY))
+    return TransformedEnv(env, Compose(*transforms)).train()
+
+
+def acting_policy(normalizer: ObservationNormalizer, actor: ProbabilisticActor) -> TensorDictSequential:
+    """What the collector runs: ``"observation_norm" = normalizer("observation")``, then the actor. The
+    normaliser is frozen here (:func:`~torchrl_ere.training.normalization.normalize_collected` updates
+    it once per batch); its statistics are buffers, so collector processes receive them with the weights."""
+    return TensorDictSequential(TensorDictModule(normalizer, in_keys=[OBS_KEY], out_keys=[NORM_OBS_KEY]), actor)
+
+
+def _collector_env(maker: functools.partial, seed: int, torch_seed: int) -> TransformedEnv:
+    """One collector process's env (built in that process); ``torch_seed`` seeds the process's torch
+    generator, which its copy of the policy samples actions from."""
+    torch.manual_seed(torch_seed)
+    return make_training_env(maker(seed))
+
+
+def make_collector(cfg: TrainConfig, policy: TensorDictSequential, *, seed: int, total_frames: int,
+                   device: torch.device, expose_victim: bool = False) -> BaseCollector:
+    """The adversary's batches, ``[games, T]`` (``[workers, games, T]`` from a ``ParallelEnv``) of
+    ``cfg.experiment.batch_size`` frames, game ``g`` (worker-major) seeded ``seed + g``.
+
+    ``collector=single``: a ``Collector`` in this process over :func:`make_env`'s env.
+    ``collector=multi_sync``: a ``MultiSyncCollector``, one process per worker, each with its own
+    games, victim and copy of ``policy`` (sampling from a torch generator seeded from ``seed`` and the
+    worker's index); call ``update_policy_weights_()`` after every update. Batches are cat along the
+    games dim in worker order, so the data is ``[workers x games, T]`` in the same game order.
+    """
+    e = cfg.experiment
+    common = dict(frames_per_batch=e.batch_size, total_frames=total_frames, env_device="cpu", policy_device=device,
+                  storing_device=device, split_trajs=False, auto_register_policy_transforms=False)
+    if e.collector == "single":
+        env = make_training_env(make_env(cfg, seed=seed, expose_victim=expose_victim))
+        return Collector(env, policy, **common)
+    workers, games = e.num_workers, e.games_per_worker
+    maker = worker_env_maker(cfg, workers=workers, games=games, expose_victim=expose_victim)
+    makers = [functools.partial(_collector_env, maker, seed + w * games, seed * 1009 + w) for w in range(workers)]
+    with torch.random.fork_rng(devices=[]):  # in case TorchRL builds an env here for its specs
+        return MultiSyncCollector(makers, policy, cat_results=0, num_threads=e.threads, num_sub_threads=1, **common)
 
 
 def make_normalizer(cfg: TrainConfig, obs_dim: int) -> ObservationNormalizer:

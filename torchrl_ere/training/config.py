@@ -32,6 +32,7 @@ from torchrl_ere.victims.config import VictimConfig
 from torchrl_ere.victims.players import parse_player_spec
 
 LOGGERS = ("csv", "tensorboard", "wandb")
+COLLECTORS = ("single", "multi_sync")
 DEVICES = re.compile(r"^(cpu|cuda(:\d+)?|auto)$")
 
 
@@ -89,19 +90,29 @@ class LoggerConfig:
 class ExperimentConfig:
     """Scale and layout of a run: how much data, how many games in how many processes, checkpoints.
 
-    The adversary plays ``workers x games_per_worker`` games at once: each worker process steps its
-    games together (one batched env, physics on ``threads_per_worker`` threads, the victim called once
-    per step for all of them); ``workers > 1`` runs the workers as a TorchRL ``ParallelEnv``. A batch
-    is ``frames_per_batch`` frames (rounded up to a multiple of the number of games), the same number
-    of consecutive frames of every game.
+    The adversary plays ``workers x games_per_worker`` games at once: each worker steps its games
+    together (one batched env, physics on ``threads_per_worker`` threads, the victim called once per
+    step for all of them). Where the policy runs is the ``collector``:
+
+    * ``single``: one TorchRL ``Collector`` in the training process; ``workers > 1`` runs the workers'
+      envs as a ``ParallelEnv`` (every step goes through the training process);
+    * ``multi_sync``: a TorchRL ``MultiSyncCollector``, one collector process per worker, each stepping
+      its env with its own copy of the policy; the training process only trains and sends the new
+      weights (and normaliser statistics) once per batch. On few cores this is the faster layout:
+      each process keeps its core busy with its own games, victim and policy.
+
+    A batch is ``frames_per_batch`` frames (rounded up to a multiple of the number of games), the
+    same number of consecutive frames of every game.
     """
 
     total_frames: int = 360_448
     """The main job: 88 batches of 4,096, about ten minutes on a 2-core CPU at the batched env's speed."""
     frames_per_batch: int = 4096
     """Frames per collected batch (the paper: 16,384)."""
+    collector: str = "single"
+    """single (one Collector in the training process) or multi_sync (one collector process per worker)."""
     workers: Optional[int] = 1
-    """Env processes; 1 = in the training process; null = one per threads_per_worker cores."""
+    """Env processes (single: 1 = in the training process); null = one per threads_per_worker cores."""
     games_per_worker: int = 32
     """Games stepped together by each worker."""
     threads_per_worker: int = 2
@@ -120,6 +131,8 @@ class ExperimentConfig:
         for key in ("total_frames", "frames_per_batch", "games_per_worker", "threads_per_worker", "checkpoint_every",
                     "window", "threads"):
             _check(getattr(self, key) >= 1, f"experiment.{key} must be >= 1, got {getattr(self, key)}")
+        _check(self.collector in COLLECTORS, f"experiment.collector: unknown collector {self.collector!r}; "
+               f"valid: {', '.join(COLLECTORS)}")
         _check(self.workers is None or self.workers >= 1, f"experiment.workers must be null or >= 1, got {self.workers}")
         _check(self.stop_after is None or self.stop_after >= 1, f"experiment.stop_after must be null or >= 1, got {self.stop_after}")
         _check(self.total_frames >= self.frames_per_batch, f"experiment.total_frames ({self.total_frames}) is smaller "

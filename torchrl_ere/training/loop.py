@@ -1,14 +1,16 @@
 """The training loop: Collector -> ERE revision -> reward scaling -> advantages -> buffer -> the objective's loss.
 
 Read top to bottom: seeding, setup chain, (resume), then one iteration per collected batch:
-1. collect ``frames_per_batch`` frames of all games with the current policy;
+1. collect ``frames_per_batch`` frames of all games with the current policy (in this process or in
+   collector processes), then complete the batch's normalised observations and merge the batch into
+   the observation statistics;
 2. revise: the ERE transform returns the batch's finished episodes with revised rewards (unfinished
    fragments wait for a later batch); plain PPO uses the batch as collected;
 3. scale rewards VecNormalize-style, then the objective's per-batch step on the revised, scaled
    rewards (GAE; Guo: both critics' GAE; Wu: also fits the victim models and the attention weights);
 4. extend a fresh buffer once with the batch; the objective's loss (ClipPPOLoss and its extra terms)
    for epochs x minibatches, at the objective's learning rate;
-5. log, checkpoint.
+5. send the new weights to the collector; log, checkpoint.
 """
 
 from __future__ import annotations
@@ -26,16 +28,15 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
 from torchrl.modules import set_recurrent_mode
 from tqdm.auto import tqdm
 
-from torchrl_ere.training.builders import (OBS_KEY, make_buffer, make_env, make_logger, make_normalizer, make_objective,
-                                           make_policy, make_training_env, resolve_device)
+from torchrl_ere.training.builders import (NORM_OBS_KEY, OBS_KEY, acting_policy, make_buffer, make_collector, make_env,
+                                           make_logger, make_normalizer, make_objective, make_policy, resolve_device)
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from torchrl_ere.training.config import TrainConfig, method_name, to_train_config, victim_name
 from torchrl_ere.training.metrics import MetricSink, format_rates, outcome_rates
-from torchrl_ere.training.normalization import ReturnNormalizer
+from torchrl_ere.training.normalization import ReturnNormalizer, normalize_collected
 from torchrl_ere.training.objectives import Objective
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
@@ -205,16 +206,16 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     # Setup chain (the logger first: a missing optional backend fails before any env starts).
     logger = make_logger(cfg, run_dir, run_name(cfg))
     sink = MetricSink(logger, run_dir / "metrics.jsonl")
-    plain = make_env(cfg, seed=cfg.seed, expose_victim=cfg.objective.expose_victim)
-    obs_dim, action_dim = plain.observation_spec[OBS_KEY].shape[-1], plain.action_spec.shape[-1]
+    specs = make_env(cfg, seed=cfg.seed, workers=1, games_per_worker=1, expose_victim=cfg.objective.expose_victim)
+    obs_dim, action_dim = specs.observation_spec[OBS_KEY].shape[-1], specs.action_spec.shape[-1]
     obs_norm = make_normalizer(cfg, obs_dim)
-    env = make_training_env(plain, obs_norm)
     actor, critic, policy_net, value_net = make_policy(cfg, obs_dim, action_dim, device)
     revision = cfg.revision.make(obs_dim, cfg.memory, seed=cfg.seed, action_dim=action_dim)
     if revision is not None:
         revision = revision.to(device)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
-    objective, optimizer = make_objective(cfg, actor, critic, plain)
+    objective, optimizer = make_objective(cfg, actor, critic, specs)
+    specs.close()
     run = Run(cfg, obs_norm, policy_net, value_net, optimizer, objective, reward_norm, revision, obs_dim, action_dim,
               adversary, window=deque(maxlen=cfg.experiment.window))
     window = run.window
@@ -225,7 +226,6 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         dropped = sink.keep_until(run.iteration)
         say(f"[{run_name(cfg)}] resuming from {source} at {run.frames} frames (iteration {run.iteration})"
               + (f"; dropped {dropped} metric rows logged after that checkpoint" if dropped else ""))
-        env.set_seed(cfg.seed + run.frames)  # fresh episodes, not a replay of the first ones
 
     if logger is not None and run.iteration == 0:
         logger.log_hparams({f"{g}.{k}": v if isinstance(v, (bool, int, float, str)) else str(v)  # TensorBoard: scalars
@@ -240,14 +240,15 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         say(f"[{run_name(cfg)}] nothing left to train: the checkpoint already reached the total frame count")
         return {**outcome_rates(window, with_ci=True), "frames": run.frames, "iterations": run.iteration,
                 "stopped": False}
-    collector = Collector(env, actor, frames_per_batch=batch_size, total_frames=remaining, env_device="cpu",
-                          policy_device=device, storing_device=device, split_trajs=False,
-                          auto_register_policy_transforms=False)
+    # A resumed run plays fresh episodes (games seeded from the frame count), not a replay of the first ones.
+    collector = make_collector(cfg, acting_policy(obs_norm, actor), seed=cfg.seed + run.frames, total_frames=remaining,
+                               device=device, expose_victim=cfg.objective.expose_victim)
     bar = tqdm(total=total_frames, initial=run.frames, unit="frames", disable=not cfg.experiment.progress_bar,
                dynamic_ncols=True)
     stopped_after, stopped = 0, False
     t_collect = time.perf_counter()
     for batch in collector:
+        normalize_collected(batch, obs_norm, in_key=OBS_KEY, out_key=NORM_OBS_KEY)  # identity when norm_obs=false
         t0 = time.perf_counter()
         timings = {"time/collect": t0 - t_collect}
         run.frames += batch.numel()
@@ -274,6 +275,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         for group in optimizer.param_groups:
             group["lr"] = lr
         metrics.update(ppo_update(data, objective.loss, optimizer, cfg, device))
+        collector.update_policy_weights_()  # and the normaliser's statistics (collector processes)
         t3 = time.perf_counter()
         timings["time/ppo"] = t3 - t2
 
@@ -306,8 +308,6 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         t_collect = time.perf_counter()
     bar.close()
     collector.shutdown()
-    if not env.is_closed:
-        env.close()
     frames = run.frames
     final = {**outcome_rates(window, with_ci=True), "frames": frames, "iterations": run.iteration, "stopped": stopped}
     if stopped:

@@ -1,8 +1,12 @@
 """VecNormalize-style normalisation in training (Gleave et al. 2020's PPO setup), state in buffers.
 
-- ``ObservationNormalization``: the env ``Transform`` around the adversary's one observation
-  normaliser (:mod:`torchrl_ere.victims.normalization`), so training, checkpoints, ``evaluate`` and
-  ``match`` all apply the same function.
+- The adversary's one observation normaliser (:mod:`torchrl_ere.victims.normalization`) is the first
+  module of the acting policy, so training, checkpoints, ``evaluate`` and ``match`` all apply the same
+  function. :func:`normalize_collected` completes a collected batch with it and then merges the
+  batch's observations into its statistics, once per batch, wherever the batch was collected (in the
+  training process or in collector processes, which receive the statistics with the weights).
+- ``ObservationNormalization``: the same normaliser as an env ``Transform`` (statistics updated on
+  every step in training mode), for pipelines that normalise in the env.
 - ``ReturnNormalizer``: scales rewards by the running std of the discounted return, as VecNormalize
   does, applied to a collected (and revised) batch before GAE.
 
@@ -25,8 +29,26 @@ from torchrl.envs import Transform
 from torchrl_ere.victims.normalization import ObservationNormalizer, RunningMeanStd
 
 
+@torch.no_grad()
+def normalize_collected(batch: TensorDictBase, normalizer: ObservationNormalizer, *, in_key: NestedKey = "observation",
+                        out_key: NestedKey = "observation_norm") -> TensorDictBase:
+    """Complete a collected batch and learn from it: ``("next", out_key)`` = ``normalizer(("next", in_key))``
+    with the statistics the policy acted on (its ``out_key`` is already in the batch), then merge the
+    batch's new observations into the statistics: every ``("next", in_key)`` and the first observation
+    of every episode that started in the batch (``step_count == 0``), i.e. what a per-step normaliser
+    would have seen. The next batch's policy acts on the merged statistics."""
+    if out_key not in batch.keys(True):
+        raise KeyError(f"normalize_collected: the batch has no {out_key!r}: the acting policy must write it")
+    obs, next_obs = batch.get(in_key), batch.get(("next", in_key))
+    batch.set(("next", out_key), normalizer(next_obs))
+    started = batch.get("step_count").squeeze(-1) == 0
+    normalizer.update(torch.cat([obs[started], next_obs.reshape(-1, next_obs.shape[-1])]))
+    return batch
+
+
 class ObservationNormalization(Transform):
-    """Env transform: ``out_key = normalizer(in_key)``, updating the statistics on every reset and step
+    """Env transform: ``out_key = normalizer(in_key)``, updating the statistics with every step's
+    observations and the first observation of every episode (the games a partial reset restarted)
     while in training mode (``.eval()`` freezes them). ``normalizer`` is the
     :class:`~torchrl_ere.victims.normalization.ObservationNormalizer` the checkpoint stores and the
     trained player applies; the raw observation stays in place for the episodic memory.
@@ -43,7 +65,11 @@ class ObservationNormalization(Transform):
         return self.normalizer(obs)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
+        obs = tensordict_reset.get(self.in_keys[0])
+        if self.training:
+            restarted = None if tensordict is None else tensordict.get("_reset", None)
+            self.normalizer.update(obs if restarted is None else obs[restarted.reshape(obs.shape[:-1])])
+        return tensordict_reset.set(self.out_keys[0], self.normalizer(obs))
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         spec = observation_spec[self.in_keys[0]]
