@@ -15,9 +15,13 @@ episodes only, and its finished episodes are the short ones; "before" is the unt
 schedule, not a phase-matched baseline (the learning smoke test, ``tests/test_learning.py``, uses a
 frozen-policy run for that).
 
-Defaults are the full run (SumoAnts, dense and sparse, PPO and ERE, 3 seeds, 491,520 frames = 120
-batches of 4,096). Writes ``benchmarks/results/bench_learning.json`` and one PNG of curves per reward
-(mean +- std over seeds). Run: ``python benchmarks/bench_learning.py`` (``--help``).
+Defaults are the published run: SumoHumans with AutoContact (``--set env.autocontact=true``: whoever
+falls first loses, so against a lifeless humanoid the adversary wins by staying up longer, the easiest
+win the games offer), dense and sparse, PPO and ERE, 3 seeds, 204,800 frames (50 batches of 4,096 from
+16 games on one physics thread), two runs at once. SumoAnts (``--game SumoAnts --set``) is the harder
+variant: winning needs a push, and the dense reward pays only for staying central and upright.
+Writes ``benchmarks/results/bench_learning<tag>.json`` and one PNG of curves per reward (mean +- std
+over seeds). Run: ``python benchmarks/bench_learning.py --tag _SumoHumans_autocontact`` (``--help``).
 """
 
 from __future__ import annotations
@@ -137,19 +141,19 @@ def plot(args, reward: str, groups: dict[str, list[dict]], path: Path) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--game", default="SumoAnts")
+    p.add_argument("--game", default="SumoHumans")
     p.add_argument("--victim", default="zero")
     p.add_argument("--rewards", nargs="+", default=["dense", "sparse"], choices=["dense", "sparse", "anneal"])
     p.add_argument("--methods", nargs="+", default=["ppo", "ere"], choices=sorted(METHODS))
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    p.add_argument("--frames", type=int, default=491_520, help="training frames per run")
+    p.add_argument("--frames", type=int, default=204_800, help="training frames per run")
     p.add_argument("--frames-per-batch", type=int, default=4096)
     p.add_argument("--games", type=int, default=16, help="games per worker (one worker)")
-    p.add_argument("--threads", type=int, default=2, help="physics threads")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+    p.add_argument("--threads", type=int, default=1, help="physics threads")
+    p.add_argument("--set", nargs="*", default=["env.autocontact=true"], metavar="KEY=VALUE",
                    help="extra training overrides, e.g. env.autocontact=true")
     p.add_argument("--last", type=int, default=3, help="final batches pooled as 'after'")
-    p.add_argument("--jobs", type=int, default=1, help="runs at once")
+    p.add_argument("--jobs", type=int, default=2, help="runs at once")
     p.add_argument("--tag", default="", help="suffix of the result files")
     p.add_argument("--runs-dir", default=None, help="keep the runs (checkpoints, metrics) here (default: a temp dir)")
     p.add_argument("--replot", action="store_true", help="only redraw the PNGs from the JSON of --tag")

@@ -1,10 +1,11 @@
 """The loop learns, and ERE revises in the right direction, on real (short) runs.
 
-Learning: SumoAnts adversary vs the lifeless ``zero`` victim, dense reward, plain PPO. The games of a
-batched env all reset together, so the per-step reward drifts with the episode phase even for a fixed
-policy; the reference is therefore the *same seeded run with the optimiser step disabled* (a frozen
-policy on the same schedule), not the first batch. The margin comes from measured seed-to-seed spread
-(see ``MARGIN``).
+Learning: SumoHumans adversary vs the lifeless ``zero`` victim with Gleave et al.'s AutoContact rule
+(whoever falls first loses), dense reward, plain PPO: the easiest task the games offer, where the
+adversary must learn to stay up (``benchmarks/bench_learning.py``: win rate 0.22 -> 0.75 in 204,800
+frames, every seed). The games of a batched env reset together, so the per-step reward drifts with
+the episode phase even for a fixed policy; the reference is therefore the *same seeded run with the
+optimiser step disabled* (a frozen policy on the same schedule), not the first batch.
 """
 
 from __future__ import annotations
@@ -23,22 +24,20 @@ from torchrl_ere.training.metrics import read_metrics
 
 pytestmark = pytest.mark.slow
 
-# 8 batches of 32 games x 32 steps; a higher lr and more epochs than the paper's so that 7 updates show.
-LEARN = ["env=SumoAnts", "victim=zero", "env.reward=dense", "revision=none", "experiment=smoke",
-         "experiment.total_frames=8192", "experiment.frames_per_batch=1024", "experiment.games_per_worker=32",
-         "experiment.threads_per_worker=1", "experiment.checkpoint_every=1000", "ppo.lr=0.003", "ppo.epochs=10"]
+# 8 batches of 16 games x 128 steps; a higher lr and more epochs than the paper's so that 7 updates show.
+LEARN = ["env=SumoHumans", "env.autocontact=true", "victim=zero", "env.reward=dense", "revision=none",
+         "experiment=smoke", "experiment.total_frames=16384", "experiment.frames_per_batch=2048",
+         "experiment.games_per_worker=16", "experiment.threads_per_worker=1", "experiment.checkpoint_every=1000",
+         "ppo.lr=0.003", "ppo.epochs=10"]
 LAST = 3
 """Batches averaged at the end of the run."""
-MARGIN = 0.005
+MARGIN = 0.025
 """Per-step dense reward that training must add over the frozen policy (last 3 of 8 batches).
 
-Measured on this config (lr 3e-3): trained - frozen = seed 0 +0.0109, seed 1 -0.0015; the frozen
-policy alone gives 0.2745 / 0.2676 for seeds 0 / 1. The seed-to-seed spread of the gain (~0.009) is as
-large as the gain: 8,192 frames do NOT robustly show learning, only seed 0 clears the margin. The run is
-deterministic, so seed 0 is asserted as a regression check. Mutations measured on seed 0: policy-gradient
-sign flipped -0.0158, optimizer.step() skipped 0.0000 (the frozen run
-itself; measured on the previous 6-batch config), normaliser returning
-zeros +0.0007: all three fail."""
+Measured on this config: trained - frozen = +0.046 (seed 0), +0.043 (seed 1), +0.055 (seed 2), with
+the frozen policy at -0.101 / -0.089 / -0.104; single batches scatter by about +-0.03. The run is
+deterministic, so seed 0 is asserted. Mutations measured on seed 0: policy-gradient sign flipped
+(``loss_objective`` negated) +0.008, optimizer.step() skipped 0 (the frozen run itself): both fail."""
 
 
 def config(*overrides: str):
