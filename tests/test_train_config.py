@@ -78,8 +78,7 @@ def test_option_files_hold_only_what_differs_from_the_schema():
 def test_paper_preset_is_gleave_et_al_scale(fake_zoo):
     e = to_train_config(composed("experiment=paper")).experiment
     assert (e.total_frames, e.frames_per_batch) == (20_000_000, 16_384) and e.frames_per_batch % e.games == 0
-    # one collector process per core, each on one physics thread
-    assert e.collector == "multi_sync" and e.threads_per_worker == 1 and e.num_workers == (os.cpu_count() or 1)
+    assert e.collector == "single" and e.num_workers == max(1, (os.cpu_count() or 1) // e.threads_per_worker)
 
 
 @pytest.mark.parametrize("group", sorted(set(GROUPS) - {"experiment"}) + ["experiment"])
