@@ -13,7 +13,14 @@ machine load hits all alike (the reference is re-measured right before each (N, 
   is called once per step for all games; ``ZeroPlayer`` if ``TORCHRL_ERE_ZOO`` is unset.
 
 Rates are env steps (frames) per second over all N games; ``ratio = rate / (T x raw)`` per repeat,
-then the median over repeats. One torch thread. Writes ``benchmarks/results/bench_batched.json``.
+then the median over repeats. One torch thread.
+
+``--own-states`` adds a second reference per (N, threads): ``own``, the single-thread raw rate of the
+very states the ``env`` measurement visits (each game's full physics state before each step and that
+step's controls, recorded in an untimed rerun of the same seeded run, then replayed through
+``mj_step`` x frame skip + ``mj_rnePostConstraint`` one by one). Physics costs depend on the states
+(a standing zoo victim against a flailing adversary touches more than two random players), so
+``env / (T x own)`` is the share of the physical limit of that exact workload. Writes ``benchmarks/results/bench_batched.json``.
 
 Usage::
 
@@ -91,6 +98,37 @@ def core_rate(name: str, n: int, threads: int, frames: int) -> float:
     return rate
 
 
+def own_states_rate(name: str, n: int, threads: int, frames: int) -> float:
+    """Single-thread raw rate of the states ``env_rate(name, n, threads, frames)`` visits (see module doc)."""
+    env, actions, steps = _adversary_env(name, n, threads, frames)
+    physics, spec = env.game.physics, mujoco.mjtState.mjSTATE_FULLPHYSICS
+    size = mujoco.mj_stateSize(physics.models[0], spec)
+    td = env.reset()
+    for t in range(3):
+        _, td = env.step_and_maybe_reset(td.set("action", actions[t]))
+    recorded = []
+    for t in range(3, steps + 3):
+        before = np.empty((n, size))
+        for i in range(n):
+            mujoco.mj_getState(physics.models[i], physics.datas[i], before[i], spec)
+        _, td = env.step_and_maybe_reset(td.set("action", actions[t]))
+        recorded.append((before, physics.ctrl.copy()))
+    models, frame_skip = physics.models, env.game.frame_skip
+    datas = {id(m): mujoco.MjData(m) for m in models}
+    elapsed = 0.0
+    for before, ctrl in recorded:
+        for i, m in enumerate(models):
+            d = datas[id(m)]
+            mujoco.mj_setState(m, d, before[i], spec)
+            d.ctrl[:] = ctrl[i]
+            start = time.perf_counter()
+            mujoco.mj_step(m, d, frame_skip)
+            mujoco.mj_rnePostConstraint(m, d)
+            elapsed += time.perf_counter() - start
+    env.game.close()
+    return steps * n / elapsed
+
+
 def make_victim(name: str, agent: int):
     from torchrl_ere.victims import make_player
     from torchrl_ere.victims.zoo import zoo_versions
@@ -101,13 +139,18 @@ def make_victim(name: str, agent: int):
     return make_player(f"zoo:{version}", name, agent, deterministic=True), f"zoo:{version}"
 
 
-def env_rate(name: str, n: int, threads: int, frames: int) -> float:
+def _adversary_env(name: str, n: int, threads: int, frames: int):
     adv = default_adversary(name)
     victim, _ = make_victim(name, 1 - adv)
     env = AdversaryEnv(name, victim, num_games=n, threads=threads, seed=0)
     steps = max(2, frames // n)
     dim = env.action_spec.shape[-1]
     actions = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (steps + 3, n, dim)), dtype=torch.float32)
+    return env, actions, steps
+
+
+def env_rate(name: str, n: int, threads: int, frames: int) -> float:
+    env, actions, steps = _adversary_env(name, n, threads, frames)
     td = env.reset()
     for t in range(3):  # warm-up (first calls of torch kernels)
         _, td = env.step_and_maybe_reset(td.set("action", actions[t]))
@@ -127,6 +170,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--frames", type=int, default=2000, help="frames per measurement")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--quick", action="store_true", help="a short run: 600 frames, 1 repeat, N in 1, 32")
+    parser.add_argument("--own-states", action="store_true",
+                        help="also the raw rate of the env run's own states as a reference (module doc)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     if args.quick:
@@ -138,6 +183,9 @@ def main(argv=None) -> dict:
     for name in args.games:
         samples = {"raw": [], **{f"{kind}_N{n}_T{t}": [] for kind in ("core", "env") for n, t in configs}}
         ratios = {key: [] for key in samples if key != "raw"}
+        if args.own_states:
+            samples.update({f"own_N{n}_T{t}": [] for n, t in configs})
+            ratios.update({f"env_vs_own_N{n}_T{t}": [] for n, t in configs})
         for _ in range(args.repeats):
             for n, t in configs:  # the reference right beside each pair: load drifts within seconds
                 raw = raw_rate(name, max(200, args.frames // 2))
@@ -147,6 +195,10 @@ def main(argv=None) -> dict:
                     rate = fn(name, n, t, args.frames)
                     samples[key].append(rate)
                     ratios[key].append(rate / (t * raw))
+                if args.own_states:
+                    own = own_states_rate(name, n, t, args.frames)
+                    samples[f"own_N{n}_T{t}"].append(own)
+                    ratios[f"env_vs_own_N{n}_T{t}"].append(samples[f"env_N{n}_T{t}"][-1] / (t * own))
         results[name] = {
             "victim": make_victim(name, 1 - default_adversary(name))[1],
             "raw_steps_per_s": statistics.median(samples["raw"]),
@@ -172,7 +224,7 @@ def main(argv=None) -> dict:
 def print_table(out: dict) -> None:
     """Ratios to threads x raw, one row per (N, threads), one column pair (core, env) per game."""
     games = list(out["games"])
-    keys = sorted({k.split("_", 1)[1] for g in games for k in out["games"][g]["ratios"]},
+    keys = sorted({k.removeprefix("core_") for g in games for k in out["games"][g]["ratios"] if k.startswith("core_")},
                   key=lambda k: tuple(int(p[1:]) for p in k.split("_")))
     print(f"load average at start {out['machine']['loadavg_at_start']}, at end {out['machine']['loadavg_at_end']}")
     print("ratio to (threads x single-thread raw);   " + "  ".join(
@@ -182,6 +234,10 @@ def print_table(out: dict) -> None:
         cells = "".join(f"{out['games'][g]['ratios'].get('core_' + key, float('nan')):>14.2f}"
                         f"{out['games'][g]['ratios'].get('env_' + key, float('nan')):>10.2f}" for g in games)
         print(f"{key:<10}{cells}")
+    if any(k.startswith("env_vs_own_") for g in games for k in out["games"][g]["ratios"]):
+        print("AdversaryEnv against threads x the raw rate of its own states: " + "  ".join(
+            f"{g} {key} {out['games'][g]['ratios'].get('env_vs_own_' + key, float('nan')):.2f}"
+            for g in games for key in keys if 'env_vs_own_' + key in out["games"][g]["ratios"]))
 
 
 if __name__ == "__main__":
