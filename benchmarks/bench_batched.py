@@ -16,9 +16,10 @@ Rates are env steps (frames) per second over all N games; ``ratio = rate / (T x 
 then the median over repeats. One torch thread.
 
 ``--own-states`` adds a second reference per (N, threads): ``own``, the single-thread raw rate of the
-very states the ``env`` measurement visits (each game's full physics state before each step and that
+very states the ``env`` measurement visits (each game's full integration state before each step and that
 step's controls, recorded in an untimed rerun of the same seeded run, then replayed through
-``mj_step`` x frame skip + ``mj_rnePostConstraint`` one by one). Physics costs depend on the states
+``mj_step`` x frame skip + ``mj_rnePostConstraint`` one by one, checked to reproduce the env's next state bit
+for bit). Physics costs depend on the states
 (a standing zoo victim against a flailing adversary touches more than two random players), so
 ``env / (T x own)`` is the share of the physical limit of that exact workload. Writes ``benchmarks/results/bench_batched.json``.
 
@@ -101,7 +102,7 @@ def core_rate(name: str, n: int, threads: int, frames: int) -> float:
 def own_states_rate(name: str, n: int, threads: int, frames: int) -> float:
     """Single-thread raw rate of the states ``env_rate(name, n, threads, frames)`` visits (see module doc)."""
     env, actions, steps = _adversary_env(name, n, threads, frames)
-    physics, spec = env.game.physics, mujoco.mjtState.mjSTATE_FULLPHYSICS
+    physics, spec = env.game.physics, mujoco.mjtState.mjSTATE_INTEGRATION  # physics + applied forces, mocap, eq
     size = mujoco.mj_stateSize(physics.models[0], spec)
     td = env.reset()
     for t in range(3):
@@ -111,12 +112,13 @@ def own_states_rate(name: str, n: int, threads: int, frames: int) -> float:
         before = np.empty((n, size))
         for i in range(n):
             mujoco.mj_getState(physics.models[i], physics.datas[i], before[i], spec)
-        _, td = env.step_and_maybe_reset(td.set("action", actions[t]))
-        recorded.append((before, physics.ctrl.copy()))
+        out, td = env.step_and_maybe_reset(td.set("action", actions[t]))
+        recorded.append((before, physics.ctrl.copy(), out["next", "done"].reshape(n).numpy()))
     models, frame_skip = physics.models, env.game.frame_skip
     datas = {id(m): mujoco.MjData(m) for m in models}
+    after = np.empty(size)
     elapsed = 0.0
-    for before, ctrl in recorded:
+    for t, (before, ctrl, done) in enumerate(recorded):
         for i, m in enumerate(models):
             d = datas[id(m)]
             mujoco.mj_setState(m, d, before[i], spec)
@@ -125,6 +127,10 @@ def own_states_rate(name: str, n: int, threads: int, frames: int) -> float:
             mujoco.mj_step(m, d, frame_skip)
             mujoco.mj_rnePostConstraint(m, d)
             elapsed += time.perf_counter() - start
+            if t + 1 < len(recorded) and not done[i]:  # the replay is the env's own step, bit for bit
+                mujoco.mj_getState(m, d, after, spec)
+                if not np.array_equal(after, recorded[t + 1][0][i]):
+                    raise RuntimeError(f"{name}: replaying game {i} step {t} did not reproduce the env's next state")
     env.game.close()
     return steps * n / elapsed
 

@@ -91,7 +91,9 @@ def test_multi_sync_collection_is_seeded():
     (y, _, _), = collect(cfg, 1)[0]
     assert torch.equal(x[OBS_KEY][:, 0], y[OBS_KEY][:, 0])
     assert torch.allclose(x["action"][:, 0], y["action"][:, 0], atol=1e-5)
-    assert not torch.allclose(x["action"][:2, 0], x["action"][2:, 0], atol=1e-2)  # each worker its own stream
+    # each worker its own stream: the standard-normal draws (action - loc) / scale differ between workers
+    noise = (x["action"] - x["loc"]) / x["scale"]
+    assert not torch.allclose(noise[:2, 0], noise[2:, 0], atol=1e-2)
 
 
 def test_batch_merge_and_env_transform_see_each_observation_once():

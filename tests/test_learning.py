@@ -2,8 +2,8 @@
 
 Learning: SumoHumans adversary vs the lifeless ``zero`` victim with Gleave et al.'s AutoContact rule
 (whoever falls first loses), dense reward, plain PPO: the easiest task the games offer, where the
-adversary must learn to stay up (``benchmarks/bench_learning.py``: win rate 0.22 -> 0.75 in 204,800
-frames, every seed). The games of a batched env reset together, so the per-step reward drifts with
+adversary must learn to stay up (``benchmarks/bench_learning.py``: win rate ~0.22 -> 0.58-0.75 in
+204,800 frames, every seed). The games of a batched env reset together, so the per-step reward drifts with
 the episode phase even for a fixed policy; the reference is therefore the *same seeded run with the
 optimiser step disabled* (a frozen policy on the same schedule), not the first batch.
 """
