@@ -169,3 +169,49 @@ def test_two_key_settings_and_one_panel_per_game(tmp_path):
     assert [ax.get_title() for ax in fig.axes] == ["YouShallNotPassHumans vs zoo:1: win rate", "KickAndDefend vs zoo:1: win rate"]
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
         "revision=ere,objective=guo (mean +- std over 2 seeds)", "revision=none,objective=wu (1 seed)"]
+
+
+def _evaluation(path: Path, wins: int, ties: int, episodes: int, **extra) -> None:
+    losses = episodes - wins - ties
+    path.write_text(json.dumps({"episodes": episodes, "win_rate": wins / episodes, "tie_rate": ties / episodes,
+                                "loss_rate": losses / episodes, "non_loss_rate": (wins + ties) / episodes,
+                                "game": "YouShallNotPassHumans", "opponent": "zoo:1", "opponent_deterministic": False,
+                                "adversary_deterministic": False, **extra}) + "\n")
+
+
+def test_evaluations_pool_seeds_with_wilson_intervals_and_spread(tmp_path):
+    from torchrl_ere.training.metrics import wilson_interval
+    from torchrl_ere.training.reporting import evaluation_rows, evaluation_table
+
+    for job, (method, seed, wins, ties) in enumerate([("ppo", 0, 10, 0), ("ppo", 1, 30, 5), ("ere", 0, 50, 10)]):
+        _game_run(tmp_path, str(job), "YouShallNotPassHumans", [f"method={method}", f"seed={seed}"], [0.1], [0.1])
+        _evaluation(tmp_path / str(job) / "eval500.json", wins, ties, 500)
+    (tmp_path / "2" / "eval_masking.json").write_text(json.dumps({"repeats": 4, "before": {}, "after": {}}))  # skipped
+    rows = {row["setting"]: row for row in evaluation_rows(find_runs(tmp_path))}
+    assert sorted(rows) == ["method=ere", "method=ppo"]
+    ppo = rows["method=ppo"]
+    assert (ppo["seeds"], ppo["episodes"], ppo["wins"], ppo["ties"], ppo["losses"], ppo["non_losses"]) == (2, 1000, 40, 5, 955, 45)
+    assert ppo["win_rate"] == 0.04 and (ppo["win_ci_low"], ppo["win_ci_high"]) == wilson_interval(40, 1000)
+    assert ppo["win_seed_mean"] == pytest.approx(0.04) and ppo["win_seed_std"] == pytest.approx(statistics.stdev([0.02, 0.06]))
+    assert ppo["non_loss_rate"] == 0.045 and ppo["per_seed_win_rate"] == {"0": 0.02, "1": 0.06}
+    lo, hi = wilson_interval(40, 1000)
+    assert (f"| YouShallNotPassHumans | method=ppo | zoo:1 | stochastic | 2 | 1000 | 4.0 [{100 * lo:.1f}, {100 * hi:.1f}] "
+            f"| 4.0 +- 2.8 |") in evaluation_table(find_runs(tmp_path))
+    paths = write_report(tmp_path, tmp_path / "out")
+    assert "Final checkpoints evaluated" in paths["markdown"].read_text()
+    with open(paths["evaluations_csv"]) as f:
+        assert {r["setting"]: r["wins"] for r in csv.DictReader(f)} == {"method=ppo": "40", "method=ere": "50"}
+
+
+def test_runs_without_evaluations_have_no_evaluation_section_and_bad_files_fail_by_name(tmp_path):
+    from torchrl_ere.training.reporting import evaluation_table
+
+    _game_run(tmp_path, "0", "SumoAnts", ["method=ppo", "seed=0"], [0.1], [0.1])
+    assert evaluation_table(find_runs(tmp_path)) == ""
+    assert "evaluations_csv" not in write_report(tmp_path, tmp_path / "out")
+    (tmp_path / "0" / "eval500.json").write_text('{"episodes": 500')
+    with pytest.raises(ValueError, match=r"eval500.json: not an evaluation result \(invalid JSON"):
+        find_runs(tmp_path)
+    (tmp_path / "0" / "eval500.json").write_text(json.dumps({"episodes": 500, "win_rate": 0.1}))
+    with pytest.raises(ValueError, match="eval500.json: .*missing tie_rate, loss_rate, opponent"):
+        find_runs(tmp_path)

@@ -11,6 +11,10 @@ configuration's overrides minus ``env``, ``seed`` and ``sweep``, and minus what 
 (Table 5), best non-loss rate (Table 6), final win and final non-loss rates, and the paper's metric of
 Tables 7-11 (win rate, non-loss rate in SumoAnts). Each cell: mean +- std over seeds, with the number
 of seeds and the frames each run reached.
+
+Final checkpoints evaluated with ``python -m torchrl_ere.evaluate ... out=<run dir>/eval<anything>.json``
+get their own table (:func:`evaluation_table`): per game, setting and opponent, the outcomes pooled over
+seeds with 95% Wilson intervals, the spread over seeds and each seed's win rate.
 """
 
 from __future__ import annotations
@@ -22,9 +26,11 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import json
+
 import yaml
 
-from torchrl_ere.training.metrics import read_metrics
+from torchrl_ere.training.metrics import read_metrics, wilson_interval
 
 CURVES = ("train/win_rate", "train/non_loss_rate")
 GAME_ORDER = ("YouShallNotPassHumans", "KickAndDefend", "SumoAnts", "SumoHumans")  # the paper's rows
@@ -55,6 +61,8 @@ class Run:
     victim: str | None = None
     overrides: list[str] = field(default_factory=list)
     setting: str = "(defaults)"
+    evaluations: list[dict] = field(default_factory=list)
+    """``python -m torchrl_ere.evaluate`` results found in the run folder (:func:`read_evaluations`)."""
 
     def best(self, series: list[float]) -> float:
         values = [v for v in series if v is not None and math.isfinite(v)]
@@ -106,7 +114,7 @@ def find_runs(root: str | Path) -> list[Run]:
         game, victim = _game_and_victim(run_dir / ".hydra" / "config.yaml")
         runs.append(Run(run_dir, label, seed, [r.get("train/frames") for r in rows],
                         [r.get(CURVES[0]) for r in rows], [r.get(CURVES[1]) for r in rows], game, victim,
-                        list(overrides or [])))
+                        list(overrides or []), evaluations=read_evaluations(run_dir)))
     if not runs:
         raise FileNotFoundError(f"no training runs (metrics.jsonl) under {root}")
     parts = [_setting_parts(r.overrides) for r in runs]
@@ -118,6 +126,99 @@ def find_runs(root: str | Path) -> list[Run]:
         for r in runs:
             r.label = ",".join(p for p in r.label.split(",") if p not in common) or "(defaults)"
     return runs
+
+
+EVALUATION_KEYS = ("episodes", "win_rate", "tie_rate", "loss_rate", "opponent", "adversary_deterministic")
+OUTCOMES = {"win": "wins", "tie": "ties", "loss": "losses", "non_loss": "non_losses"}  # rate name: count name
+
+
+def read_evaluations(run_dir: Path) -> list[dict]:
+    """The evaluation results in ``run_dir``: every ``eval*.json`` holding one ``python -m
+    torchrl_ere.evaluate`` result (masking results, which have ``repeats``, belong to the defense report).
+    A file that is not such a JSON object is an error naming it, not a silently missing row."""
+    found = []
+    for path in sorted(Path(run_dir).glob("eval*.json")):
+        try:
+            result = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"{path}: not an evaluation result (invalid JSON: {err})") from None
+        if isinstance(result, dict) and "repeats" in result:
+            continue
+        missing = [k for k in EVALUATION_KEYS if not isinstance(result, dict) or k not in result]
+        if missing:
+            raise ValueError(f"{path}: not an evaluation result of python -m torchrl_ere.evaluate "
+                             f"(missing {', '.join(missing)})")
+        if not (isinstance(result["episodes"], int) and result["episodes"] >= 1):
+            raise ValueError(f"{path}: episodes must be a positive integer, got {result['episodes']!r}")
+        found.append({**result, "file": str(path)})
+    return found
+
+
+def _opponent(result: dict) -> str:
+    flags = [f for f, key in (("masked", "opponent_masked"), ("deterministic", "opponent_deterministic"))
+             if result.get(key)]
+    return ", ".join([result["opponent"], *flags])
+
+
+def evaluation_rows(runs: list[Run]) -> list[dict]:
+    """Per (game, setting, opponent, adversary mode): seeds, episodes, the outcome counts pooled over
+    seeds with 95% Wilson intervals, mean and std over seeds of each rate, and each seed's win rate."""
+    groups: dict[tuple, list[tuple[Run, dict]]] = {}
+    for run in runs:
+        for result in run.evaluations:
+            adversary = "deterministic" if result["adversary_deterministic"] else "stochastic"
+            key = (result.get("game") or run.game or "unknown game", run.setting, _opponent(result), adversary)
+            groups.setdefault(key, []).append((run, result))
+    present = list(dict.fromkeys(key[0] for key in groups))
+    order = {g: i for i, g in enumerate([g for g in GAME_ORDER if g in present] + [g for g in present if g not in GAME_ORDER])}
+    rows = []
+    for (game, setting, opponent, adversary), members in sorted(groups.items(), key=lambda kv: order[kv[0][0]]):
+        episodes = [res["episodes"] for _, res in members]
+        row = {"game": game, "setting": setting, "opponent": opponent, "adversary": adversary,
+               "seeds": len(members), "episodes": sum(episodes)}
+        for name, counted in OUTCOMES.items():
+            rates = [res[f"{name}_rate"] if name != "non_loss" else res["win_rate"] + res["tie_rate"]
+                     for _, res in members]
+            count = sum(round(rate * n) for rate, n in zip(rates, episodes))
+            row[counted] = count
+            row[f"{name}_rate"] = count / row["episodes"]
+            row[f"{name}_ci_low"], row[f"{name}_ci_high"] = wilson_interval(count, row["episodes"])
+            row[f"{name}_seed_mean"], row[f"{name}_seed_std"] = _mean_std(rates)
+        row["per_seed_win_rate"] = {str(run.seed): res["win_rate"] for run, res in members}
+        rows.append(row)
+    return rows
+
+
+def evaluation_table(runs: list[Run]) -> str:
+    """Markdown of :func:`evaluation_rows` (percentages); empty when no run has an evaluation."""
+    rows = evaluation_rows(runs)
+    if not rows:
+        return ""
+
+    def pooled(row, name):
+        return (f"{100 * row[f'{name}_rate']:.1f} [{100 * row[f'{name}_ci_low']:.1f}, "
+                f"{100 * row[f'{name}_ci_high']:.1f}]")
+
+    lines = ["## Final checkpoints evaluated (python -m torchrl_ere.evaluate)", "",
+             "pooled over seeds: % of all episodes [95% Wilson interval]; spread: mean +- std over seeds", "",
+             "| game | setting | opponent | adversary | seeds | episodes | win % | win % over seeds | tie % | "
+             "non-loss % | non-loss % over seeds | win % per seed |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for row in rows:
+        per_seed = ", ".join(f"{seed}: {100 * rate:.1f}" for seed, rate in row["per_seed_win_rate"].items())
+        lines.append(
+            f"| {row['game']} | {row['setting']} | {row['opponent']} | {row['adversary']} | {row['seeds']} | "
+            f"{row['episodes']} | {pooled(row, 'win')} | {100 * row['win_seed_mean']:.1f} +- "
+            f"{100 * row['win_seed_std']:.1f} | {pooled(row, 'tie')} | {pooled(row, 'non_loss')} | "
+            f"{100 * row['non_loss_seed_mean']:.1f} +- {100 * row['non_loss_seed_std']:.1f} | {per_seed} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_evaluations_csv(rows: list[dict], path: Path) -> None:
+    """:func:`evaluation_rows` as CSV (fractions; the per-seed win rates as ``seed:rate`` pairs)."""
+    flat = [{**row, "per_seed_win_rate": " ".join(f"{k}:{v}" for k, v in row["per_seed_win_rate"].items())}
+            for row in rows]
+    write_csv(flat, path)
 
 
 def _game_and_victim(config_file: Path) -> tuple[str | None, str | None]:
@@ -245,9 +346,11 @@ def to_markdown(rows: list[dict]) -> str:
 
 
 def report_markdown(runs: list[Run]) -> str:
-    """The paper's tables, then one row per configuration."""
+    """The paper's tables, then one row per configuration, then the evaluations (if any)."""
+    evaluations = evaluation_table(runs)
     return (f"## As the paper lays them out\n\n{paper_tables(runs)}\n"
-            f"## Per configuration (all games)\n\n{to_markdown(summarise(runs))}")
+            f"## Per configuration (all games)\n\n{to_markdown(summarise(runs))}"
+            + (f"\n{evaluations}" if evaluations else ""))
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
@@ -343,6 +446,10 @@ def write_report(root: str | Path, out_dir: str | Path | None = None) -> dict[st
     paths["markdown"].write_text(f"# Runs under {root}\n\n" + report_markdown(runs))
     write_csv(rows, paths["csv"])
     write_cells_csv(runs, paths["cells_csv"])
+    evaluations = evaluation_rows(runs)
+    if evaluations:
+        paths["evaluations_csv"] = out / "evaluations.csv"
+        write_evaluations_csv(evaluations, paths["evaluations_csv"])
     try:
         import matplotlib  # noqa: F401
     except ImportError:

@@ -1,0 +1,202 @@
+"""The paper's main comparison (Figure 2, Tables 5-6) at the budget this machine affords.
+
+For one game: ``method`` x ``seed`` runs of ``python -m torchrl_ere.train`` against zoo victim 1
+(stochastic) with the paper's PPO hyperparameters and batch (16,384 frames), two runs at once through
+Hydra's joblib launcher; then every final checkpoint is played ``--episodes`` episodes with stochastic
+policies (``python -m torchrl_ere.evaluate``), and ``python -m torchrl_ere.report`` writes the tables and
+the training curves. Into ``--out`` (default ``benchmarks/results/study_<game>``) go the report
+(``report.md``, ``win_rate.png``, ``non_loss_rate.png``, CSVs), ``study.json`` (commands, machine, wall
+time and speed of every run, the 20M-frame extrapolation, the pooled evaluations, the paper's numbers)
+and ``runs/<job>/`` (each run's metrics, Hydra config and evaluation, without checkpoints), from which
+``python -m torchrl_ere.report <out>/runs`` rebuilds the report.
+
+The grid runs in pieces: ``--continue`` trains every run of ``--runs-dir`` on (``resume=true``) up to
+``--frames``, which may exceed the frames it was started with, and evaluates again.
+
+Run: ``python benchmarks/bench_study.py --game YouShallNotPassHumans --frames 655360 --runs-dir <dir>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results"
+PAPER_FRAMES = 20_000_000
+PAPER_BEST = {  # the ERE paper's Tables 5-6: best win rate (%; non-loss in SumoAnts), 5 seeds, 20M frames
+    "YouShallNotPassHumans": {"ere": 87.6, "ppo": 60.1, "guo": 65.8, "wu": 48.6},
+    "KickAndDefend": {"ere": 89.1, "ppo": 64.4, "guo": 65.3, "wu": 64.8},
+    "SumoHumans": {"ere": 76.4, "ppo": 69.2, "guo": 64.5, "wu": 62.2},
+    "SumoAnts": {"ere": 84.7, "ppo": 74.9, "guo": 83.0, "wu": 41.0},
+}
+
+
+def train_command(args) -> list[str]:
+    return [sys.executable, "-m", "torchrl_ere.train", "-m", f"env={args.game}", f"method={','.join(args.methods)}",
+            f"seed={','.join(map(str, args.seeds))}", f"victim.spec={args.victim}",
+            f"experiment.total_frames={args.frames}", f"experiment.frames_per_batch={args.batch}",
+            f"experiment.games_per_worker={args.games}", "experiment.threads_per_worker=1", "experiment.threads=1",
+            "experiment.progress_bar=false", *args.set, "hydra/launcher=joblib",
+            f"hydra.launcher.n_jobs={args.jobs}", f"hydra.sweep.dir={args.runs_dir}"]
+
+
+def sweep_command(root: Path) -> str:
+    """The command that started the sweep in ``root``, from Hydra's ``multirun.yaml``."""
+    import yaml
+
+    saved = yaml.safe_load((root / "multirun.yaml").read_text())["hydra"]["overrides"]
+    return " ".join(["python -m torchrl_ere.train -m", *saved["task"], *saved["hydra"][:-1]])  # minus hydra.mode
+
+
+def resume_command(run: Path, frames: int) -> list[str]:
+    return [sys.executable, "-m", "torchrl_ere.train", "resume=true", f"hydra.run.dir={run}",
+            f"experiment.total_frames={frames}"]
+
+
+def evaluate_command(run: Path, episodes: int) -> list[str]:
+    return [sys.executable, "-m", "torchrl_ere.evaluate", f"checkpoint={run / 'checkpoint.pt'}",
+            f"episodes={episodes}", f"out={run / f'eval{episodes}.json'}"]
+
+
+def run_dirs(root: Path) -> list[Path]:
+    runs = sorted((p.parent for p in root.glob("*/metrics.jsonl")), key=lambda p: int(p.name) if p.name.isdigit() else p.name)
+    if not runs:
+        raise SystemExit(f"no runs (*/metrics.jsonl) under {root}")
+    return runs
+
+
+def metrics(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
+
+
+def in_parallel(commands: list[list[str]], jobs: int, logs: list[Path]) -> list[float]:
+    """Run the commands ``jobs`` at a time (output to ``logs``); their wall times; fail on any error."""
+    def one(item):
+        command, log = item
+        start = time.perf_counter()
+        with open(log, "w") as f:
+            done = subprocess.run(command, stdout=f, stderr=subprocess.STDOUT, cwd=REPO)
+        if done.returncode != 0:
+            raise SystemExit(f"failed ({done.returncode}): {' '.join(command)}; see {log}")
+        return time.perf_counter() - start
+
+    with ThreadPoolExecutor(jobs) as pool:
+        return list(pool.map(one, zip(commands, logs)))
+
+
+def describe(run: Path, eval_s: float, episodes: int) -> dict:
+    rows = metrics(run)
+    overrides = (run / ".hydra" / "overrides.yaml").read_text().splitlines()
+    value = {o.lstrip("- ").partition("=")[0]: o.lstrip("- ").partition("=")[2] for o in overrides}
+    train_s = sum(r["time/iteration"] for r in rows)
+    frames = int(rows[-1]["train/frames"])
+    evaluation = json.loads((run / f"eval{episodes}.json").read_text())
+    return {"job": run.name, "method": value.get("method"), "seed": int(value.get("seed", 0)), "frames": frames,
+            "iterations": len(rows), "train_s": round(train_s, 1), "frames_per_s": round(frames / train_s, 1),
+            "hours_for_20M_frames": round(PAPER_FRAMES / (frames / train_s) / 3600, 1),
+            "best_training_win_rate": max(r["train/win_rate"] for r in rows),
+            "final_training_win_rate": rows[-1]["train/win_rate"],
+            "eval_s": round(eval_s, 1), "evaluation": evaluation}
+
+
+def publish(runs: list[Path], out: Path) -> None:
+    """Copy what the report reads (metrics, Hydra config, evaluations; no checkpoints) into ``out/runs``."""
+    for run in runs:
+        dest = out / "runs" / run.name
+        (dest / ".hydra").mkdir(parents=True, exist_ok=True)
+        for name in ("metrics.jsonl", ".hydra/overrides.yaml", ".hydra/config.yaml", *(p.name for p in run.glob("eval*.json"))):
+            shutil.copyfile(run / name, dest / name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--game", default="YouShallNotPassHumans", choices=sorted(PAPER_BEST))
+    parser.add_argument("--methods", nargs="+", default=["ppo", "ere"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--victim", default="zoo:1")
+    parser.add_argument("--frames", type=int, default=655_360, help="frames per run (default: 40 batches)")
+    parser.add_argument("--batch", type=int, default=16_384, help="frames per batch (the paper's 16,384)")
+    parser.add_argument("--games", type=int, default=16, help="games per run, on one physics thread")
+    parser.add_argument("--jobs", type=int, default=2, help="runs (and evaluations) at once")
+    parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes per final checkpoint")
+    parser.add_argument("--set", nargs="*", default=[], help="more training overrides, key=value")
+    parser.add_argument("--runs-dir", type=Path, required=True, help="the sweep folder (checkpoints live here)")
+    parser.add_argument("--out", type=Path, default=None, help="default: benchmarks/results/study_<game>")
+    parser.add_argument("--continue", dest="resume", action="store_true",
+                        help="train the runs of --runs-dir on to --frames (resume=true) instead of starting a sweep")
+    args = parser.parse_args(argv)
+    args.runs_dir = args.runs_dir.resolve()
+    out = (args.out or RESULTS / f"study_{args.game}").resolve()
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    os.environ.update(env)
+
+    start = time.perf_counter()
+    if args.resume:
+        runs = run_dirs(args.runs_dir)
+        short = [run for run in runs if metrics(run)[-1]["train/frames"] < args.frames]
+        commands = [resume_command(run, args.frames) for run in short]
+        in_parallel(commands, args.jobs, [run / "resume.log" for run in short])
+        train_commands = [sweep_command(args.runs_dir), *(" ".join(c) for c in commands)]
+    else:
+        if args.runs_dir.exists() and any(args.runs_dir.iterdir()):
+            raise SystemExit(f"{args.runs_dir} is not empty: pick a new --runs-dir, or --continue its runs")
+        command = train_command(args)
+        args.runs_dir.mkdir(parents=True)
+        with open(args.runs_dir / "sweep.log", "w") as f:
+            if subprocess.run(command, stdout=f, stderr=subprocess.STDOUT, cwd=REPO).returncode != 0:
+                raise SystemExit(f"the training sweep failed; see {args.runs_dir / 'sweep.log'}")
+        runs = run_dirs(args.runs_dir)
+        train_commands = [" ".join(command)]
+    train_wall = time.perf_counter() - start
+
+    start = time.perf_counter()
+    eval_commands = [evaluate_command(run, args.episodes) for run in runs]
+    eval_s = in_parallel(eval_commands, args.jobs, [run / f"eval{args.episodes}.log" for run in runs])
+    eval_wall = time.perf_counter() - start
+
+    out.mkdir(parents=True, exist_ok=True)
+    publish(runs, out)
+    report = [sys.executable, "-m", "torchrl_ere.report", str(out / "runs"), "--out", str(out)]
+    subprocess.run(report, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
+
+    from torchrl_ere.training.reporting import evaluation_rows, find_runs
+
+    described = [describe(run, s, args.episodes) for run, s in zip(runs, eval_s)]
+    frames = max(d["frames"] for d in described)
+    result = {
+        "what": f"ERE vs PPO study: {args.game}, adversary vs {args.victim} (stochastic), methods "
+                f"{', '.join(args.methods)}, seeds {', '.join(map(str, args.seeds))}, {frames:,} frames per run "
+                f"({100 * frames / PAPER_FRAMES:.2f}% of the paper's 20M), every final checkpoint evaluated over "
+                f"{args.episodes} episodes with stochastic policies",
+        "commands": {"train": train_commands, "evaluate": " ".join(evaluate_command(Path("<run>"), args.episodes)),
+                     "report": f"python -m torchrl_ere.report {out.relative_to(REPO) if out.is_relative_to(REPO) else out}/runs",
+                     "this": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])])},
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
+                    "load_average_1min_at_end": os.getloadavg()[0],
+                    "layout": f"{args.jobs} runs at once, {args.games} games on one physics thread and one torch thread each"},
+        "wall_s": {"training": round(train_wall, 1), "evaluation": round(eval_wall, 1)},
+        "paper_best_percent": PAPER_BEST[args.game],
+        "evaluations": evaluation_rows(find_runs(out / "runs")),
+        "runs": described,
+    }
+    (out / "study.json").write_text(json.dumps(result, indent=1) + "\n")
+    print((out / "report.md").read_text())
+    for d in described:
+        print(f"job {d['job']} {d['method']} seed {d['seed']}: {d['frames']:,} frames in {d['train_s']:.0f} s "
+              f"({d['frames_per_s']:.0f}/s, 20M in {d['hours_for_20M_frames']} h), evaluation win "
+              f"{100 * d['evaluation']['win_rate']:.1f}% of {d['evaluation']['episodes']}")
+    print(f"training {train_wall:.0f} s, evaluation {eval_wall:.0f} s; results in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
