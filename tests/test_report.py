@@ -215,3 +215,22 @@ def test_runs_without_evaluations_have_no_evaluation_section_and_bad_files_fail_
     (tmp_path / "0" / "eval500.json").write_text(json.dumps({"episodes": 500, "win_rate": 0.1}))
     with pytest.raises(ValueError, match="eval500.json: .*missing tie_rate, loss_rate, opponent"):
         find_runs(tmp_path)
+
+
+def test_best_rate_skips_rows_whose_window_is_not_yet_full(tmp_path):
+    """A first batch of 3 finished episodes with 2 wins (67%) is not the run's best; with no full window, all rows count."""
+    run = tmp_path / "0"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "overrides.yaml").write_text("- seed=0\n")
+    (run / ".hydra" / "config.yaml").write_text("experiment: {window: 100}\n")
+    rows = [(3, 0.67), (60, 0.2), (60, 0.3), (60, 0.25)]  # (episodes finished in the batch, rolling win rate)
+    with open(run / "metrics.jsonl", "w") as f:
+        for i, (episodes, win) in enumerate(rows):
+            f.write(json.dumps({"train/frames": 1000.0 * (i + 1), "train/episodes": episodes, "train/win_rate": win,
+                                "train/non_loss_rate": win}) + "\n")
+    (r,) = find_runs(tmp_path)
+    assert r.full_window == [False, False, True, True]
+    assert r.best(r.win) == 0.3 and r.final(r.win) == 0.25
+    (run / ".hydra" / "config.yaml").write_text("experiment: {window: 1000}\n")
+    (r,) = find_runs(tmp_path)
+    assert r.best(r.win) == 0.67

@@ -3,7 +3,9 @@
 A run is a directory holding ``metrics.jsonl`` (written by the loop) and Hydra's
 ``.hydra/overrides.yaml``. Runs are grouped into configurations by their overrides minus ``seed``
 (and Hydra's own); per configuration the summary gives mean +- std over seeds of the best and the
-final win and non-loss rates (rolling over the last ``experiment.window`` episodes, as logged).
+final win and non-loss rates (rolling over the last ``experiment.window`` episodes, as logged). The best
+is taken over the rows whose window is full (at least ``window`` episodes finished so far), so a lucky
+first batch of a few episodes is not a run's best; a run that never fills its window uses all rows.
 
 The paper's layout (:func:`paper_tables`): rows = games (the paper's order), columns = settings (a
 configuration's overrides minus ``env``, ``seed`` and ``sweep``, and minus what all runs share, so a
@@ -20,6 +22,7 @@ seeds with 95% Wilson intervals, the spread over seeds and each seed's win rate.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import statistics
 import warnings
@@ -61,12 +64,15 @@ class Run:
     victim: str | None = None
     overrides: list[str] = field(default_factory=list)
     setting: str = "(defaults)"
+    full_window: list[bool] = field(default_factory=list)
+    """Per row: at least ``experiment.window`` episodes had finished (rows without episode counts: True)."""
     evaluations: list[dict] = field(default_factory=list)
     """``python -m torchrl_ere.evaluate`` results found in the run folder (:func:`read_evaluations`)."""
 
     def best(self, series: list[float]) -> float:
         values = [v for v in series if v is not None and math.isfinite(v)]
-        return max(values) if values else math.nan
+        full = [v for v, f in zip(series, self.full_window) if f and v is not None and math.isfinite(v)]
+        return max(full or values) if values else math.nan
 
     def final(self, series: list[float]) -> float:
         values = [v for v in series if v is not None and math.isfinite(v)]
@@ -112,9 +118,12 @@ def find_runs(root: str | Path) -> list[Run]:
         label, seed = _label(overrides or [])
         rows = read_metrics(metrics)
         game, victim = _game_and_victim(run_dir / ".hydra" / "config.yaml")
+        window = _window(run_dir / ".hydra" / "config.yaml")
+        finished = itertools.accumulate(r.get("train/episodes", math.inf) for r in rows)
         runs.append(Run(run_dir, label, seed, [r.get("train/frames") for r in rows],
                         [r.get(CURVES[0]) for r in rows], [r.get(CURVES[1]) for r in rows], game, victim,
-                        list(overrides or []), evaluations=read_evaluations(run_dir)))
+                        list(overrides or []), full_window=[n >= window for n in finished],
+                        evaluations=read_evaluations(run_dir)))
     if not runs:
         raise FileNotFoundError(f"no training runs (metrics.jsonl) under {root}")
     parts = [_setting_parts(r.overrides) for r in runs]
@@ -231,6 +240,12 @@ def _game_and_victim(config_file: Path) -> tuple[str | None, str | None]:
     if spec is not None:
         spec += "".join(f", {flag}" for flag in ("masked", "deterministic") if victim.get(flag))
     return (cfg.get("env") or {}).get("name"), spec
+
+
+def _window(config_file: Path) -> int:
+    """The rolling window of the logged rates (``experiment.window``; 100 when no config says)."""
+    cfg = yaml.safe_load(config_file.read_text()) if config_file.is_file() else None
+    return int(((cfg or {}).get("experiment") or {}).get("window") or 100)
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
