@@ -75,10 +75,14 @@ def test_option_files_hold_only_what_differs_from_the_schema():
             assert set(values) <= set(schema[group]), f"{path}: {sorted(set(values) - set(schema[group]))}"
 
 
-def test_paper_preset_is_gleave_et_al_scale(fake_zoo):
+def test_paper_preset_is_gleave_et_al_scale(fake_zoo, monkeypatch):
     e = to_train_config(composed("experiment=paper")).experiment
     assert (e.total_frames, e.frames_per_batch) == (20_000_000, 16_384) and e.frames_per_batch % e.games == 0
-    assert e.collector == "single" and e.num_workers == max(1, (os.cpu_count() or 1) // e.threads_per_worker)
+    assert e.collector == "single"
+    # The layout follows the cores this process may use (a Slurm allocation), not the node's count.
+    for allowed, workers in ((2, 1), (9, 4), (16, 8), (1, 1)):
+        monkeypatch.setattr(os, "sched_getaffinity", lambda pid, n=allowed: set(range(n)), raising=False)
+        assert e.num_workers == workers and e.batch_size == 16_384
 
 
 @pytest.mark.parametrize("group", sorted(set(GROUPS) - {"experiment"}) + ["experiment"])

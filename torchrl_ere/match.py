@@ -19,7 +19,6 @@ import dataclasses
 import json
 import math
 import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -188,8 +187,10 @@ def run_match(cfg: MatchConfig, pool=None) -> dict:
 
     ``pool``: a ``multiprocessing`` pool to reuse across matches (of ``cfg.workers`` processes).
     """
+    from torchrl_ere.training.config import usable_cpus
+
     t0 = time.perf_counter()
-    workers = cfg.workers or min(os.cpu_count() or 1, math.ceil(cfg.episodes / cfg.batch))
+    workers = cfg.workers or min(usable_cpus(), math.ceil(cfg.episodes / cfg.batch))
     workers = max(1, min(workers, cfg.episodes))
     ids = list(range(cfg.episodes))
     chunks = [ids[w::workers] for w in range(workers)]

@@ -36,6 +36,15 @@ COLLECTORS = ("single", "multi_sync")
 DEVICES = re.compile(r"^(cpu|cuda(:\d+)?|auto)$")
 
 
+def usable_cpus() -> int:
+    """The cores this process may run on: its CPU affinity where the OS has one (a Slurm or container
+    allocation), else the machine's core count."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise ValueError(message)
@@ -112,7 +121,8 @@ class ExperimentConfig:
     collector: str = "single"
     """single (one Collector in the training process) or multi_sync (one collector process per worker)."""
     workers: Optional[int] = 1
-    """Env processes (single: 1 = in the training process); null = one per threads_per_worker cores."""
+    """Env processes (single: 1 = in the training process); null = one per threads_per_worker of the cores
+    this process may use (its CPU affinity: a Slurm job's allocation, not the node's core count)."""
     games_per_worker: int = 32
     """Games stepped together by each worker."""
     threads_per_worker: int = 2
@@ -143,7 +153,7 @@ class ExperimentConfig:
         """``workers``, with null resolved from this machine's core count."""
         if self.workers is not None:
             return self.workers
-        return max(1, (os.cpu_count() or 1) // self.threads_per_worker)
+        return max(1, usable_cpus() // self.threads_per_worker)
 
     @property
     def games(self) -> int:

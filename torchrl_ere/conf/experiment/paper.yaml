@@ -1,5 +1,5 @@
 # @package _global_
-# Gleave et al. 2020's scale: 20M frames, 16,384 frames per batch. Layout from this machine's cores:
+# Gleave et al. 2020's scale: 20M frames, 16,384 frames per batch. Layout from the cores this process may use:
 # one worker process per 2 cores (workers: null), 16 games each on 2 physics threads, 2 torch threads
 # for the memory and PPO updates. On 16 cores: 8 workers x 16 games x 128 frames per game.
 experiment:
