@@ -40,6 +40,23 @@ PAPER_BEST = {  # the ERE paper's Tables 5-6: best win rate (%; non-loss in Sumo
 }
 
 
+T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
+"""Two-sided 95% Student t quantiles by degrees of freedom (1.96 beyond)."""
+
+
+def welch_difference(a: list[float], b: list[float]) -> dict:
+    """Mean of ``b`` minus mean of ``a`` over seeds, with a 95% Welch interval (df rounded down: wider)."""
+    import statistics
+
+    va, vb = statistics.variance(a) / len(a), statistics.variance(b) / len(b)
+    diff = statistics.fmean(b) - statistics.fmean(a)
+    if va + vb == 0:
+        return {"difference": diff, "ci95": [diff, diff], "df": None}
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    half = T975.get(max(1, int(df)), 1.96) * (va + vb) ** 0.5
+    return {"difference": diff, "ci95": [diff - half, diff + half], "df": round(df, 2)}
+
+
 def train_command(args) -> list[str]:
     return [sys.executable, "-m", "torchrl_ere.train", "-m", f"env={args.game}", f"method={','.join(args.methods)}",
             f"seed={','.join(map(str, args.seeds))}", f"victim.spec={args.victim}",
@@ -188,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
         "evaluations": evaluation_rows(find_runs(out / "runs")),
         "runs": described,
     }
+    if len(args.methods) == 2 and len(args.seeds) > 1:  # the second method minus the first, over seeds
+        first, second = ([d["evaluation"]["win_rate"] for d in described if d["method"] == m] for m in args.methods)
+        result[f"{args.methods[1]}_minus_{args.methods[0]}_final_win_rate"] = welch_difference(first, second)
     (out / "study.json").write_text(json.dumps(result, indent=1) + "\n")
     print((out / "report.md").read_text())
     for d in described:
