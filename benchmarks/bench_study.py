@@ -110,13 +110,20 @@ def in_parallel(commands: list[list[str]], jobs: int, logs: list[Path]) -> list[
         return list(pool.map(one, zip(commands, logs)))
 
 
-def describe(run: Path, eval_s: float, episodes: int) -> dict:
+def evaluated(run: Path, episodes: int) -> bool:
+    """The run's evaluation exists and is of its final checkpoint (written after it)."""
+    result, timing = run / f"eval{episodes}.json", run / f"eval{episodes}.wall_s"
+    return result.is_file() and timing.is_file() and result.stat().st_mtime > (run / "checkpoint.pt").stat().st_mtime
+
+
+def describe(run: Path, episodes: int) -> dict:
     rows = metrics(run)
     overrides = (run / ".hydra" / "overrides.yaml").read_text().splitlines()
     value = {o.lstrip("- ").partition("=")[0]: o.lstrip("- ").partition("=")[2] for o in overrides}
     train_s = sum(r["time/iteration"] for r in rows)
     frames = int(rows[-1]["train/frames"])
     evaluation = json.loads((run / f"eval{episodes}.json").read_text())
+    eval_s = float((run / f"eval{episodes}.wall_s").read_text())
     return {"job": run.name, "method": value.get("method"), "seed": int(value.get("seed", 0)), "frames": frames,
             "iterations": len(rows), "train_s": round(train_s, 1), "frames_per_s": round(frames / train_s, 1),
             "hours_for_20M_frames": round(PAPER_FRAMES / (frames / train_s) / 3600, 1),
@@ -153,8 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.runs_dir = args.runs_dir.resolve()
     out = (args.out or RESULTS / f"study_{args.game}").resolve()
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    os.environ.update(env)
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
     start = time.perf_counter()
     if args.resume:
@@ -176,8 +182,11 @@ def main(argv: list[str] | None = None) -> int:
     train_wall = time.perf_counter() - start
 
     start = time.perf_counter()
-    eval_commands = [evaluate_command(run, args.episodes) for run in runs]
-    eval_s = in_parallel(eval_commands, args.jobs, [run / f"eval{args.episodes}.log" for run in runs])
+    stale = [run for run in runs if not evaluated(run, args.episodes)]  # a --continue re-publish reuses the rest
+    seconds = in_parallel([evaluate_command(run, args.episodes) for run in stale], args.jobs,
+                          [run / f"eval{args.episodes}.log" for run in stale])
+    for run, s in zip(stale, seconds):
+        (run / f"eval{args.episodes}.wall_s").write_text(f"{s:.1f}\n")
     eval_wall = time.perf_counter() - start
 
     out.mkdir(parents=True, exist_ok=True)
@@ -187,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from torchrl_ere.training.reporting import evaluation_rows, find_runs
 
-    described = [describe(run, s, args.episodes) for run, s in zip(runs, eval_s)]
+    described = [describe(run, args.episodes) for run in runs]
     frames = max(d["frames"] for d in described)
     result = {
         "what": f"ERE vs PPO study: {args.game}, adversary vs {args.victim} (stochastic), methods "
@@ -200,7 +209,10 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
                     "load_average_1min_at_end": os.getloadavg()[0],
                     "layout": f"{args.jobs} runs at once, {args.games} games on one physics thread and one torch thread each"},
-        "wall_s": {"training": round(train_wall, 1), "evaluation": round(eval_wall, 1)},
+        "wall_s": {"this_command_training": round(train_wall, 1), "this_command_evaluation": round(eval_wall, 1),
+                   "runs_training_sum": round(sum(d["train_s"] for d in described), 1),
+                   "runs_evaluation_sum": round(sum(d["eval_s"] for d in described), 1)},
+        "core_hours": round(sum(d["train_s"] + d["eval_s"] for d in described) / 3600, 2),
         "paper_best_percent": PAPER_BEST[args.game],
         "evaluations": evaluation_rows(find_runs(out / "runs")),
         "runs": described,
