@@ -29,6 +29,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from bench_learning import T975  # two-sided 95% t quantiles by degrees of freedom
+
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 PAPER_FRAMES = 20_000_000
@@ -40,8 +42,6 @@ PAPER_BEST = {  # the ERE paper's Tables 5-6: best win rate (%; non-loss in Sumo
 }
 
 
-T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
-"""Two-sided 95% Student t quantiles by degrees of freedom (1.96 beyond)."""
 
 
 def welch_difference(a: list[float], b: list[float]) -> dict:
