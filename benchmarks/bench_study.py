@@ -95,6 +95,11 @@ def metrics(run: Path) -> list[dict]:
     return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
 
 
+def shown(command: list[str]) -> str:
+    """A command as a user types it (``python``, not this interpreter's path)."""
+    return " ".join(["python" if command[0] == sys.executable else command[0], *command[1:]])
+
+
 def in_parallel(commands: list[list[str]], jobs: int, logs: list[Path]) -> list[float]:
     """Run the commands ``jobs`` at a time (output to ``logs``); their wall times; fail on any error."""
     def one(item):
@@ -165,10 +170,10 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     if args.resume:
         runs = run_dirs(args.runs_dir)
-        short = [run for run in runs if metrics(run)[-1]["train/frames"] < args.frames]
-        commands = [resume_command(run, args.frames) for run in short]
-        in_parallel(commands, args.jobs, [run / "resume.log" for run in short])
-        train_commands = [sweep_command(args.runs_dir), *(" ".join(c) for c in commands)]
+        trained = [run for run in runs if metrics(run)[-1]["train/frames"] < args.frames]
+        commands = [resume_command(run, args.frames) for run in trained]
+        in_parallel(commands, args.jobs, [run / "resume.log" for run in trained])
+        train_commands = [sweep_command(args.runs_dir), *map(shown, commands)]
     else:
         if args.runs_dir.exists() and any(args.runs_dir.iterdir()):
             raise SystemExit(f"{args.runs_dir} is not empty: pick a new --runs-dir, or --continue its runs")
@@ -177,8 +182,8 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.runs_dir / "sweep.log", "w") as f:
             if subprocess.run(command, stdout=f, stderr=subprocess.STDOUT, cwd=REPO).returncode != 0:
                 raise SystemExit(f"the training sweep failed; see {args.runs_dir / 'sweep.log'}")
-        runs = run_dirs(args.runs_dir)
-        train_commands = [" ".join(command)]
+        runs = trained = run_dirs(args.runs_dir)
+        train_commands = [shown(command)]
     train_wall = time.perf_counter() - start
 
     start = time.perf_counter()
@@ -197,29 +202,34 @@ def main(argv: list[str] | None = None) -> int:
     from torchrl_ere.training.reporting import evaluation_rows, find_runs
 
     described = [describe(run, args.episodes) for run in runs]
+    methods = list(dict.fromkeys(d["method"] for d in described))
+    seeds = sorted({d["seed"] for d in described})
     frames = max(d["frames"] for d in described)
+    invocation = {"command": " ".join(["python benchmarks/bench_study.py", *(argv if argv is not None else sys.argv[1:])]),
+                  "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "training_s": round(train_wall, 1),
+                  "evaluation_s": round(eval_wall, 1), "trained": [r.name for r in trained],
+                  "evaluated": [r.name for r in stale], "load_average_1min_at_end": os.getloadavg()[0]}
+    earlier = json.loads((out / "study.json").read_text()).get("invocations", []) if (out / "study.json").is_file() else []
     result = {
         "what": f"ERE vs PPO study: {args.game}, adversary vs {args.victim} (stochastic), methods "
-                f"{', '.join(args.methods)}, seeds {', '.join(map(str, args.seeds))}, {frames:,} frames per run "
+                f"{', '.join(methods)}, seeds {', '.join(map(str, seeds))}, {frames:,} frames per run "
                 f"({100 * frames / PAPER_FRAMES:.2f}% of the paper's 20M), every final checkpoint evaluated over "
                 f"{args.episodes} episodes with stochastic policies",
-        "commands": {"train": train_commands, "evaluate": " ".join(evaluate_command(Path("<run>"), args.episodes)),
-                     "report": f"python -m torchrl_ere.report {out.relative_to(REPO) if out.is_relative_to(REPO) else out}/runs",
-                     "this": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])])},
+        "commands": {"train": train_commands, "evaluate": shown(evaluate_command(Path("<run>"), args.episodes)),
+                     "report": f"python -m torchrl_ere.report {out.relative_to(REPO) if out.is_relative_to(REPO) else out}/runs"},
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
-                    "load_average_1min_at_end": os.getloadavg()[0],
                     "layout": f"{args.jobs} runs at once, {args.games} games on one physics thread and one torch thread each"},
-        "wall_s": {"this_command_training": round(train_wall, 1), "this_command_evaluation": round(eval_wall, 1),
-                   "runs_training_sum": round(sum(d["train_s"] for d in described), 1),
-                   "runs_evaluation_sum": round(sum(d["eval_s"] for d in described), 1)},
+        "invocations": [*earlier, invocation],
+        "runs_training_s_sum": round(sum(d["train_s"] for d in described), 1),
+        "runs_evaluation_s_sum": round(sum(d["eval_s"] for d in described), 1),
         "core_hours": round(sum(d["train_s"] + d["eval_s"] for d in described) / 3600, 2),
         "paper_best_percent": PAPER_BEST[args.game],
         "evaluations": evaluation_rows(find_runs(out / "runs")),
         "runs": described,
     }
-    if len(args.methods) == 2 and len(args.seeds) > 1:  # the second method minus the first, over seeds
-        first, second = ([d["evaluation"]["win_rate"] for d in described if d["method"] == m] for m in args.methods)
-        result[f"{args.methods[1]}_minus_{args.methods[0]}_final_win_rate"] = welch_difference(first, second)
+    if len(methods) == 2 and len(seeds) > 1:  # the second method minus the first, over seeds
+        first, second = ([d["evaluation"]["win_rate"] for d in described if d["method"] == m] for m in methods)
+        result[f"{methods[1]}_minus_{methods[0]}_final_win_rate"] = welch_difference(first, second)
     (out / "study.json").write_text(json.dumps(result, indent=1) + "\n")
     print((out / "report.md").read_text())
     for d in described:
