@@ -148,7 +148,8 @@ def publish(runs: list[Path], out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--game", default="YouShallNotPassHumans", choices=sorted(PAPER_BEST))
+    parser.add_argument("--game", default=None, choices=sorted(PAPER_BEST),
+                        help="default: YouShallNotPassHumans; with --continue, the game of the runs")
     parser.add_argument("--methods", nargs="+", default=["ppo", "ere"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--victim", default="zoo:1")
@@ -164,6 +165,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="train the runs of --runs-dir on to --frames (resume=true) instead of starting a sweep")
     args = parser.parse_args(argv)
     args.runs_dir = args.runs_dir.resolve()
+    if args.resume:  # the results folder is named after the runs' game, never a default's
+        import yaml
+
+        game = yaml.safe_load((run_dirs(args.runs_dir)[0] / ".hydra" / "config.yaml").read_text())["env"]["name"]
+        if args.game not in (None, game):
+            raise SystemExit(f"--game {args.game}, but the runs in {args.runs_dir} play {game}")
+        args.game = game
+    args.game = args.game or "YouShallNotPassHumans"
     out = (args.out or RESULTS / f"study_{args.game}").resolve()
     os.environ.setdefault("MUJOCO_GL", "egl")
 
