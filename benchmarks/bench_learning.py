@@ -39,6 +39,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from torchrl_ere.training.metrics import wilson_interval
+
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 METHODS = {"ppo": "revision=none", "ere": "revision=ere"}
@@ -48,14 +50,6 @@ CURVES = (("train/episode_reward", "episode env return"),
           ("train/step_reward", "env reward per frame"),
           ("train/batch_win_rate", "win rate (batch's finished episodes)"),
           ("train/batch_non_loss_rate", "non-loss rate (batch's finished episodes)"))
-
-
-def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    if n == 0:
-        return math.nan, math.nan
-    p, denom = successes / n, 1 + z * z / n
-    centre, half = (p + z * z / (2 * n)) / denom, z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def t_interval(values: list[float]) -> dict[str, float]:
@@ -106,9 +100,9 @@ def summarise(runs: list[dict], last: int) -> dict:
         wins, n = sum(s["wins"] for s in per_seed), sum(s["episodes"] for s in per_seed)
         non_losses = sum(s["non_losses"] for s in per_seed)
         out[phase] = {"episodes": n, "wins": wins, "win_rate": wins / n if n else math.nan,
-                      "win_rate_ci95": list(wilson(wins, n)), "non_losses": non_losses,
+                      "win_rate_ci95": list(wilson_interval(wins, n)), "non_losses": non_losses,
                       "non_loss_rate": non_losses / n if n else math.nan,
-                      "non_loss_rate_ci95": list(wilson(non_losses, n)),
+                      "non_loss_rate_ci95": list(wilson_interval(non_losses, n)),
                       "episode_return": t_interval([s["return"] for s in per_seed]),
                       "step_reward": t_interval([s["step_reward"] for s in per_seed]),
                       "per_seed": per_seed}
