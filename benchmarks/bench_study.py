@@ -121,15 +121,19 @@ def evaluated(run: Path, episodes: int) -> bool:
     return result.is_file() and timing.is_file() and result.stat().st_mtime > (run / "checkpoint.pt").stat().st_mtime
 
 
-def describe(run: Path, episodes: int) -> dict:
-    rows = metrics(run)
-    overrides = (run / ".hydra" / "overrides.yaml").read_text().splitlines()
-    value = {o.lstrip("- ").partition("=")[0]: o.lstrip("- ").partition("=")[2] for o in overrides}
+def method_of(run) -> str | None:
+    """The ``method=`` override of a ``reporting.Run`` (the method group composes several config nodes)."""
+    return next((o.partition("=")[2] for o in run.overrides if o.lstrip("+~").startswith("method=")), None)
+
+
+def describe(run, episodes: int) -> dict:
+    """One ``reporting.Run``: its method, seed, frames, training wall time and speed, and its evaluation."""
+    rows = metrics(run.path)
     train_s = sum(r["time/iteration"] for r in rows)
     frames = int(rows[-1]["train/frames"])
-    evaluation = json.loads((run / f"eval{episodes}.json").read_text())
-    eval_s = float((run / f"eval{episodes}.wall_s").read_text())
-    return {"job": run.name, "method": value.get("method"), "seed": int(value.get("seed", 0)), "frames": frames,
+    evaluation = json.loads((run.path / f"eval{episodes}.json").read_text())
+    eval_s = float((run.path / f"eval{episodes}.wall_s").read_text())
+    return {"job": run.path.name, "method": method_of(run), "seed": run.seed, "frames": frames,
             "iterations": len(rows), "train_s": round(train_s, 1), "frames_per_s": round(frames / train_s, 1),
             "hours_for_20M_frames": round(PAPER_FRAMES / (frames / train_s) / 3600, 1),
             "best_training_win_rate": max(r["train/win_rate"] for r in rows),
@@ -205,12 +209,14 @@ def main(argv: list[str] | None = None) -> int:
 
     out.mkdir(parents=True, exist_ok=True)
     publish(runs, out)
-    report = [sys.executable, "-m", "torchrl_ere.report", str(out / "runs"), "--out", str(out)]
+    shown_out = out.relative_to(REPO) if out.is_relative_to(REPO) else out  # the report's header names it
+    report = [sys.executable, "-m", "torchrl_ere.report", str(shown_out / "runs"), "--out", str(out)]
     subprocess.run(report, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
 
     from torchrl_ere.training.reporting import evaluation_rows, find_runs
 
-    described = [describe(run, args.episodes) for run in runs]
+    by_path = {run.path.resolve(): run for run in find_runs(args.runs_dir)}
+    described = [describe(by_path[run.resolve()], args.episodes) for run in runs]
     methods = list(dict.fromkeys(d["method"] for d in described))
     seeds = sorted({d["seed"] for d in described})
     frames = max(d["frames"] for d in described)
@@ -225,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"({100 * frames / PAPER_FRAMES:.2f}% of the paper's 20M), every final checkpoint evaluated over "
                 f"{args.episodes} episodes with stochastic policies",
         "commands": {"train": train_commands, "evaluate": shown(evaluate_command(Path("<run>"), args.episodes)),
-                     "report": f"python -m torchrl_ere.report {out.relative_to(REPO) if out.is_relative_to(REPO) else out}/runs"},
+                     "report": f"python -m torchrl_ere.report {shown_out}/runs"},
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
                     "layout": f"{args.jobs} runs at once, {args.games} games on one physics thread and one torch thread each"},
         "invocations": [*earlier, invocation],
@@ -237,8 +243,9 @@ def main(argv: list[str] | None = None) -> int:
         "runs": described,
     }
     if len(methods) == 2 and len(seeds) > 1:  # the second method minus the first, over seeds
-        first, second = ([d["evaluation"]["win_rate"] for d in described if d["method"] == m] for m in methods)
-        result[f"{methods[1]}_minus_{methods[0]}_final_win_rate"] = welch_difference(first, second)
+        for rate in ("win_rate", "non_loss_rate"):
+            first, second = ([d["evaluation"][rate] for d in described if d["method"] == m] for m in methods)
+            result[f"{methods[1]}_minus_{methods[0]}_final_{rate}"] = welch_difference(first, second)
     (out / "study.json").write_text(json.dumps(result, indent=1) + "\n")
     print((out / "report.md").read_text())
     for d in described:
