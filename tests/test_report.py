@@ -234,3 +234,38 @@ def test_best_rate_skips_rows_whose_window_is_not_yet_full(tmp_path):
     (run / ".hydra" / "config.yaml").write_text("experiment: {window: 1000}\n")
     (r,) = find_runs(tmp_path)
     assert r.best(r.win) == 0.67
+
+
+def test_one_report_over_one_sweep_per_game(tmp_path, capsys):
+    """Two sweeps, each game at its own frame budget: rows are games, columns methods (the budget is the row's)."""
+    from torchrl_ere import report
+    from torchrl_ere.training.reporting import paper_tables
+
+    kad, sumo = tmp_path / "kad", tmp_path / "sumo"
+    for i, (method, win) in enumerate([("ppo", 0.2), ("ere", 0.4)]):
+        _game_run(kad, str(i), "KickAndDefend", [f"method={method}", "seed=0", "experiment.total_frames=2000"],
+                  [0.1, win], [0.5, 0.6])
+        _game_run(sumo, str(i), "SumoHumans", [f"method={method}", "seed=0", "experiment.total_frames=3000"],
+                  [0.0, 0.1, win / 2], [0.5, 0.6, 0.9])
+    runs = find_runs([kad, sumo])
+    assert [(r.game, r.setting) for r in runs] == [("KickAndDefend", "method=ppo"), ("KickAndDefend", "method=ere"),
+                                                   ("SumoHumans", "method=ppo"), ("SumoHumans", "method=ere")]
+    final_win = paper_tables(runs).split("### ")[3].strip().splitlines()
+    assert final_win[0] == "Final win rate (%)"
+    assert final_win[4:] == ["| game | ppo | ere |", "| --- | --- | --- |",
+                             "| KickAndDefend | 20.0 +- 0.0 [1, 2000] | 40.0 +- 0.0 [1, 2000] |",
+                             "| SumoHumans | 10.0 +- 0.0 [1, 3000] | 20.0 +- 0.0 [1, 3000] |"]
+    # a budget swept within one game stays a column
+    _game_run(sumo, "2", "SumoHumans", ["method=ppo", "seed=0", "experiment.total_frames=6000"], [0.3], [0.3])
+    assert {r.setting for r in find_runs([kad, sumo]) if r.game == "SumoHumans"} == {
+        "method=ppo,experiment.total_frames=3000", "method=ere,experiment.total_frames=3000",
+        "method=ppo,experiment.total_frames=6000"}
+    with pytest.raises(ValueError, match="overlap: .*0 would be counted twice"):
+        find_runs([kad, kad / "0"])
+    with pytest.raises(FileNotFoundError, match="no such directory: .*missing"):
+        find_runs([kad, tmp_path / "missing"])
+    with pytest.raises(SystemExit):  # several folders, no --out: argparse's exit 2
+        report.main([str(kad), str(sumo)])
+    assert "name its folder with --out" in capsys.readouterr().err
+    assert report.main([str(kad), str(sumo), "--out", str(tmp_path / "both")]) == 0
+    assert (tmp_path / "both" / "report.md").read_text().startswith(f"# Runs under {kad}, {sumo}\n")

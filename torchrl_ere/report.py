@@ -1,10 +1,11 @@
-"""Summarise a sweep: ``python -m torchrl_ere.report <multirun dir> [--out DIR]``.
+"""Summarise a sweep: ``python -m torchrl_ere.report <multirun dir> [<more dirs>] [--out DIR]``.
 
 Writes ``report.md`` (the paper's tables: rows = games, columns = methods or settings, cells = mean
 +- std over seeds of the best and of the final win / non-loss rate with the seeds and frames; then one
 row per configuration), ``report.csv`` and ``report_cells.csv`` (the same numbers) and
 ``win_rate.png`` / ``non_loss_rate.png`` (a panel per game, mean +- std over seeds, as its Figures 2
-and 11; needs matplotlib, the ``report`` extra), and prints the tables.
+and 11; needs matplotlib, the ``report`` extra), and prints the tables. Several folders (e.g. one sweep
+per game) make one report, with ``--out``.
 A folder of victim-retraining runs (``python -m torchrl_ere.retrain``) and ``evaluate masking=true``
 results gets the defense report instead: ``table7.md`` / ``table7.csv``, ``figure3.png`` and
 ``table1.md`` (:mod:`torchrl_ere.training.defense_report`).
@@ -21,14 +22,16 @@ from torchrl_ere.training.reporting import PLOTS_HINT, find_runs, report_markdow
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry (also the ``torchrl_ere-report`` script); returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m torchrl_ere.report", description=__doc__.splitlines()[0])
-    parser.add_argument("runs", help="a Hydra multirun directory (or any folder of runs)")
-    parser.add_argument("--out", default=None, help="output folder (default: the runs folder)")
+    parser.add_argument("runs", nargs="+", help="Hydra multirun directories (or any folders of runs)")
+    parser.add_argument("--out", default=None, help="output folder (default: the runs folder, when there is one)")
     args = parser.parse_args(argv)
+    if len(args.runs) > 1 and args.out is None:
+        parser.error(f"{len(args.runs)} run folders make one report: name its folder with --out")
     with user_errors("torchrl_ere.report"):
-        if defense_report(args.runs, args.out):
+        if len(args.runs) == 1 and defense_report(args.runs[0], args.out):
             return 0
         find_runs(args.runs)  # no folder, or no runs in it
-        check_writable(args.out or args.runs, "output folder")
+        check_writable(args.out or args.runs[0], "output folder")
         paths = write_report(args.runs, args.out)
     print(report_markdown(find_runs(args.runs)))
     for name, path in paths.items():

@@ -26,6 +26,7 @@ import itertools
 import math
 import statistics
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -105,13 +106,39 @@ def _setting_parts(overrides: list[str]) -> list[str]:
     return kept
 
 
-def find_runs(root: str | Path) -> list[Run]:
-    """Every run under ``root`` (a multirun directory, or one run directory), in launch order."""
-    root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"no such directory: {root}")
+def _roots(root: str | Path | Sequence[str | Path]) -> list[Path]:
+    roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
+    if not roots:
+        raise FileNotFoundError("no run folders given")
+    for r in roots:
+        if not r.is_dir():
+            raise FileNotFoundError(f"no such directory: {r}")
+    return roots
+
+
+def _per_game_keys(runs: list[Run], parts: list[list[str]]) -> set[str]:
+    """Overrides that are fixed within each game but differ between games (e.g. each game's frame budget in
+    a study run game by game): like ``env``, they belong to the row, not to a column."""
+    values: dict[str, dict[str | None, set[str | None]]] = {}
+    for run, p in zip(runs, parts):
+        for item in p:
+            key, _, value = item.partition("=")
+            values.setdefault(key, {}).setdefault(run.game, set()).add(value)
+    return {key for key, by_game in values.items()
+            if len(by_game) > 1 and all(len(v) == 1 for v in by_game.values())
+            and len(set().union(*by_game.values())) > 1
+            and sum(key in {x.partition("=")[0] for x in p} for p in parts) == len(runs)}
+
+
+def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
+    """Every run under ``root`` (a multirun directory, one run directory, or several of either: e.g. one
+    sweep per game), folder by folder in launch order."""
     runs = []
-    for metrics in sorted(root.rglob("metrics.jsonl"), key=lambda m: _natural(m.relative_to(root))):
+    found = [m for r in _roots(root) for m in sorted(r.rglob("metrics.jsonl"), key=lambda m: _natural(m.relative_to(r)))]
+    twice = sorted({str(m.parent) for m in found if sum(m.resolve() == n.resolve() for n in found) > 1})
+    if twice:
+        raise ValueError(f"run folders overlap: {', '.join(twice)} would be counted twice")
+    for metrics in found:
         run_dir = metrics.parent
         overrides_file = run_dir / ".hydra" / "overrides.yaml"
         overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.is_file() else []
@@ -125,8 +152,10 @@ def find_runs(root: str | Path) -> list[Run]:
                         list(overrides or []), full_window=[n >= window for n in finished],
                         evaluations=read_evaluations(run_dir)))
     if not runs:
-        raise FileNotFoundError(f"no training runs (metrics.jsonl) under {root}")
+        raise FileNotFoundError(f"no training runs (metrics.jsonl) under {', '.join(map(str, _roots(root)))}")
     parts = [_setting_parts(r.overrides) for r in runs]
+    per_game = _per_game_keys(runs, parts)
+    parts = [[x for x in p if x.partition("=")[0] not in per_game] for p in parts]
     shared = set.intersection(*map(set, parts)) if len({tuple(p) for p in parts}) > 1 else set()
     for r, p in zip(runs, parts):
         r.setting = ",".join(x for x in p if x not in shared) or "(defaults)"
@@ -450,15 +479,19 @@ def plot_curves(runs: list[Run], path: Path, metric: str = "win") -> None:
     plt.close(fig)
 
 
-def write_report(root: str | Path, out_dir: str | Path | None = None) -> dict[str, Path]:
+def write_report(root: str | Path | Sequence[str | Path], out_dir: str | Path | None = None) -> dict[str, Path]:
     """The paper's tables and the per-configuration summary (markdown + CSV) and win / non-loss curves
-    (PNG, when matplotlib is installed) for the runs under ``root``; returns what it wrote."""
+    (PNG, when matplotlib is installed) for the runs under ``root`` (one folder or several, as
+    :func:`find_runs`); returns what it wrote."""
     runs = find_runs(root)
-    out = Path(out_dir) if out_dir is not None else Path(root)
+    roots = _roots(root)
+    if out_dir is None and len(roots) > 1:
+        raise ValueError("a report over several run folders needs an output folder (out_dir)")
+    out = Path(out_dir) if out_dir is not None else roots[0]
     out.mkdir(parents=True, exist_ok=True)
     rows = summarise(runs)
     paths = {"markdown": out / "report.md", "csv": out / "report.csv", "cells_csv": out / "report_cells.csv"}
-    paths["markdown"].write_text(f"# Runs under {root}\n\n" + report_markdown(runs))
+    paths["markdown"].write_text(f"# Runs under {', '.join(map(str, roots))}\n\n" + report_markdown(runs))
     write_csv(rows, paths["csv"])
     write_cells_csv(runs, paths["cells_csv"])
     evaluations = evaluation_rows(runs)
