@@ -21,6 +21,7 @@ seeds with 95% Wilson intervals, the spread over seeds and each seed's win rate.
 
 from __future__ import annotations
 
+import collections
 import csv
 import itertools
 import math
@@ -135,7 +136,8 @@ def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
     sweep per game), folder by folder in launch order."""
     runs = []
     found = [m for r in _roots(root) for m in sorted(r.rglob("metrics.jsonl"), key=lambda m: _natural(m.relative_to(r)))]
-    twice = sorted({str(m.parent) for m in found if sum(m.resolve() == n.resolve() for n in found) > 1})
+    seen = collections.Counter(m.resolve() for m in found)
+    twice = sorted({str(m.parent) for m in found if seen[m.resolve()] > 1})
     if twice:
         raise ValueError(f"run folders overlap: {', '.join(twice)} would be counted twice")
     for metrics in found:
