@@ -1,0 +1,10 @@
+- env=SumoAnts
+- method=ppo
+- seed=0
+- victim.spec=zoo\:1
+- experiment.total_frames=163840
+- experiment.frames_per_batch=16384
+- experiment.games_per_worker=16
+- experiment.threads_per_worker=1
+- experiment.threads=1
+- experiment.progress_bar=False
