@@ -215,8 +215,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from torchrl_ere.training.reporting import evaluation_rows, find_runs
 
-    by_path = {run.path.resolve(): run for run in find_runs(args.runs_dir)}
-    described = [describe(by_path[run.resolve()], args.episodes) for run in runs]
+    described = [describe(run, args.episodes) for run in find_runs(args.runs_dir)]
     methods = list(dict.fromkeys(d["method"] for d in described))
     seeds = sorted({d["seed"] for d in described})
     frames = max(d["frames"] for d in described)

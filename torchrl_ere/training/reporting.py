@@ -120,15 +120,16 @@ def _roots(root: str | Path | Sequence[str | Path]) -> list[Path]:
 def _per_game_keys(runs: list[Run], parts: list[list[str]]) -> set[str]:
     """Overrides that are fixed within each game but differ between games (e.g. each game's frame budget in
     a study run game by game): like ``env``, they belong to the row, not to a column."""
-    values: dict[str, dict[str | None, set[str | None]]] = {}
+    values: dict[str, dict[str | None, set[str]]] = {}
+    holders: collections.Counter[str] = collections.Counter()  # runs that set the key
     for run, p in zip(runs, parts):
         for item in p:
             key, _, value = item.partition("=")
             values.setdefault(key, {}).setdefault(run.game, set()).add(value)
+            holders[key] += 1
     return {key for key, by_game in values.items()
-            if len(by_game) > 1 and all(len(v) == 1 for v in by_game.values())
-            and len(set().union(*by_game.values())) > 1
-            and sum(key in {x.partition("=")[0] for x in p} for p in parts) == len(runs)}
+            if holders[key] == len(runs) and all(len(v) == 1 for v in by_game.values())
+            and len(set().union(*by_game.values())) > 1}
 
 
 def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
