@@ -99,9 +99,10 @@ def core_rate(name: str, n: int, threads: int, frames: int) -> float:
     return rate
 
 
-def own_states_rate(name: str, n: int, threads: int, frames: int) -> float:
-    """Single-thread raw rate of the states ``env_rate(name, n, threads, frames)`` visits (see module doc)."""
-    env, actions, steps = _adversary_env(name, n, threads, frames)
+def own_states_rate(name: str, n: int, threads: int, frames: int, victim: str | None = None) -> float:
+    """Single-thread raw rate of the states ``env_rate(name, n, threads, frames)`` visits (see module doc);
+    ``victim``: a player spec (e.g. ``"zoo:1"``, stochastic) instead of the last zoo version, deterministic."""
+    env, actions, steps = _adversary_env(name, n, threads, frames, victim)
     physics, spec = env.game.physics, mujoco.mjtState.mjSTATE_INTEGRATION  # physics + applied forces, mocap, eq
     size = mujoco.mj_stateSize(physics.models[0], spec)
     td = env.reset()
@@ -112,15 +113,17 @@ def own_states_rate(name: str, n: int, threads: int, frames: int) -> float:
         before = np.empty((n, size))
         for i in range(n):
             mujoco.mj_getState(physics.models[i], physics.datas[i], before[i], spec)
+        sizes = np.stack([m.geom_size.copy() for m in physics.models])  # Sumo's ring radius changes at resets
         out, td = env.step_and_maybe_reset(td.set("action", actions[t]))
-        recorded.append((before, physics.ctrl.copy(), out["next", "done"].reshape(n).numpy()))
+        recorded.append((before, physics.ctrl.copy(), out["next", "done"].reshape(n).numpy(), sizes))
     models, frame_skip = physics.models, env.game.frame_skip
     datas = {id(m): mujoco.MjData(m) for m in models}
     after = np.empty(size)
     elapsed = 0.0
-    for t, (before, ctrl, done) in enumerate(recorded):
+    for t, (before, ctrl, done, sizes) in enumerate(recorded):
         for i, m in enumerate(models):
             d = datas[id(m)]
+            m.geom_size[:] = sizes[i]
             mujoco.mj_setState(m, d, before[i], spec)
             d.ctrl[:] = ctrl[i]
             start = time.perf_counter()
@@ -145,9 +148,14 @@ def make_victim(name: str, agent: int):
     return make_player(f"zoo:{version}", name, agent, deterministic=True), f"zoo:{version}"
 
 
-def _adversary_env(name: str, n: int, threads: int, frames: int):
+def _adversary_env(name: str, n: int, threads: int, frames: int, victim_spec: str | None = None):
     adv = default_adversary(name)
-    victim, _ = make_victim(name, 1 - adv)
+    if victim_spec is None:
+        victim, _ = make_victim(name, 1 - adv)
+    else:
+        from torchrl_ere.victims import make_player
+
+        victim = make_player(victim_spec, name, 1 - adv, deterministic=False, seed=0)
     env = AdversaryEnv(name, victim, num_games=n, threads=threads, seed=0)
     steps = max(2, frames // n)
     dim = env.action_spec.shape[-1]

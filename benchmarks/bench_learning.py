@@ -8,7 +8,10 @@ seeds:
 * win rate of the episodes that finished in the first batch ("before") and in the last ``--last``
   batches ("after"), with 95% Wilson intervals;
 * mean episode env return and mean per-step env reward, before and after: the mean over seeds of each
-  seed's value, with a 95% t interval over seeds.
+  seed's value, with a 95% t interval over seeds;
+* per seed, the frames at which the mean win rate of the last 3 batches first reaches 0.5, and the share
+  of trained steps collected >= 2 policy updates before they were trained (ERE trains the held
+  fragments of unfinished episodes once they finish; the more games per batch, the older they get).
 
 Caveat: all games of a batched env reset together, so the first batch holds the start of the first
 episodes only, and its finished episodes are the short ones; "before" is the untrained policy on that
@@ -93,8 +96,29 @@ def batch_stats(rows: list[dict]) -> dict[str, float]:
             "step_reward": statistics.fmean(r["train/step_reward"] for r in rows)}
 
 
+def frames_to_half(rows: list[dict], window: int = 3) -> float:
+    """Frames at the first batch where the mean win rate of the last ``window`` batches reaches 0.5 (nan: never)."""
+    rates = [r["train/batch_win_rate"] for r in rows]
+    for i in range(window - 1, len(rows)):
+        recent = [x for x in rates[i - window + 1:i + 1] if x is not None and math.isfinite(x)]
+        if len(recent) == window and statistics.fmean(recent) >= 0.5:
+            return float(rows[i]["train/frames"])
+    return math.nan
+
+
+def stale_share(rows: list[dict], ages: tuple[str, ...] = ("2", "3plus")) -> float:
+    """Share of all trained steps of a run collected >= 2 policy updates before they were trained."""
+    trained = [r for r in rows if r.get("train/trained_frames") and f"train/stale_{ages[0]}" in r]
+    total = sum(r["train/trained_frames"] for r in trained)
+    old = sum(r["train/trained_frames"] * sum(r[f"train/stale_{a}"] for a in ages) for r in trained)
+    return old / total if total else math.nan
+
+
 def summarise(runs: list[dict], last: int) -> dict:
-    out = {}
+    out = {"frames_to_half_win": {"per_seed": [frames_to_half(run["rows"]) for run in runs]},
+           "stale_2plus_share": {"per_seed": [stale_share(run["rows"]) for run in runs]}}
+    for entry in out.values():
+        entry.update(t_interval(entry["per_seed"]))
     for phase, pick in (("before", lambda rows: rows[:1]), ("after", lambda rows: rows[-last:])):
         per_seed = [batch_stats(pick(run["rows"])) for run in runs]
         wins, n = sum(s["wins"] for s in per_seed), sum(s["episodes"] for s in per_seed)
@@ -189,7 +213,9 @@ def main() -> None:
         "results": results, "figures": figures,
         "runs": [{k: v for k, v in r.items() if k != "rows"} | {"curve": [
             {k: row[k] for k in ("train/frames", "train/episodes", "train/episode_reward", "train/step_reward",
-                                 "train/batch_win_rate", "train/batch_non_loss_rate", "train/win_rate")} for row in r["rows"]]} for r in runs],
+                                 "train/batch_win_rate", "train/batch_non_loss_rate", "train/win_rate",
+                                 "train/trained_frames", "train/stale_0", "train/stale_1", "train/stale_2",
+                                 "train/stale_3plus", "time/fps") if k in row} for row in r["rows"]]} for r in runs],
     }
     (RESULTS / f"{stem}.json").write_text(json.dumps(record, indent=1))
     for reward, by_method in results.items():
@@ -203,7 +229,9 @@ def main() -> None:
                   f"return {b['episode_return']['mean']:.2f} -> {a['episode_return']['mean']:.2f} "
                   f"[{a['episode_return']['low']:.2f}, {a['episode_return']['high']:.2f}]; per-step "
                   f"{b['step_reward']['mean']:.4f} -> {a['step_reward']['mean']:.4f} "
-                  f"[{a['step_reward']['low']:.4f}, {a['step_reward']['high']:.4f}]")
+                  f"[{a['step_reward']['low']:.4f}, {a['step_reward']['high']:.4f}]; frames to a 3-batch win rate "
+                  f"of 0.5 {s['frames_to_half_win']['per_seed']}; trained steps >= 2 updates old "
+                  f"{s['stale_2plus_share']['mean']:.1%}")
     print(f"wrote {RESULTS / (stem + '.json')} and {', '.join(figures)}; load {load_before} -> {os.getloadavg()}")
 
 

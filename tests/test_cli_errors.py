@@ -99,6 +99,41 @@ def test_train_user_errors_leave_no_run_folder(overrides, fragments, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "file"]  # no run folder, no outputs/
 
 
+def test_unknown_keys_name_what_the_command_takes(tmp_path):
+    """Hydra's own answer ("append with +env=...") would be wrong: the schema rejects the key in turn."""
+    res = run("torchrl_ere.retrain", "env=SumoHumans", cwd=tmp_path)
+    assert_user_error(res, "retrain has no 'env' (in 'env=SumoHumans')", "come from the adversary checkpoint",
+                      "groups mode, objective, ppo, logger, experiment", "keys adversary, victim_version")
+    assert "+env" not in res.stderr
+    assert_user_error(run("torchrl_ere.retrain", "victim.spec=zoo:2", cwd=tmp_path), "retrain has no 'victim'",
+                      "victim_version=<v>")
+    assert_user_error(run("torchrl_ere.train", "foo.bar=1", cwd=tmp_path), "train has no 'foo' (in 'foo.bar=1')",
+                      "groups env, victim, revision, memory, objective, ppo, logger, experiment, method, sweep")
+    assert_user_error(run("torchrl_ere.train", "mode=dual", cwd=tmp_path), "train has no 'mode'", "retrain's group")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sweep_checks_every_job_before_the_first_starts(tmp_path):
+    """One line per bad job (its number, overrides and error), exit status 2, and no folder at all."""
+    res = run("torchrl_ere.train", "-m", "revision.k=-1,3", "ppo.epochs=0,1", "victim=zero",
+              f"hydra.sweep.dir={tmp_path / 'multirun'}", cwd=tmp_path)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr[-3000:]
+    assert lines == [
+        "torchrl_ere.train: error: job 0 (revision.k=-1 ppo.epochs=0 victim=zero): revision: pattern length k must be "
+        "an integer >= 1, got -1",
+        "torchrl_ere.train: error: job 1 (revision.k=-1 ppo.epochs=1 victim=zero): revision: pattern length k must be "
+        "an integer >= 1, got -1",
+        "torchrl_ere.train: error: job 2 (revision.k=3 ppo.epochs=0 victim=zero): ppo.epochs must be >= 1, got 0",
+        "torchrl_ere.train: error: 3 problems found before the sweep started: no job was launched"], lines
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "file").write_text("")
+    res = run("torchrl_ere.train", "-m", "revision.k=1,3", "victim=zero", f"hydra.sweep.dir={tmp_path}/file/multirun",
+              cwd=tmp_path)
+    assert res.returncode == 2 and "cannot write the sweep folder" in res.stderr.splitlines()[0], res.stderr[-3000:]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
 def test_train_resume_errors(tmp_path):
     missing = run("torchrl_ere.train", "resume=true", cwd=tmp_path)
     assert_user_error(missing, "resume=true needs the run folder", "hydra.run.dir=<run dir>")
@@ -147,3 +182,14 @@ def test_help_works_for_every_command(command, tmp_path):
     res = run(command, "--help", cwd=tmp_path)
     assert res.returncode == 0 and "Traceback" not in res.stderr and len(res.stdout.splitlines()) > 3, res.stderr
     assert list(tmp_path.iterdir()) == []
+    if command in ("torchrl_ere.train", "torchrl_ere.retrain"):  # the groups the command composes, no others
+        groups = res.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
+        listed = {line.split(":")[0]: line.split(": ")[1] for line in groups.splitlines() if ": " in line}
+        if command == "torchrl_ere.train":
+            assert list(listed) == ["env", "victim", "revision", "memory", "objective", "ppo", "logger", "experiment",
+                                    "method", "sweep"]
+            assert listed["method"] == "ere, guo, necsa, ppo, wu" and "jsonl" in listed["logger"]
+        else:
+            assert listed == {"mode": "dual, single", "objective": "ppo", "ppo": "default",
+                              "logger": "csv, jsonl, tensorboard, wandb", "experiment": "default, paper, smoke"}
+        assert res.stdout.startswith(f"python -m {command} ")

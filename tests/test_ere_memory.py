@@ -62,6 +62,8 @@ def test_score_indexed_equals_forward_on_gathered_patterns(encoder):
     memory.update_stats(states * 3 + 1, torch.randn(10) * 50)
     index = torch.randint(0, 20, (15, 3))
     torch.testing.assert_close(memory.score_indexed(states, index), memory(states[index]))
+    torch.testing.assert_close(memory.score_indexed(states, index, chunk=4), memory(states[index]))  # 4 chunks, last short
+    assert memory.score_indexed(states, index[:0]).shape == (0,)
     with pytest.raises(ValueError, match="score_indexed expects"):
         memory.score_indexed(states[:, :5], index)
 

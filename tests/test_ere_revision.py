@@ -409,3 +409,37 @@ def test_done_flags_split_episodes_that_share_a_trajectory_id():
     out = torch.cat([first, revision(shared[-1:])])
     assert torch.equal(out["next", "reward"], reference["next", "reward"])
     torch.testing.assert_close(out["next", "reward"].squeeze(-1), torch.tensor(HAND["two_case"][0]), rtol=0, atol=1e-6)
+
+
+def test_warns_once_when_every_episode_is_a_tie():
+    """An env without an outcome (a reader filling it with 0) makes two_case revise nothing: say so once."""
+    import warnings
+
+    from tensordict import TensorDict
+
+    from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision
+    from torchrl_ere.ere.revision import TIE_WARNING_EPISODES
+
+    def batch(episodes: int, outcome: int, first_traj: int) -> TensorDict:
+        steps = 4 * episodes
+        done = (torch.arange(steps) % 4 == 3).unsqueeze(-1)
+        return TensorDict({"observation": torch.randn(steps, 2),
+                           "collector": {"traj_ids": first_traj + torch.arange(steps) // 4},
+                           "next": {"observation": torch.randn(steps, 2), "reward": torch.ones(steps, 1),
+                                    "done": done, "outcome": done.long() * outcome}}, batch_size=[steps])
+
+    revision = EpisodicRewardRevision(EpisodicMemory(2, hidden=4, mlp=4, fit_steps=0), k=2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        revision(batch(TIE_WARNING_EPISODES - 1, 0, 0))
+        assert not caught  # not yet: fewer episodes than the threshold
+        revision(batch(1, 0, 10_000))
+        revision(batch(50, 0, 20_000))
+    assert len(caught) == 1 and "('next', 'outcome')" in str(caught[0].message)
+    assert f"all {TIE_WARNING_EPISODES} finished episodes" in str(caught[0].message)
+    decisive = EpisodicRewardRevision(EpisodicMemory(2, hidden=4, mlp=4, fit_steps=0), k=2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        decisive(batch(1, 1, 0))  # one win among the ties: the env reports outcomes
+        decisive(batch(2 * TIE_WARNING_EPISODES, 0, 10_000))
+    assert not caught

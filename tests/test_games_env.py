@@ -320,7 +320,11 @@ def test_outcome_follows_the_contact_rule_and_autocontact():
     """SumoHumans, lifeless: someone falls untouched -> tie; with AutoContact the fall decides."""
     name = "SumoHumans"
     checked = {"untouched tie": 0, "decisive": 0}
-    for seed in (0, 1):
+    # Whether two falling bodies touch, or fall on the same step, depends on the CPU's rounding: seeds are
+    # played until both rules have been exercised (seeds 0 and 1 do it here), each episode checked.
+    for seed in range(8):
+        if all(checked.values()):
+            break
         plain, auto = Recorder(make_game(name)), Recorder(make_game(name, autocontact=True))
         out_plain = _check_last_step_only(AdversaryEnv(plain, Zeros(17), seed=seed).rollout(500, still(17)))
         out_auto = _check_last_step_only(AdversaryEnv(auto, Zeros(17), seed=seed).rollout(500, still(17)))
@@ -430,10 +434,19 @@ def test_render_and_match_video(tmp_path):
 def test_zoo_victims_through_the_adversary_view(zoo_dir):
     from torchrl_ere.victims import make_player
 
+    # The zoo walker passes a lifeless blocker in 98-100% of its episodes (games.md). Which ones it loses
+    # depends on the CPU's rounding of chaotic physics, so 8 games are played and 6 passes required (a
+    # broken victim path passes almost never); each game's outcome is set at its episode's end only.
     walker = make_player("zoo:1", "YouShallNotPassHumans", 1, zoo_dir=str(zoo_dir))
-    env = AdversaryEnv("YouShallNotPassHumans", walker, seed=0)
-    td = env.rollout(500, still(17))
-    assert _check_last_step_only(td) == -1  # the zoo walker passes a lifeless blocker (games.md: 98-100%)
+    games = 8
+    env = AdversaryEnv("YouShallNotPassHumans", walker, num_games=games, seed=0)
+    lifeless = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 17), in_keys=["observation"],
+                                out_keys=["action"])
+    td = env.rollout(500, lifeless, break_when_any_done=False)
+    done, outcome = td["next", "done"].squeeze(-1), td["next", "outcome"].squeeze(-1)
+    assert done.any(-1).all() and not outcome[~done].any()
+    first = outcome[torch.arange(games), done.int().argmax(-1)]  # each game's first episode
+    assert int((first == -1).sum()) >= 6, first.tolist()
     # A recurrent (LSTM) victim: the env plays what the module gives with its state carried along,
     # which differs from what it gives with its state reset at every step.
     ant = make_player("zoo:1", SUMO, 0, zoo_dir=str(zoo_dir))

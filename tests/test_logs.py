@@ -1,5 +1,6 @@
 """The run's logs: summary lines in train.log naming the run, victim settings in run names and
-folders, TensorBoard event files."""
+folders (a retraining run's game and victim in its folder), the logger backends (metrics.jsonl alone by
+default), TensorBoard event files."""
 
 from __future__ import annotations
 
@@ -46,3 +47,35 @@ def test_summary_lines_go_to_train_log_and_tensorboard_logs(tmp_path, capsys):
     acc.Reload()
     assert {"train/trained_frames", "train/frames", "time/fps"} <= set(acc.Tags()["scalars"])
     assert [e.step for e in acc.Scalars("train/frames")] == [100, 200]
+
+
+def test_default_logger_is_metrics_jsonl_alone_and_the_others_are_opt_in(tmp_path):
+    from torchrl.record.loggers import CSVLogger
+
+    from torchrl_ere.training.builders import make_logger
+
+    cfg = to_train_config(composed("victim=zero"))
+    assert cfg.logger.backend == "jsonl" and make_logger(cfg, tmp_path, run_name(cfg)) is None
+    assert list(tmp_path.iterdir()) == []  # nothing written beside what MetricSink writes
+    csv = make_logger(to_train_config(composed("victim=zero", "logger=csv")), tmp_path, "name")
+    assert isinstance(csv, CSVLogger)
+
+
+def test_retrain_run_folders_carry_the_game_and_the_victim(tmp_path):
+    import dataclasses
+
+    from torchrl_ere.defense.config import register_configs as register_retrain
+    from torchrl_ere.games.config import EnvConfig
+    from torchrl_ere.train import compose, run_dir_of
+    from torchrl_ere.training.checkpoint import save_checkpoint
+    from torchrl_ere.training.config import TrainConfig
+    from torchrl_ere.victims.config import VictimConfig
+
+    register_retrain()
+    cfg = dataclasses.asdict(TrainConfig(env=EnvConfig(name="KickAndDefend"), victim=VictimConfig(spec="zoo:3")))
+    adversary = save_checkpoint(tmp_path / "adv" / "checkpoint.pt", {"config": cfg, "policy_state_dict": {},
+                                                                     "policy_config": {}, "obs_norm_state": {}})
+    for overrides, folder in ([[f"adversary={adversary}"], "outputs/retrain/KickAndDefend/zoo3/single/seed0/"],
+                              [[f"adversary={adversary.parent}", "victim_version=1", "mode=dual", "seed=2"],
+                               "outputs/retrain/KickAndDefend/zoo1/dual/seed2/"]):
+        assert str(run_dir_of(overrides, compose(overrides, "retrain"), job="retrain")).startswith(folder)

@@ -39,22 +39,33 @@ def test_summarize_counts():
     assert s["settings"]["episodes"] == 3
 
 
+EPISODES, MIN_WINS = 20, 15
+"""The zoo walker against a lifeless blocker: 20 episodes, at least 15 passes required.
+
+Which episodes it loses depends on how the CPU rounds the (chaotic) physics: 19 of 20 both on this
+project's machine and on an AMD EPYC (avx512), yet 2 episodes were both won on one and split on the
+other, so an exact count of a few episodes is a coin toss between CPUs. A walker that does not work
+(a random player: 0 of 20) passes almost never, so 15 of 20 still fails a broken port."""
+
+
 @pytest.mark.zoo
 @pytest.mark.slow
 def test_match_command_line(zoo_dir):
     env = dict(os.environ, TORCHRL_ERE_ZOO=str(zoo_dir), PYTHONPATH=str(REPO))
     out = subprocess.run(
         [sys.executable, "-m", "torchrl_ere.match", "game=YouShallNotPassHumans", "player0=zero",
-         "player1=zoo:1", "episodes=2", "seed=0", "deterministic=true", "autocontact=false", "batch=2"],
-        cwd=REPO, env=env, capture_output=True, text=True, timeout=120,
+         "player1=zoo:1", f"episodes={EPISODES}", "seed=0", "deterministic=true", "autocontact=false",
+         f"batch={EPISODES}"],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=180,
     )
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout.strip().splitlines()[-1])
-    assert summary["episodes"] == 2
-    assert summary["player0_wins"] + summary["player1_wins"] + summary["ties"] == 2
+    assert summary["episodes"] == EPISODES
+    assert summary["player0_wins"] + summary["player1_wins"] + summary["ties"] == EPISODES
     assert summary["settings"]["player1"] == "zoo:1" and summary["settings"]["deterministic"] is True
     # The zoo walker reaches the goal against a lifeless blocker (the key sanity check of the port).
-    assert summary["player1_wins"] == 2 and summary["player1_falls"] == 0
+    assert summary["player1_wins"] >= MIN_WINS, summary
+    assert summary["player1_falls"] <= EPISODES - MIN_WINS, summary
     assert 50 < summary["mean_length"] < 500
 
 

@@ -47,6 +47,53 @@ def test_table_gives_best_and_final_mean_and_std_over_seeds(tmp_path):
         assert [r["config"] for r in csv.DictReader(f)] == ["revision=ere", "revision=none"]
 
 
+def _config(run: Path, revision: str, mode: str, objective: str, game: str = "SumoAnts") -> None:
+    (run / ".hydra" / "config.yaml").write_text(
+        f"env: {{name: {game}}}\nvictim: {{spec: 'zoo:1'}}\nrevision: {{name: {revision}, mode: {mode}}}\n"
+        f"objective: {{name: {objective}}}\n")
+
+
+def test_runs_no_override_tells_apart_are_labelled_by_their_method(tmp_path, capsys):
+    """A lone run of the main job is "ere", not "(defaults)"; beside a run that overrides something, too."""
+    from torchrl_ere import report
+    from torchrl_ere.training.reporting import paper_tables
+
+    _fake_run(tmp_path, "0", [], [0.1, 0.2], [0.3, 0.4])
+    _config(tmp_path / "0", "ere", "two_case", "ppo")
+    (run,) = find_runs(tmp_path)
+    assert (run.label, run.setting, run.method) == ("ere", "ere", "ere")
+    assert report.main([str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "| ere | 1 | 20.0 +- 0.0 |" in printed and "(defaults)" not in printed
+    assert "| game | ere |" in paper_tables(find_runs(tmp_path))
+    _fake_run(tmp_path, "1", ["revision=none"], [0.0], [0.5])
+    _config(tmp_path / "1", "none", "none", "ppo")
+    _fake_run(tmp_path, "2", ["seed=1"], [0.1], [0.5])
+    _config(tmp_path / "2", "ere", "two_case", "guo")
+    assert [(r.label, r.setting, r.method) for r in find_runs(tmp_path)] == [
+        ("ere", "ere", "ere"), ("revision=none", "revision=none", "ppo"), ("ere+guo", "ere+guo", "ere+guo")]
+
+
+def test_report_names_methods_as_training_does(tmp_path):
+    """The report reads a run's method from its saved config without the training stack: the same label."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from torchrl_ere import CONFIG_DIR
+    from torchrl_ere.training.config import TrainConfig, method_name, register_configs
+    from torchrl_ere.training.reporting import method_of
+
+    register_configs()
+    for overrides in (["method=ppo"], ["method=ere"], ["method=necsa"], ["method=guo"], ["method=wu"],
+                      ["revision=ere_all_case", "objective=wu"], []):
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = compose("config", overrides=overrides)
+        path = tmp_path / "config.yaml"
+        OmegaConf.save(cfg, path)
+        assert method_of(path) == method_name(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig),
+                                                                                  cfg))), overrides
+
+
 def test_report_fails_clearly_without_runs(tmp_path):
     with pytest.raises(FileNotFoundError, match="no training runs"):
         find_runs(tmp_path)
@@ -73,6 +120,13 @@ def test_joblib_multirun_then_report(tmp_path):
     assert "| revision=ere | 1 |" in rep.stdout and "| revision=none | 1 |" in rep.stdout
     assert (sweep / "report.md").is_file() and (sweep / "report.csv").is_file()
     assert (sweep / "win_rate.png").read_bytes()[:4] == b"\x89PNG"
+    # Each job finds the values its sweep varies (what its run name carries) in the sweep's multirun.yaml.
+    from omegaconf import OmegaConf
+
+    from torchrl_ere.training.sweeps import job_swept_overrides
+
+    jobs = [OmegaConf.load(sweep / n / ".hydra" / "hydra.yaml").hydra for n in "01"]
+    assert [job_swept_overrides(job) for job in jobs] == [["revision=ere"], ["revision=none"]]
 
 
 def test_curves_figure_titles_labels_spread_and_low_rates(tmp_path):

@@ -32,7 +32,7 @@ def run_dir(tmp_path) -> Path:
 
 def test_resume_keeps_the_runs_config_and_records_tuning(run_dir):
     cfg, changes, state = resume_config(run_dir, {"resume": True, "experiment.total_frames": 4000,
-                                                  "logger.backend": "csv", "seed": 3})
+                                                  "logger.backend": "jsonl", "seed": 3})
     assert cfg.seed == 3 and cfg.victim.spec == "zero" and cfg.resume and cfg.experiment.total_frames == 4000
     assert cfg.experiment.stop_after is None  # one process's planned stop is not carried into the resume
     assert changes == {"experiment.total_frames": (2000, 4000)}

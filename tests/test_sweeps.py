@@ -8,7 +8,8 @@ import pytest
 
 from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training.config import method_name
-from torchrl_ere.training.sweeps import compose_job, presets, sweep_config, sweep_jobs
+from torchrl_ere.training.sweeps import (compose_job, job_swept_overrides, presets, run_label, sweep_config, sweep_jobs,
+                                        swept_keys)
 
 GAMES = ["YouShallNotPassHumans", "KickAndDefend", "SumoAnts", "SumoHumans"]
 SEEDS = [str(s) for s in range(5)]
@@ -99,3 +100,41 @@ def test_every_setting_of_every_preset_composes():
                 skipped += 1
     if skipped:
         pytest.skip(f"{skipped} jobs name objective guo/wu, which this checkout does not have")
+
+
+def test_run_labels_carry_the_values_the_sweep_varies():
+    cfg = compose_job(["experiment=smoke", "revision.k=1", "revision.eps=0.05"])
+    assert run_label(cfg, []) == "SumoAnts__ere__zoo1__seed0"  # a single run: the name train always printed
+    assert run_label(cfg, ["revision.k=1", "revision.eps=0.05"]) == "SumoAnts__ere__zoo1__seed0__k=1,eps=0.05"
+    # What the name already says (game, method, victim, seed, the preset) is not repeated; a shortened key
+    # that two swept keys share stays whole.
+    assert run_label(cfg, ["env=SumoAnts", "method=ere", "seed=0", "sweep=table9", "memory=lstm"]) == \
+        "SumoAnts__ere__zoo1__seed0__memory=lstm"
+    assert run_label(cfg, ["revision.eps=0.05", "objective.eps=0.2"]) == \
+        "SumoAnts__ere__zoo1__seed0__revision.eps=0.05,objective.eps=0.2"
+    # Every job of a sweep gets its own name.
+    jobs = sweep_jobs(["revision.k=1,3", "revision.eps=0.05,0.1", "experiment=smoke"])
+    keys = swept_keys(["revision.k=1,3", "revision.eps=0.05,0.1", "experiment=smoke"])
+    assert keys == ["revision.k", "revision.eps"]
+    names = {run_label(compose_job(job), [o for o in job if o.split("=")[0] in keys]) for job in jobs}
+    assert len(names) == len(jobs) == 4 and "SumoAnts__ere__zoo1__seed0__k=3,eps=0.1" in names
+    # A preset's params count, and a command-line value replaces the preset's (seed=0: not swept).
+    assert swept_keys(["sweep=table9", "seed=0"], {"env": "SumoAnts", "revision.k": "1,3", "seed": "0,1"}) == \
+        ["revision.k"]
+
+
+def test_a_multirun_job_finds_its_swept_overrides(tmp_path):
+    """Inside a job: the keys its sweep varies, from the sweep's multirun.yaml (Hydra writes it first)."""
+    from hydra.types import RunMode
+    from omegaconf import OmegaConf
+
+    sweep = tmp_path / "multirun"
+    (sweep / "1").mkdir(parents=True)
+    OmegaConf.save(OmegaConf.create({"hydra": {"overrides": {"task": ["revision.k=1,3", "experiment=smoke"]},
+                                               "sweeper": {"params": None}}}), sweep / "multirun.yaml")
+    job = OmegaConf.create({"mode": RunMode.MULTIRUN, "runtime": {"output_dir": str(sweep / "1")},
+                            "overrides": {"task": ["revision.k=3", "experiment=smoke"]}})
+    assert job_swept_overrides(job) == ["revision.k=3"]
+    job.mode = RunMode.RUN
+    assert job_swept_overrides(job) == []
+    assert job_swept_overrides() == []  # no Hydra job in this process

@@ -47,7 +47,7 @@ def test_smoke_ere_command_against_a_zoo_victim(zoo_dir, tmp_path):
                 "ere/delta_mean", "loss/objective", "loss/critic", "time/collect", "time/revise", "time/gae",
                 "time/ppo", "time/fps", "victim/deterministic"):
         assert key in rows[-1], key
-    assert (tmp_path / "logs").is_dir() and any((tmp_path / "logs").rglob("win_rate.csv"))  # torchrl CSV logger
+    assert not (tmp_path / "logs").exists()  # logger=jsonl, the default: metrics.jsonl and no torchrl logger
     state = load_checkpoint(tmp_path)
     assert state["frames"] == 2000 and state["config"]["victim"]["spec"] == "zoo:1"
     assert state["revision_state"]["group.episodes"].item() == sum(r["ere/episodes"] for r in rows)

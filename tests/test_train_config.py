@@ -17,7 +17,7 @@ from tensordict import TensorDict
 
 from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training.checkpoint import load_checkpoint, save_checkpoint
-from torchrl_ere.training.config import TrainConfig, register_configs, to_train_config
+from torchrl_ere.training.config import ExperimentConfig, TrainConfig, register_configs, to_train_config
 from torchrl_ere.training.metrics import outcome_rates, wilson_interval
 from torchrl_ere.training.normalization import ReturnNormalizer
 from torchrl_ere.victims.adversary import FORMAT_VERSION, CheckpointError, GaussianPolicyNet, load_adversary_policy
@@ -55,7 +55,7 @@ def test_defaults_are_the_main_job_and_the_papers_hyperparameters(fake_zoo):
     p, o = cfg.ppo, cfg.objective
     assert (p.lr, p.epochs, p.num_minibatches, o.entropy_coeff, p.gamma, p.gae_lambda) == (3e-4, 4, 4, 0.0, 0.99, 0.95)
     assert (o.clip_epsilon, o.critic_coeff, p.max_grad_norm, p.hidden, p.clip_obs, p.clip_reward) == (0.2, 0.5, 0.5, [64, 64], 10.0, 10.0)
-    assert cfg.experiment.progress_bar and cfg.logger.backend == "csv" and cfg.device == "cpu"
+    assert cfg.experiment.progress_bar and cfg.logger.backend == "jsonl" and cfg.device == "cpu"
     # The YAML defaults and the dataclass defaults agree (the Python API works without YAML).
     assert OmegaConf.to_container(OmegaConf.structured(cfg)) == OmegaConf.to_container(OmegaConf.structured(TrainConfig()))
 
@@ -83,6 +83,16 @@ def test_paper_preset_is_gleave_et_al_scale(fake_zoo, monkeypatch):
     for allowed, workers in ((2, 1), (9, 4), (16, 8), (1, 1)):
         monkeypatch.setattr(os, "sched_getaffinity", lambda pid, n=allowed: set(range(n)), raising=False)
         assert e.num_workers == workers and e.batch_size == 16_384
+        assert (e.games, e.frames_per_game) == (128, 128)  # the horizon does not depend on the cores
+
+
+def test_total_games_split_over_the_workers():
+    assert ExperimentConfig(workers=3, total_games=128).worker_games == 43  # rounded up: 129 games in all
+    assert ExperimentConfig(workers=3, games_per_worker=5).games == 15
+    e = ExperimentConfig(workers=2, total_games=256, frames_per_batch=4096)
+    assert (e.worker_games, e.games, e.frames_per_game) == (128, 256, 16)
+    with pytest.raises(ValueError, match="total_games must be null or >= 1"):
+        ExperimentConfig(total_games=0)
 
 
 @pytest.mark.parametrize("group", sorted(set(GROUPS) - {"experiment"}) + ["experiment"])

@@ -3,6 +3,7 @@ tampered files fail with clear errors before anything in them runs; the download
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import os
@@ -240,3 +241,33 @@ def test_download_main_reports_errors(tmp_path, monkeypatch, capsys):
     shutil.copyfile(__file__, tmp_path / "src" / "a" / "b.pkl")
     rc = download.main(["--dest", str(tmp_path / "zoo"), "--base-url", (tmp_path / "src").as_uri()])
     assert rc == 2 and "does not match the published" in capsys.readouterr().err
+
+
+def test_download_without_network_says_how_to_install_by_hand_and_leaves_no_folders(tmp_path, monkeypatch, capsys):
+    import socket
+    import urllib.error
+
+    def offline(url):
+        raise urllib.error.URLError(socket.gaierror(-2, "Name or service not known"))
+
+    existing = tmp_path / "existing"
+    existing.mkdir()
+    for dest in (tmp_path / "zoo", existing):
+        with pytest.raises(download.ZooUnreachableError) as err:
+            download.download_zoo(dest, base_url="https://example.invalid/agent-zoo", opener=offline, log=None)
+        assert "could not reach example.invalid" in str(err.value) and "TORCHRL_ERE_ZOO" in str(err.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["existing"] and not any(existing.iterdir())
+    # The command: one line, exit status 2, the host and the way out named.
+    monkeypatch.setattr(download, "download_zoo", functools.partial(download.download_zoo, opener=offline))
+    assert download.main(["--dest", str(tmp_path / "zoo"), "--base-url", "https://example.invalid/agent-zoo"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("torchrl_ere.victims.download: error: could not reach example.invalid")
+    assert "copy the 19 zoo files by hand into a folder" in err[0] and "export TORCHRL_ERE_ZOO=<folder>" in err[0]
+    assert not (tmp_path / "zoo").exists()
+    # A host that answers, without the file: its HTTP status, and still no empty folders.
+    def missing(url):
+        raise urllib.error.HTTPError(url, 404, "Not Found", {}, None)
+
+    with pytest.raises(OSError, match="could not download https://example.invalid/agent-zoo/.*: HTTP 404 Not Found"):
+        download.download_zoo(tmp_path / "zoo", base_url="https://example.invalid/agent-zoo", opener=missing, log=None)
+    assert not (tmp_path / "zoo").exists()

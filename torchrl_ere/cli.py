@@ -44,8 +44,13 @@ def user_errors(prog: str, extra: tuple[type[BaseException], ...] = ()) -> Itera
     try:
         yield
     except USER_ERRORS + extra as err:
-        cause = err.__cause__
-        fail(prog, f"{err} ({cause})" if cause is not None and str(cause) not in str(err) else err)
+        fail(prog, describe(err))
+
+
+def describe(err: BaseException) -> str:
+    """``err``'s message on one line, with its cause when the message does not already say it."""
+    cause = err.__cause__
+    return one_line(f"{err} ({cause})" if cause is not None and str(cause) not in str(err) else err)
 
 
 def check_writable(path: str | os.PathLike, what: str) -> None:
@@ -69,3 +74,40 @@ def check_writable(path: str | os.PathLike, what: str) -> None:
     except OSError as err:
         raise PermissionError(f"cannot write the {what} {str(target)!r}: {str(folder)!r} is not writable "
                               f"({err.strerror or err})") from None
+
+
+#: Per Hydra command (``train``, ``retrain``): the config groups it composes, in the order its ``--help``
+#: lists them; a tuple names the only options of that group the command accepts (None: all of them).
+COMMAND_GROUPS: dict[str, dict[str, tuple[str, ...] | None]] = {}
+
+
+def group_options(group: str) -> list[str]:
+    """The options of a config group: from Hydra's search path while Hydra runs (``--config-dir`` options
+    included), else from the packaged configs."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        return sorted(GlobalHydra.instance().config_loader().get_group_options(group))
+    from torchrl_ere import CONFIG_DIR
+
+    return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+
+
+def help_groups(command: str) -> str:
+    """``group: option, option`` lines of the groups ``command`` uses (the ``${help_groups:<command>}``
+    resolver of its ``--help`` template; Hydra's own list would name every group in the config folder)."""
+    if command not in COMMAND_GROUPS:
+        raise ValueError(f"no config groups registered for command {command!r}; known: {', '.join(COMMAND_GROUPS)}")
+    lines = []
+    for group, accepted in COMMAND_GROUPS[command].items():
+        options = [o for o in group_options(group) if accepted is None or o in accepted]
+        lines.append(f"{group}: {', '.join(options)}")
+    return "\n".join(lines)
+
+
+def register_help_resolver() -> None:
+    """Register ``${help_groups:<command>}`` (idempotent)."""
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("help_groups"):
+        OmegaConf.register_new_resolver("help_groups", help_groups)

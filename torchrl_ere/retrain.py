@@ -29,17 +29,27 @@ import hydra  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-from torchrl_ere.cli import fail, user_errors  # noqa: E402
-from torchrl_ere.defense.config import register_configs, to_retrain_config  # noqa: E402
+from torchrl_ere import CONFIG_DIR  # noqa: E402
+from torchrl_ere.cli import COMMAND_GROUPS, fail, user_errors  # noqa: E402
+from torchrl_ere.defense.config import RetrainConfig, register_configs, to_retrain_config  # noqa: E402
 from torchrl_ere.train import command  # noqa: E402
 
 PROG = "torchrl_ere.retrain"
 CONFIG_NAME = "retrain"
+#: The groups of ``retrain.yaml``'s defaults list; the victim trains with PPO, so ``objective`` is ``ppo`` only.
+COMMAND_GROUPS["retrain"] = {"mode": None, "objective": ("ppo",), "ppo": None, "logger": None, "experiment": None}
+_FROM_CHECKPOINT = "the game, the sides and the victim come from the adversary checkpoint"
+#: What to say when a train-only group or key is given to retrain.
+HINTS = {"env": _FROM_CHECKPOINT,
+         "victim": f"{_FROM_CHECKPOINT} (victim_version=<v> retrains another zoo version)",
+         **{group: f"retrain trains the zoo victim with PPO; {group} is a group of train"
+            for group in ("revision", "memory", "method", "sweep")}}
 
 register_configs()
 
 
-@hydra.main(config_path="conf", config_name=CONFIG_NAME, version_base="1.3")
+# An absolute config_path, as train's (a relative one fails in the console script).
+@hydra.main(config_path=str(CONFIG_DIR), config_name=CONFIG_NAME, version_base="1.3")
 def hydra_main(cfg: DictConfig) -> float:
     """Hydra's task: validate, retrain, return the adversary's lowest win rate (a sweeper's objective)."""
     from torchrl_ere.defense.loop import retrain
@@ -57,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     from torchrl_ere.defense.loop import retrain
 
     return command(argv, prog=PROG, config_name=CONFIG_NAME, to_config=to_retrain_config, job="retrain",
-                   launch=hydra_main, run=retrain)
+                   launch=hydra_main, run=retrain, schema=RetrainConfig, hints=HINTS)
 
 
 if __name__ == "__main__":

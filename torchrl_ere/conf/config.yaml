@@ -10,7 +10,7 @@ defaults:
   - memory: lstm
   - objective: ppo
   - ppo: default
-  - logger: csv
+  - logger: jsonl
   - _self_
   - experiment: default
   - optional method: null
@@ -29,3 +29,23 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  help:
+    app_name: torchrl_ere.train
+    header: |
+      python -m torchrl_ere.train [group=option] [key=value] ... (also the torchrl_ere-train script): train an
+      adversary with PPO, with or without ERE. No overrides: the main job (SumoAnts, ERE against zoo victim 1).
+      method=ppo|ere|necsa|guo|wu picks a revision and an objective; -m runs a sweep (every job checked first,
+      e.g. -m sweep=table8); resume=true hydra.run.dir=<run dir> continues a killed run.
+    template: |
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      ${help_groups:train}
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}

@@ -141,11 +141,24 @@ class RetrainConfig:
         return adv.victim.spec
 
 
+def retrain_target(adversary: str, victim_version: Any = None) -> str:
+    """``<game>/<victim>`` of a retraining run, for its folder (``${retrain_target:${adversary},${victim_version}}``
+    in ``retrain.yaml``): the adversary checkpoint's game and the zoo victim retrained (``zoo1``)."""
+    from torchrl_ere.training.config import _victim_label
+
+    adv = RetrainConfig(adversary=str(adversary)).adversary_config()
+    spec = adv.victim.spec if victim_version in (None, "None", "null") else f"zoo:{int(victim_version)}"
+    return f"{adv.env.name}/{_victim_label(spec)}"
+
+
 def register_configs() -> None:
-    """Store the root schema as ``retrain_schema`` (idempotent)."""
+    """Store the root schema as ``retrain_schema`` and the ``${retrain_target:...}`` resolver (idempotent)."""
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
 
     ConfigStore.instance().store(name="retrain_schema", node=RetrainConfig)
+    if not OmegaConf.has_resolver("retrain_target"):
+        OmegaConf.register_new_resolver("retrain_target", retrain_target)
 
 
 def to_retrain_config(cfg: Any) -> RetrainConfig:

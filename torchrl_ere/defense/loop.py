@@ -83,7 +83,7 @@ def make_retrain_env(cfg: RetrainConfig, adv: TrainConfig, learner: Learner, *, 
     states at every reset, episode return and length."""
     e = cfg.experiment
     workers = e.num_workers if workers is None else workers
-    games = e.games_per_worker if games is None else games
+    games = e.worker_games if games is None else games
     maker = functools.partial(retrain_games, cfg, adv, num_games=games, threads=e.threads_per_worker, specs=specs,
                               probs=probs)
     base = maker(seed) if workers == 1 else ParallelEnv(workers, [functools.partial(maker, seed + w * games)
@@ -176,7 +176,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     length = cfg.sequence_length or frames_per_game
     objective, optimizer = make_objective(cfg, learner.actor, learner.critic, env)  # objective=ppo: its loss
     loss_module = objective.loss
-    gae = GAE(gamma=cfg.ppo.gamma, lmbda=cfg.ppo.gae_lambda, value_network=None, average_gae=False)
+    gae = GAE(gamma=cfg.ppo.gamma, lmbda=cfg.ppo.gae_lambda, value_network=None, average_gae=False, vectorized=True)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
     run = RetrainRun(cfg, learner, optimizer, reward_norm, adv.env.name, victim_side, version,
                      window=deque(maxlen=cfg.experiment.window))

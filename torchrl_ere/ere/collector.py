@@ -17,6 +17,10 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
 
+#: Updates the policy had had when a step was collected (one per yielded batch, as a PPO loop does).
+POLICY_VERSION_KEY = ("collector", "policy_version")
+
+
 class RevisedCollector(Collector):
     """``Collector`` whose batches are ERE-revised finished episodes, exactly ``frames_per_batch`` steps each.
 
@@ -27,6 +31,11 @@ class RevisedCollector(Collector):
     ``len(collector)`` is ``ceil(total_frames / frames_per_batch)`` batches, so a loop counting
     ``data.numel()`` counts the frames it trains on and reaches ``total_frames``; the environment
     frames it took (more: the episodes in flight at the start of each batch) are ``env_frames``.
+
+    A batch is released once enough episodes have finished to fill it, so most of its steps were
+    collected one policy update before the loop trains on them (PPO's ratio then starts away from 1 and
+    clips sooner). Every step carries ``("collector", "policy_version")``, the number of batches yielded
+    before it was collected: ``yielded - version`` is its age in updates when batch ``yielded`` trains it.
 
     Args:
         create_env_fn, policy: as :class:`torchrl.collectors.Collector`.
@@ -88,6 +97,7 @@ class RevisedCollector(Collector):
             return
         for batch in super().iterator():
             self.env_frames += batch.numel()
+            batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, yielded))  # one policy update per yielded batch
             revised = self.revision.revise(batch)
             self._queue = revised if self._queue is None else torch.cat([self._queue, revised])
             while self._queue.shape[0] >= size:

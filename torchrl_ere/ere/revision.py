@@ -8,6 +8,7 @@ patterns; this transform computes the feedback and revises the rewards (Eq. 3-5)
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 from tensordict import TensorDictBase
@@ -34,6 +35,9 @@ def check_revision_args(*, k: int = 3, group_size: int = 100, eps: float = 0.1, 
 
 
 ERE_KEYS = (("ere", "h_score"), ("ere", "delta"), ("ere", "revised"))
+#: Finished episodes after which a run whose every outcome was a tie is warned about (once).
+TIE_WARNING_EPISODES = 100
+OUTCOME_MODES = ("two_case", "historical_score")  # modes that revise only won and lost episodes
 _ENV_ERR = (
     "EpisodicRewardRevision revises whole collected batches of finished episodes, it is not a per-step "
     "environment transform: use it as Collector(postproc=...), as a replay-buffer transform (it works "
@@ -152,6 +156,7 @@ class EpisodicRewardRevision(Transform):
         self.group = GroupMean(group_size)
         self.k, self.eps, self.mode, self.pad = k, float(eps), mode, pad
         self._stats: dict[str, float] = {}
+        self._finished = self._decisive = 0  # episodes seen, and those won or lost (the tie warning)
 
     # ------------------------------------------------------------------ where it runs
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -246,6 +251,7 @@ class EpisodicRewardRevision(Transform):
         returns = torch.zeros(layout.length.shape[0], dtype=torch.float64, device=device)
         returns.index_add_(0, layout.episode, reward_env.reshape(-1).to(torch.float64))
         outcome = episodes.get(self.outcome_key).reshape(-1)[layout.end].long()
+        self._check_outcomes(outcome)
         revised, h_step, delta_step, mask, has_pattern, stats = self._feedback(idx, returns, outcome, reward_env.reshape(-1))
         h, delta = h_step[idx.step], delta_step[idx.step]
         shape, dtype = reward_env.shape, reward_env.dtype
@@ -270,6 +276,22 @@ class EpisodicRewardRevision(Transform):
         }
         self.episodes.hold(held)
         return episodes
+
+    def _check_outcomes(self, outcome: Tensor) -> None:
+        """Warn once if the first :data:`TIE_WARNING_EPISODES` finished episodes were all ties: the
+        outcome-conditioned modes then revise nothing, which usually means the env reports no outcome
+        (a reader that fills a missing one with 0)."""
+        if self._decisive or self.mode not in OUTCOME_MODES:
+            return
+        self._finished += outcome.numel()
+        self._decisive += int((outcome != 0).sum())
+        if not self._decisive and self._finished >= TIE_WARNING_EPISODES:
+            warnings.warn(
+                f"EpisodicRewardRevision: all {self._finished} finished episodes so far ended as ties "
+                f"({self.outcome_key} == 0 at their last step), and mode {self.mode!r} revises only won and "
+                "lost episodes, so no reward has been revised: does the env report +1 win / -1 loss at "
+                f"{self.outcome_key}?", RuntimeWarning, stacklevel=3)
+            self._decisive = -1  # warned: stop counting
 
     def _pattern_index(self, episodes: TensorDictBase, end: Tensor) -> PatternIndex:
         """The k-step patterns of the finished episodes (over s_0..s_T, the final next-observation included)."""

@@ -74,7 +74,7 @@ def make_env(cfg: TrainConfig, *, seed: int, workers: int | None = None, games_p
     ``ParallelEnv``; game ``g`` (in worker-major order) is seeded ``seed + g``, its victim too."""
     e = cfg.experiment
     workers = e.num_workers if workers is None else workers
-    games = e.games_per_worker if games_per_worker is None else games_per_worker
+    games = e.worker_games if games_per_worker is None else games_per_worker
     maker = worker_env_maker(cfg, workers=workers, games=games, victim_spec=victim_spec,
                              deterministic_victim=deterministic_victim, expose_victim=expose_victim)
     if workers == 1:
@@ -125,7 +125,7 @@ def make_collector(cfg: TrainConfig, policy: TensorDictSequential, *, seed: int,
     if e.collector == "single":
         env = make_training_env(make_env(cfg, seed=seed, expose_victim=expose_victim))
         return Collector(env, policy, **common)
-    workers, games = e.num_workers, e.games_per_worker
+    workers, games = e.num_workers, e.worker_games
     maker = worker_env_maker(cfg, workers=workers, games=games, expose_victim=expose_victim)
     makers = [functools.partial(_collector_env, maker, seed + w * games, seed * 1009 + w) for w in range(workers)]
     with torch.random.fork_rng(devices=[]):  # in case TorchRL builds an env here for its specs
@@ -184,7 +184,10 @@ def make_buffer(size: int, minibatch: int, device: torch.device) -> ReplayBuffer
 
 
 def make_logger(cfg: TrainConfig, run_dir, run_name: str):
-    """torchrl logger for the chosen backend, writing under ``<run_dir>/logs``."""
+    """torchrl logger for the chosen backend, writing under ``<run_dir>/logs``; None for ``jsonl`` (the default:
+    the run's :class:`~torchrl_ere.training.metrics.MetricSink` writes ``metrics.jsonl`` with or without one)."""
+    if cfg.logger.backend == "jsonl":
+        return None
     from torchrl.record.loggers import get_logger
 
     kwargs: dict[str, Any] = {}

@@ -31,7 +31,7 @@ from torchrl_ere.training.objectives import ObjectiveConfig
 from torchrl_ere.victims.config import VictimConfig
 from torchrl_ere.victims.players import parse_player_spec
 
-LOGGERS = ("csv", "tensorboard", "wandb")
+LOGGERS = ("jsonl", "csv", "tensorboard", "wandb")
 COLLECTORS = ("single", "multi_sync")
 DEVICES = re.compile(r"^(cpu|cuda(:\d+)?|auto)$")
 
@@ -83,9 +83,11 @@ class PPOConfig:
 
 @dataclass
 class LoggerConfig:
-    """torchrl logger backend; metrics.jsonl in the run directory is always written as well."""
+    """Where a run's metrics go. ``metrics.jsonl`` in the run folder is always written (one JSON object per
+    iteration, every metric in it; ``report`` reads it). ``backend``: ``jsonl`` (the default) writes nothing
+    else; ``csv``, ``tensorboard`` or ``wandb`` add that torchrl logger under ``<run dir>/logs``."""
 
-    backend: str = "csv"
+    backend: str = "jsonl"
     project: str = "torchrl_ere"
     """W&B project / TensorBoard and CSV experiment folder."""
     wandb_mode: str = "offline"
@@ -114,8 +116,8 @@ class ExperimentConfig:
     same number of consecutive frames of every game.
     """
 
-    total_frames: int = 360_448
-    """The main job: 88 batches of 4,096, about ten minutes on a 2-core CPU at the batched env's speed."""
+    total_frames: int = 450_560
+    """The main job: 110 batches of 4,096 from 32 games, 5-8 minutes on a 2-core CPU."""
     frames_per_batch: int = 4096
     """Frames per collected batch (the paper: 16,384)."""
     collector: str = "single"
@@ -124,7 +126,15 @@ class ExperimentConfig:
     """Env processes (single: 1 = in the training process); null = one per threads_per_worker of the cores
     this process may use (its CPU affinity: a Slurm job's allocation, not the node's core count)."""
     games_per_worker: int = 32
-    """Games stepped together by each worker."""
+    """Games stepped together by each worker. More games spread the per-step costs (victim, policy,
+    TorchRL) over more frames but give each game fewer consecutive steps per batch (the PPO horizon,
+    ``frames_per_game``: 128 here) and so hold ERE's unfinished episodes over more updates: at 4,096
+    frames per batch, 128 games collect 1.9x faster, yet ERE then needs more frames and more time to learn
+    (bench_training.py, bench_learning.py; README, Speed)."""
+    total_games: Optional[int] = None
+    """Games in all, split evenly over the workers (rounded up to a multiple of them); overrides
+    ``games_per_worker``. It fixes the PPO horizon ``frames_per_batch / total_games`` whatever the core
+    count (``experiment=paper``: 128 games, 128 steps per game per batch)."""
     threads_per_worker: int = 2
     """Physics threads of each worker (results do not depend on it)."""
     checkpoint_every: int = 10
@@ -144,6 +154,8 @@ class ExperimentConfig:
         _check(self.collector in COLLECTORS, f"experiment.collector: unknown collector {self.collector!r}; "
                f"valid: {', '.join(COLLECTORS)}")
         _check(self.workers is None or self.workers >= 1, f"experiment.workers must be null or >= 1, got {self.workers}")
+        _check(self.total_games is None or self.total_games >= 1,
+               f"experiment.total_games must be null or >= 1, got {self.total_games}")
         _check(self.stop_after is None or self.stop_after >= 1, f"experiment.stop_after must be null or >= 1, got {self.stop_after}")
         _check(self.total_frames >= self.frames_per_batch, f"experiment.total_frames ({self.total_frames}) is smaller "
                f"than one batch (frames_per_batch = {self.frames_per_batch})")
@@ -156,8 +168,15 @@ class ExperimentConfig:
         return max(1, usable_cpus() // self.threads_per_worker)
 
     @property
+    def worker_games(self) -> int:
+        """Games of each worker: ``total_games`` split over the workers, else ``games_per_worker``."""
+        if self.total_games is None:
+            return self.games_per_worker
+        return -(-self.total_games // self.num_workers)
+
+    @property
     def games(self) -> int:
-        return self.num_workers * self.games_per_worker
+        return self.num_workers * self.worker_games
 
     @property
     def frames_per_game(self) -> int:

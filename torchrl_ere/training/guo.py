@@ -116,7 +116,7 @@ def make_victim_critic(obs_dim: int, hidden, *, obs_key: NestedKey = "observatio
 
 def victim_gae(victim_critic: ValueOperator, *, gamma: float, gae_lambda: float) -> GAE:
     """GAE of the victim's reward, written under ``("victim", ...)``."""
-    gae = GAE(gamma=gamma, lmbda=gae_lambda, value_network=victim_critic, average_gae=False)
+    gae = GAE(gamma=gamma, lmbda=gae_lambda, value_network=victim_critic, average_gae=False, vectorized=True)
     gae.set_keys(reward=(VICTIM, "reward"), value=(VICTIM, "state_value"), advantage=(VICTIM, "advantage"),
                  value_target=(VICTIM, "value_target"))
     return gae

@@ -3,14 +3,14 @@
 Read top to bottom: seeding, setup chain, (resume), then one iteration per collected batch:
 1. collect ``frames_per_batch`` frames of all games with the current policy (in this process or in
    collector processes), then complete the batch's normalised observations and merge the batch into
-   the observation statistics;
+   the observation statistics; tag its steps with the number of policy updates so far;
 2. revise: the ERE transform returns the batch's finished episodes with revised rewards (unfinished
    fragments wait for a later batch); plain PPO uses the batch as collected;
 3. scale rewards VecNormalize-style, then the objective's per-batch step on the revised, scaled
    rewards (GAE; Guo: both critics' GAE; Wu: also fits the victim models and the attention weights);
 4. extend a fresh buffer once with the batch; the objective's loss (ClipPPOLoss and its extra terms)
    for epochs x minibatches, at the objective's learning rate;
-5. send the new weights to the collector; log, checkpoint.
+5. send the new weights to the collector; log (with how old the trained steps are), checkpoint.
 """
 
 from __future__ import annotations
@@ -31,18 +31,21 @@ from tensordict import TensorDictBase
 from torchrl.modules import set_recurrent_mode
 from tqdm.auto import tqdm
 
+from torchrl_ere.ere.collector import POLICY_VERSION_KEY
 from torchrl_ere.training.builders import (NORM_OBS_KEY, OBS_KEY, acting_policy, make_buffer, make_collector, make_env,
                                            make_logger, make_normalizer, make_objective, make_policy, resolve_device)
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from torchrl_ere.training.config import TrainConfig, method_name, to_train_config, victim_name
+from torchrl_ere.training.config import TrainConfig, method_name, to_train_config
 from torchrl_ere.training.metrics import MetricSink, format_rates, outcome_rates
 from torchrl_ere.training.normalization import ReturnNormalizer, normalize_collected
 from torchrl_ere.training.objectives import Objective
+from torchrl_ere.training.sweeps import run_label
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 
 def run_name(cfg: TrainConfig) -> str:
-    return f"{cfg.env.name}__{method_name(cfg)}__{victim_name(cfg)}__seed{cfg.seed}"
+    """``<game>__<method>__<victim>__seed<s>``, then the values this job's sweep varies (if any)."""
+    return run_label(cfg)
 
 
 SUMMARY_LOG = "train.log"
@@ -69,6 +72,22 @@ def finished_episodes(batch: TensorDictBase) -> dict[str, torch.Tensor]:
             "unstable": batch["next", "unstable"].squeeze(-1)[done],
             "length": batch["next", "step_count"].squeeze(-1)[done].float(),
             "reward": batch["next", "episode_reward"].squeeze(-1)[done]}
+
+
+STALENESS_BINS = ("0", "1", "2", "3plus")
+
+
+def staleness(data: TensorDictBase, version: int) -> dict[str, float]:
+    """Share of the trained steps collected 0, 1, 2 and >= 3 policy updates before this update (``version``
+    updates so far), and their mean age. ERE trains held fragments of unfinished episodes once their
+    episode finishes, so its data can be older than the batch; PPO's never is."""
+    n = data.batch_size.numel()
+    if n == 0:
+        return {f"train/stale_{b}": math.nan for b in STALENESS_BINS} | {"train/mean_age": math.nan}
+    age = version - data.get(POLICY_VERSION_KEY).reshape(-1)
+    counts = torch.bincount(age.clamp(0, 3), minlength=4).double() / n
+    return {f"train/stale_{b}": c for b, c in zip(STALENESS_BINS, counts.tolist())} | {
+        "train/mean_age": age.double().mean().item()}
 
 
 def ere_diagnostics(data: TensorDictBase, revision) -> dict[str, float]:
@@ -194,6 +213,20 @@ def run_logging(run_dir: str | Path, threads: int):
         handler.close()
 
 
+def collected(collector, threads: int):
+    """The collector's batches, collected on one torch thread, with ``threads`` torch threads in between
+    (revision, advantages, PPO). The policy's and victim's small ops gain nothing from more threads, and
+    torch's OpenMP workers keep spinning after each op on the cores the physics threads need."""
+    batches = iter(collector)
+    while True:
+        torch.set_num_threads(1)
+        batch = next(batches, None)
+        torch.set_num_threads(threads)
+        if batch is None:
+            return
+        yield batch
+
+
 def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # one "Initialized storage" line per batch otherwise
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -247,8 +280,9 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
                dynamic_ncols=True)
     stopped_after, stopped = 0, False
     t_collect = time.perf_counter()
-    for batch in collector:
+    for batch in collected(collector, cfg.experiment.threads):
         normalize_collected(batch, obs_norm, in_key=OBS_KEY, out_key=NORM_OBS_KEY)  # identity when norm_obs=false
+        batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, run.iteration))  # updates its policy had had
         t0 = time.perf_counter()
         timings = {"time/collect": t0 - t_collect}
         run.frames += batch.numel()
@@ -281,6 +315,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
 
         rates = outcome_rates(window)
         batch_rates = outcome_rates(episodes["outcome"].tolist())
+        metrics.update(staleness(data, run.iteration - 1))
         metrics.update({
             "train/frames": run.frames, "train/iteration": run.iteration, "train/episodes": len(episodes["outcome"]),
             "train/trained_frames": data.batch_size.numel(),
@@ -297,8 +332,8 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         sink.log(metrics, step=run.frames)
         if run.iteration % cfg.experiment.checkpoint_every == 0 or run.frames >= total_frames:
             save_checkpoint(ckpt_path, run.state_dict())
-        bar.update(batch.numel())
         bar.set_postfix(win=f"{rates['win_rate']:.2f}", non_loss=f"{rates['non_loss_rate']:.2f}", refresh=False)
+        bar.update(batch.numel())  # after the postfix: the bar shows this batch's rates, not the last one's
         stopped_after += 1
         if cfg.experiment.stop_after is not None and stopped_after >= cfg.experiment.stop_after \
                 and run.frames < total_frames:

@@ -62,7 +62,13 @@ def format_rates(rates: Mapping[str, float]) -> str:
 
 
 class MetricSink:
-    """Writes each iteration's scalars to the torchrl logger and to ``metrics.jsonl`` (read by report)."""
+    """Writes each iteration's scalars to ``metrics.jsonl`` (read by report) and to the torchrl logger, if any.
+
+    ``metrics.jsonl`` holds one JSON object per line, one line per logged iteration, with every metric of it
+    (``train/iteration``, ``train/frames``, ``train/win_rate``, ``loss/...``, ``ere/...``; non-finite values
+    as ``null``): ``[json.loads(line) for line in open(path)]`` or :func:`read_metrics` reads it.
+    ``logger`` is None when ``logger.backend=jsonl`` (the default).
+    """
 
     def __init__(self, logger, path: Path):
         self.logger, self.path = logger, Path(path)

@@ -198,7 +198,9 @@ class ObjectiveConfig:
         network sizes, reward scaling, epochs). Guo and Wu also need the sizes of the adversary and the
         victim, and Wu the victim-observation indices of the opponent's position."""
         loss = self._clip_ppo(actor, critic, normalize_advantage=self.normalize_advantage and self.name != "guo")
-        gae = GAE(gamma=ppo.gamma, lmbda=ppo.gae_lambda, value_network=critic, average_gae=False)
+        # vectorized=True: torchrl 0.14 defaults it to None, which runs the per-time-step Python loop
+        # (0.3 s on a flat 16k-step batch of revised episodes, against 0.07 s vectorised)
+        gae = GAE(gamma=ppo.gamma, lmbda=ppo.gae_lambda, value_network=critic, average_gae=False, vectorized=True)
         if self.name == "ppo":
             return Objective(loss, gae)
         missing = [k for k, v in dict(obs_dim=obs_dim, action_dim=action_dim, victim_obs_dim=victim_obs_dim,

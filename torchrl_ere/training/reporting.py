@@ -65,7 +65,10 @@ class Run:
     game: str | None = None
     victim: str | None = None
     overrides: list[str] = field(default_factory=list)
-    setting: str = "(defaults)"
+    setting: str = ""
+    """The overrides that tell this run's column apart; when none do, its method (:func:`method_of`)."""
+    method: str | None = None
+    """The run's method label (``ppo``, ``ere``, ``ere+guo``), from its saved config."""
     full_window: list[bool] = field(default_factory=list)
     """Per row: at least ``experiment.window`` episodes had finished (rows without episode counts: True)."""
     evaluations: list[dict] = field(default_factory=list)
@@ -82,6 +85,7 @@ class Run:
 
 
 def _label(overrides: list[str]) -> tuple[str, int | None]:
+    """The run's overrides minus seed and Hydra's (sorted, joined; empty when none), and its seed."""
     seed, kept = None, []
     for item in overrides:
         key, _, value = item.partition("=")
@@ -90,7 +94,26 @@ def _label(overrides: list[str]) -> tuple[str, int | None]:
             seed = int(value)
         elif not key.startswith("hydra") and key not in ("resume", "resume_from"):
             kept.append(f"{key}={value}")
-    return (",".join(sorted(kept)) or "(defaults)"), seed
+    return ",".join(sorted(kept)), seed
+
+
+def method_of(config_file: Path) -> str | None:
+    """The method label of a run (``ppo``, ``ere``, ``necsa``, ``guo``, ``ere+guo``) from its saved
+    ``.hydra/config.yaml``, as :func:`torchrl_ere.training.config.method_name` names it (this module does not
+    import the training stack); None without a config."""
+    if not config_file.is_file():
+        return None
+    cfg = yaml.safe_load(config_file.read_text()) or {}
+    revision, objective = cfg.get("revision") or {}, cfg.get("objective") or {}
+    name, mode, loss = revision.get("name", "ere"), revision.get("mode", "two_case"), objective.get("name", "ppo")
+    if mode == "none":
+        return loss
+    return name if loss == "ppo" else f"{name}+{loss}"
+
+
+def _unnamed(run: Run) -> str:
+    """The label of a run no override tells apart: its method (a lone run of the main job is ``ere``)."""
+    return run.method or "(no overrides, no saved config)"
 
 
 def _natural(path: Path) -> list:
@@ -152,8 +175,8 @@ def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
         finished = itertools.accumulate(r.get("train/episodes", math.inf) for r in rows)
         runs.append(Run(run_dir, label, seed, [r.get("train/frames") for r in rows],
                         [r.get(CURVES[0]) for r in rows], [r.get(CURVES[1]) for r in rows], game, victim,
-                        list(overrides or []), full_window=[n >= window for n in finished],
-                        evaluations=read_evaluations(run_dir)))
+                        list(overrides or []), method=method_of(run_dir / ".hydra" / "config.yaml"),
+                        full_window=[n >= window for n in finished], evaluations=read_evaluations(run_dir)))
     if not runs:
         raise FileNotFoundError(f"no training runs (metrics.jsonl) under {', '.join(map(str, _roots(root)))}")
     parts = [_setting_parts(r.overrides) for r in runs]
@@ -161,11 +184,13 @@ def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
     parts = [[x for x in p if x.partition("=")[0] not in per_game] for p in parts]
     shared = set.intersection(*map(set, parts)) if len({tuple(p) for p in parts}) > 1 else set()
     for r, p in zip(runs, parts):
-        r.setting = ",".join(x for x in p if x not in shared) or "(defaults)"
+        r.setting = ",".join(x for x in p if x not in shared) or _unnamed(r)
     common = set.intersection(*(set(r.label.split(",")) for r in runs)) if len(runs) > 1 else set()
     if len({r.label for r in runs}) > 1:  # name configurations by what differs between them
         for r in runs:
-            r.label = ",".join(p for p in r.label.split(",") if p not in common) or "(defaults)"
+            r.label = ",".join(p for p in r.label.split(",") if p not in common)
+    for r in runs:
+        r.label = r.label or _unnamed(r)
     return runs
 
 

@@ -1,2 +1,2 @@
-# torchrl_ere.training.config.LoggerConfig
+# torchrl's CSV logger (one file per metric under <run dir>/logs), beside metrics.jsonl
 backend: csv

@@ -3,7 +3,7 @@
 #   python -m torchrl_ere.train -m hydra/launcher=submitit_slurm_cluster \
 #       hydra.launcher.partition=<yours> revision.k=1,3,5 seed=0,1,2,3,4
 # Sized for one experiment=paper run per job: its workers=null follows the job's 9 CPUs (its CPU
-# affinity, not the node's cores): 4 env workers x 16 games on 2 physics threads, plus the training process.
+# affinity, not the node's cores): 4 env workers x 32 games (128 in all) on 2 physics threads, plus the training process.
 defaults:
   - submitit_slurm
 
