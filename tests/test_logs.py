@@ -79,3 +79,36 @@ def test_retrain_run_folders_carry_the_game_and_the_victim(tmp_path):
                               [[f"adversary={adversary.parent}", "victim_version=1", "mode=dual", "seed=2"],
                                "outputs/retrain/KickAndDefend/zoo1/dual/seed2/"]):
         assert str(run_dir_of(overrides, compose(overrides, "retrain"), job="retrain")).startswith(folder)
+
+
+def test_staleness_shares_of_the_trained_steps():
+    """Ages in policy updates: 0, 0, 1, 2, 4, 5 after 5 updates -> shares 2/6, 1/6, 1/6, 2/6; mean age 2."""
+    import math
+
+    import torch
+    from tensordict import TensorDict
+
+    from torchrl_ere.training.loop import POLICY_VERSION_KEY, staleness
+
+    data = TensorDict({POLICY_VERSION_KEY: torch.tensor([5, 5, 4, 3, 1, 0])}, batch_size=[6])
+    out = staleness(data, 5)
+    assert out == {"train/stale_0": 2 / 6, "train/stale_1": 1 / 6, "train/stale_2": 1 / 6,
+                   "train/stale_3plus": 2 / 6, "train/mean_age": 2.0}
+    empty = staleness(data[:0], 5)
+    assert set(empty) == set(out) and all(math.isnan(v) for v in empty.values())
+
+
+def test_collection_runs_on_one_torch_thread():
+    """The collector's batches are collected on one torch thread, everything between them on ``threads``."""
+    import torch
+
+    from torchrl_ere.training.loop import collected
+
+    before = torch.get_num_threads()
+    seen = []
+    try:
+        for threads_while_collecting in collected((torch.get_num_threads() for _ in range(3)), threads=2):
+            seen.append((threads_while_collecting, torch.get_num_threads()))
+    finally:
+        torch.set_num_threads(before)
+    assert seen == [(1, 2)] * 3

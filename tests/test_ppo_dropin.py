@@ -96,6 +96,10 @@ def test_ppo_mujoco_loop_with_revised_collector():
     total_iter = len(collector)
     for i in range(total_iter):
         data = next(collector_iter)
+        # How old each step is: batches yielded before it was collected; a batch waits for its episodes to
+        # finish, so none of its steps is newer than this update and none was collected after it.
+        age = i - data["collector", "policy_version"]
+        assert age.min() >= 0 and (i == 0 or age.max() >= 1)
         frames_in_batch = data.numel()
         collected_frames += frames_in_batch
         episode_rewards = data["next", "episode_reward"][data["next", "done"]]
