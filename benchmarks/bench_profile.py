@@ -26,7 +26,6 @@ Run: ``python benchmarks/bench_profile.py --games 32 128 512`` (writes
 from __future__ import annotations
 
 import argparse
-import contextlib
 import functools
 import json
 import os
@@ -44,6 +43,7 @@ import torch  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "bench_profile.json"
 PHASES = ("physics", "dispatch", "rules", "victim", "env", "transforms", "policy", "collector")
+_MISSING = object()
 
 
 class Clock:
@@ -53,6 +53,20 @@ class Clock:
         self.inclusive: dict[str, float] = defaultdict(float)
         self.physics = 0.0
         self._lock = threading.Lock()
+        self._patched: list[tuple[object, str, object]] = []  # (owner, name, what was there), for restore()
+
+    def patch(self, owner, name: str, value) -> None:
+        self._patched.append((owner, name, owner.__dict__.get(name, _MISSING) if hasattr(owner, "__dict__") else _MISSING))
+        setattr(owner, name, value)
+
+    def restore(self) -> None:
+        """Undo every patch, latest first (the next profile wraps the originals, not these wrappers)."""
+        for owner, name, value in reversed(self._patched):
+            if value is _MISSING:
+                delattr(owner, name)
+            else:
+                setattr(owner, name, value)
+        self._patched.clear()
 
     def wrap(self, owner, name: str, label: str) -> None:
         original = getattr(owner, name)
@@ -65,7 +79,7 @@ class Clock:
             finally:
                 self.inclusive[label] += time.perf_counter() - start
 
-        setattr(owner, name, timed)
+        self.patch(owner, name, timed)
 
     def reset(self) -> None:
         self.inclusive.clear()
@@ -95,9 +109,9 @@ def instrument(clock: Clock, collector, policy) -> None:
         with clock._lock:
             clock.physics += elapsed
 
-    physics_module.mujoco = type("TimedMujoco", (), {"__getattr__": lambda self, k: getattr(mujoco, k),
+    clock.patch(physics_module, "mujoco", type("TimedMujoco", (), {"__getattr__": lambda self, k: getattr(mujoco, k),
                                                      "mj_step": staticmethod(timed_step),
-                                                     "mj_rnePostConstraint": staticmethod(timed_rne)})()
+                                                     "mj_rnePostConstraint": staticmethod(timed_rne)})())
     clock.wrap(physics_module.Physics, "step", "Physics.step")
     clock.wrap(physics_module.Physics, "reset_state", "Physics.reset_state")
     clock.wrap(CompetitiveGame, "step_games", "step_games")
@@ -153,15 +167,15 @@ def profile(n: int, batch: int, warmup_steps: int, measured: int, overrides: lis
     threads = cfg.experiment.threads_per_worker
     rows, frames = [], 0
     torch.set_num_threads(cfg.experiment.threads)
-    with contextlib.closing(collector) if hasattr(collector, "close") else contextlib.nullcontext():
+    try:
         for i, data in enumerate(collector):
-            if i < warmup:
-                clock.reset()
-                continue
-            rows.append(phases(clock, threads))
-            frames += data.numel()
+            if i >= warmup:
+                rows.append(phases(clock, threads))
+                frames += data.numel()
             clock.reset()
-    collector.shutdown()
+    finally:
+        clock.restore()
+        collector.shutdown()
     total = {k: sum(r[k] for r in rows) for k in rows[0]}
     return {"games": n, "warmup_batches": warmup, "threads_per_worker": threads, "torch_threads": cfg.experiment.threads, "batch": batch,
             "frames_measured": frames, "frames_per_s": frames / total["total"],

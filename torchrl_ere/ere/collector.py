@@ -33,9 +33,9 @@ class RevisedCollector(Collector):
     frames it took (more: the episodes in flight at the start of each batch) are ``env_frames``.
 
     A batch is released once enough episodes have finished to fill it, so most of its steps were
-    collected one policy update before the loop trains on them (PPO's ratio then starts away from 1 and
-    clips sooner). Every step carries ``("collector", "policy_version")``, the number of batches yielded
-    before it was collected: ``yielded - version`` is its age in updates when batch ``yielded`` trains it.
+    collected one policy update before the loop trains on them. Every step carries
+    ``("collector", "policy_version")``, the number of batches yielded before it was collected:
+    ``yielded - version`` is its age in updates when batch ``yielded`` trains it.
 
     Args:
         create_env_fn, policy: as :class:`torchrl.collectors.Collector`.

@@ -281,8 +281,8 @@ class EpisodicRewardRevision(Transform):
         """Warn once if the first :data:`TIE_WARNING_EPISODES` finished episodes were all ties: the
         outcome-conditioned modes then revise nothing, which usually means the env reports no outcome
         (a reader that fills a missing one with 0)."""
-        if self._decisive or self.mode not in OUTCOME_MODES:
-            return
+        if self._decisive or self._finished >= TIE_WARNING_EPISODES or self.mode not in OUTCOME_MODES:
+            return  # decided, or already warned (the threshold is crossed once)
         self._finished += outcome.numel()
         self._decisive += int((outcome != 0).sum())
         if not self._decisive and self._finished >= TIE_WARNING_EPISODES:
@@ -291,7 +291,6 @@ class EpisodicRewardRevision(Transform):
                 f"({self.outcome_key} == 0 at their last step), and mode {self.mode!r} revises only won and "
                 "lost episodes, so no reward has been revised: does the env report +1 win / -1 loss at "
                 f"{self.outcome_key}?", RuntimeWarning, stacklevel=3)
-            self._decisive = -1  # warned: stop counting
 
     def _pattern_index(self, episodes: TensorDictBase, end: Tensor) -> PatternIndex:
         """The k-step patterns of the finished episodes (over s_0..s_T, the final next-observation included)."""

@@ -129,7 +129,7 @@ class ExperimentConfig:
     """Games stepped together by each worker. More games spread the per-step costs (victim, policy,
     TorchRL) over more frames but give each game fewer consecutive steps per batch (the PPO horizon,
     ``frames_per_game``: 128 here) and so hold ERE's unfinished episodes over more updates: at 4,096
-    frames per batch, 128 games collect 1.9x faster, yet ERE then needs more frames and more time to learn
+    frames per batch, 128 games train faster, yet ERE then needs more frames and more time to learn
     (bench_training.py, bench_learning.py; README, Speed)."""
     total_games: Optional[int] = None
     """Games in all, split evenly over the workers (rounded up to a multiple of them); overrides
@@ -219,7 +219,8 @@ class TrainConfig:
         self.victim.check(self.env.name, self.env.sides()[1])
 
 
-def _method_label(revision: str, mode: str, objective: str) -> str:
+def method_label(revision: str, mode: str, objective: str) -> str:
+    """``ppo``, ``ere``, ``ere+guo``, ...: the revision's name on top of its objective (``mode=none``: the objective)."""
     if mode == "none":
         return objective
     return revision if objective == "ppo" else f"{revision}+{objective}"
@@ -227,7 +228,7 @@ def _method_label(revision: str, mode: str, objective: str) -> str:
 
 def method_name(cfg: TrainConfig) -> str:
     """The run's method label: the revision's name on top of its objective (``ppo``, ``ere``, ``ere+guo``)."""
-    return _method_label(cfg.revision.name, cfg.revision.mode, cfg.objective.name)
+    return method_label(cfg.revision.name, cfg.revision.mode, cfg.objective.name)
 
 
 def _victim_label(spec: str, masked: bool = False, deterministic: bool = False) -> str:
@@ -255,7 +256,7 @@ def register_configs() -> None:
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     if not OmegaConf.has_resolver("method"):
-        OmegaConf.register_new_resolver("method", _method_label)
+        OmegaConf.register_new_resolver("method", method_label)
     if not OmegaConf.has_resolver("victim"):
         OmegaConf.register_new_resolver("victim", _victim_label)
 

@@ -35,6 +35,7 @@ import json
 
 import yaml
 
+from torchrl_ere.training.config import method_label
 from torchrl_ere.training.metrics import read_metrics, wilson_interval
 
 CURVES = ("train/win_rate", "train/non_loss_rate")
@@ -99,16 +100,13 @@ def _label(overrides: list[str]) -> tuple[str, int | None]:
 
 def method_of(config_file: Path) -> str | None:
     """The method label of a run (``ppo``, ``ere``, ``necsa``, ``guo``, ``ere+guo``) from its saved
-    ``.hydra/config.yaml``, as :func:`torchrl_ere.training.config.method_name` names it (this module does not
-    import the training stack); None without a config."""
+    ``.hydra/config.yaml``, as training names it (:func:`~torchrl_ere.training.config.method_label`);
+    None without a config."""
     if not config_file.is_file():
         return None
     cfg = yaml.safe_load(config_file.read_text()) or {}
     revision, objective = cfg.get("revision") or {}, cfg.get("objective") or {}
-    name, mode, loss = revision.get("name", "ere"), revision.get("mode", "two_case"), objective.get("name", "ppo")
-    if mode == "none":
-        return loss
-    return name if loss == "ppo" else f"{name}+{loss}"
+    return method_label(revision.get("name", "ere"), revision.get("mode", "two_case"), objective.get("name", "ppo"))
 
 
 def _unnamed(run: Run) -> str:
