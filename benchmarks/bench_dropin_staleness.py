@@ -5,7 +5,10 @@ A batch leaves once enough episodes have finished to fill it, so its steps were 
 ``("collector", "policy_version")``: the batches yielded before it was collected. Counted here, after the
 first ``--skip`` batches, as the share of yielded steps 0, 1, 2 and >= 3 updates old, with the setting of
 ``tests/test_ppo_dropin.py``: YouShallNotPassHumans, a lifeless walker (episodes of ~100 steps) and a
-random adversary, ``--games`` games, ``--batch`` steps per batch.
+random adversary, ``--games`` games, ``--batch`` steps per batch. Both routes: the revision holding
+unfinished episodes (``unfinished="hold"``, the method) and training them at once with the env reward
+(``unfinished="train"``); for each, also the share of trained steps whose reward was revised (the price
+of freshness: a step trained before its episode ended is never revised).
 
 Run: ``python benchmarks/bench_dropin_staleness.py`` (writes ``benchmarks/results/bench_dropin_staleness.json``).
 """
@@ -28,6 +31,27 @@ RESULTS = Path(__file__).resolve().parent / "results" / "bench_dropin_staleness.
 GAME, OBS, ACT = "YouShallNotPassHumans", 380, 17
 
 
+def staleness(args, unfinished: str) -> dict:
+    """Shares of yielded steps by age in updates, and the share revised, after ``args.skip`` batches."""
+    torch.manual_seed(0)
+    env = TransformedEnv(AdversaryEnv(GAME, lambda obs: torch.zeros(obs.shape[0], ACT), num_games=args.games, seed=0),
+                         Compose(RewardSum(), StepCounter()))
+    revision = EpisodicRewardRevision(EpisodicMemory(OBS, hidden=8, mlp=8), k=3,
+                                      unfinished=unfinished)
+    collector = RevisedCollector(env, revision=revision, frames_per_batch=args.batch,
+                                 total_frames=args.batch * args.batches, auto_register_policy_transforms=False)
+    counts, revised = torch.zeros(4, dtype=torch.long), 0
+    for i, batch in enumerate(collector):
+        if i >= args.skip:
+            age = (i - batch.get(POLICY_VERSION_KEY).reshape(-1)).clamp(0, 3)
+            counts += torch.bincount(age, minlength=4)
+            revised += int(batch.get(("ere", "revised")).sum())
+    collector.shutdown()
+    shares = (counts / counts.sum()).tolist()
+    return {"steps_counted": int(counts.sum()), "share_by_age": dict(zip(("0", "1", "2", "3plus"), shares)),
+            "revised_share": revised / int(counts.sum())}
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--games", type=int, default=2)
@@ -36,25 +60,14 @@ def main(argv=None) -> dict:
     parser.add_argument("--skip", type=int, default=2, help="first batches left out (no earlier batch to wait for)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
-    torch.manual_seed(0)
-    env = TransformedEnv(AdversaryEnv(GAME, lambda obs: torch.zeros(obs.shape[0], ACT), num_games=args.games, seed=0),
-                         Compose(RewardSum(), StepCounter()))
-    revision = EpisodicRewardRevision(EpisodicMemory(OBS, hidden=8, mlp=8), k=3)
-    collector = RevisedCollector(env, revision=revision, frames_per_batch=args.batch,
-                                 total_frames=args.batch * args.batches, auto_register_policy_transforms=False)
-    counts = torch.zeros(4, dtype=torch.long)
-    for i, batch in enumerate(collector):
-        if i >= args.skip:
-            age = (i - batch.get(POLICY_VERSION_KEY).reshape(-1)).clamp(0, 3)
-            counts += torch.bincount(age, minlength=4)
-    collector.shutdown()
-    shares = (counts / counts.sum()).tolist()
+    out = {"game": GAME, "games": args.games, "batch": args.batch, "batches_counted": args.batches - args.skip}
+    for unfinished in ("hold", "train"):
+        out[unfinished] = staleness(args, unfinished)
+        print(f"RevisedCollector (unfinished={unfinished}), {args.games} games, {args.batch} steps per batch: "
+              + ", ".join(f"{s:.1%} {a} updates old" for a, s in out[unfinished]["share_by_age"].items())
+              + f"; {out[unfinished]['revised_share']:.1%} of trained steps revised")
     command = "python benchmarks/bench_dropin_staleness.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    out = {"command": command.strip(), "game": GAME, "games": args.games, "batch": args.batch,
-           "batches_counted": args.batches - args.skip, "steps_counted": int(counts.sum()),
-           "share_by_age": dict(zip(("0", "1", "2", "3plus"), shares))}
-    print(f"RevisedCollector, {args.games} games, {args.batch} steps per batch: "
-          + ", ".join(f"{s:.1%} {a} updates old" for a, s in out["share_by_age"].items()))
+    out = {"command": command.strip(), **out}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {args.out}\nreproduce: {out['command']}")

@@ -46,7 +46,8 @@ from torchrl_ere.training.metrics import wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
-METHODS = {"ppo": "revision=none", "ere": "revision=ere"}
+METHODS = {"ppo": "revision=none", "ere": "revision=ere", "ere_fresh": "revision=ere_fresh"}
+"""ere holds unfinished episodes until they end (the method); ere_fresh trains them at once, unrevised."""
 T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 """Two-sided 95% Student t quantiles by degrees of freedom (1.96 beyond)."""
 CURVES = (("train/episode_reward", "episode env return"),

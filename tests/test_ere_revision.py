@@ -167,6 +167,25 @@ def test_batched_env_batch_with_different_lengths_equals_whole():
     assert revision.held_steps == 6 + 4 == 3 * horizon - out.shape[0]
 
 
+def test_unfinished_train_returns_the_batch_and_revises_what_finished_in_it():
+    whole = torch.cat([episode(torch.arange(15.0), torch.arange(1.0, 16.0), torch.ones(15), 1, 0),
+                       episode(torch.arange(4.0), torch.arange(1.0, 5.0), -torch.ones(4), -1, 1)])
+    reference = EpisodicRewardRevision(SumScore(), eps=0.1)(whole)  # held: revised whole, once both finished
+    revision = EpisodicRewardRevision(SumScore(), eps=0.1, unfinished="train")
+    first, second = revision(whole[:7]), revision(whole[7:])
+    assert first.shape == (7,) and second.shape == (12,)
+    # The first 7 steps of the win are trained now, with the env reward (the held route revises 5 and 6 too).
+    assert first["next", "reward"].squeeze(-1).tolist() == [1.0] * 7 and not first["ere", "revised"].any()
+    assert reference["ere", "revised"][5:7].all()
+    for key in [("next", "reward"), ("next", "reward_env"), ("ere", "h_score"), ("ere", "delta"), ("ere", "revised")]:
+        assert (second[key] == reference[key][7:]).all(), key
+    assert revision.held_steps == 0 and revision.group.episodes.item() == 2
+    stats = revision.diagnostics()
+    assert stats["ere/episodes"] == 2 and stats["ere/trained_revised_frac"] == pytest.approx(
+        second["ere", "revised"].float().mean().item())
+    assert "unfinished='train'" in repr(revision)
+
+
 def test_padded_split_trajs_layout_is_refused():
     from torchrl.collectors.utils import split_trajectories
 
@@ -234,6 +253,7 @@ def test_property_revision_equals_per_episode_reference(data, n_envs, k, group_s
             row = torch.cat([row, filler])
         rows.append(row[:horizon])
     batch = torch.stack(rows) if n_envs > 1 else rows[0]
+    batch["sid"] = torch.arange(batch.numel()).reshape(batch.shape)  # each step's identity
     revision = EpisodicRewardRevision(scorer, k=k, group_size=group_size, eps=0.5, mode=mode)
     bounds = [0, *cuts, horizon]
     outs = [revision(batch[..., a:b]) for a, b in itertools.pairwise(bounds)]
@@ -241,6 +261,26 @@ def test_property_revision_equals_per_episode_reference(data, n_envs, k, group_s
     expected = reference_revision(stream, n_envs, horizon, k, group_size, 0.5, mode, scorer)
     torch.testing.assert_close(out["next", "reward"].reshape(-1), expected, rtol=0, atol=1e-5)
     assert out.shape[0] + revision.held_steps == n_envs * horizon
+
+    # unfinished="train": each cut comes back as it went in; a step carries its revised reward if its episode
+    # finished in the step's own cut (held steps of earlier cuts were trained unrevised), else the env reward.
+    fresh = EpisodicRewardRevision(scorer, k=k, group_size=group_size, eps=0.5, mode=mode, unfinished="train")
+    revised_at = {}
+    for held_out in outs:
+        revised_at.update(zip(held_out["sid"].tolist(), held_out["next", "reward"].reshape(-1).tolist()))
+    for (a, b), held_out in zip(itertools.pairwise(bounds), outs):
+        cut = batch[..., a:b]
+        got = fresh(cut)
+        assert got.shape == cut.shape and (got["sid"] == cut["sid"]).all()
+        finished_here = set(held_out["sid"].tolist())
+        want = [revised_at[i] if i in finished_here else r
+                for i, r in zip(cut["sid"].reshape(-1).tolist(), cut["next", "reward"].reshape(-1).tolist())]
+        torch.testing.assert_close(got["next", "reward"].reshape(-1), torch.tensor(want), rtol=0, atol=1e-5)
+        assert (got["next", "reward_env"] == cut["next", "reward"]).all()
+        unrevised = torch.tensor([i not in finished_here for i in cut["sid"].reshape(-1).tolist()])
+        assert not got["ere", "revised"].reshape(-1)[unrevised].any()
+        assert (got["ere", "delta"].reshape(-1)[unrevised] == 0).all()
+    assert fresh.held_steps == revision.held_steps  # the memory still sees every episode whole
 
 
 def test_state_dict_round_trip_mid_episode():
@@ -290,6 +330,7 @@ def test_bad_arguments():
         ({"eps": -0.1}, "eps must be a finite number >= 0"),
         ({"mode": "two-case"}, "unknown revision mode"),
         ({"pad": "zero"}, "pad must be one of"),
+        ({"unfinished": "drop"}, "unknown revision unfinished='drop'"),
     ]:
         with pytest.raises(ValueError, match=match):
             EpisodicRewardRevision(memory, **kwargs)

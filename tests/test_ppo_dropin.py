@@ -65,22 +65,23 @@ def rows(td):
 
 
 @pytest.mark.slow
-def test_ppo_mujoco_loop_with_revised_collector():
+@pytest.mark.parametrize("route", ["revised_collector", "revised_collector_fresh", "postproc_fresh"])
+def test_ppo_mujoco_loop_with_revised_collector(route):
+    """The README's two routes: a RevisedCollector (held episodes, one update old) and, with
+    ``unfinished="train"``, either collector (every batch as collected, nothing old)."""
     torch.manual_seed(0)
     frames_per_batch, total_frames, mini_batch_size, ppo_epochs = 200, 600, 50, 2
     actor, critic = make_models()
+    fresh = route.endswith("_fresh")
     revision = EpisodicRewardRevision(EpisodicMemory(OBS, hidden=8, mlp=8), k=3, group_size=4, eps=0.5,
-                                      mode="all_case")
+                                      mode="all_case", unfinished="train" if fresh else "hold")
     # --- the script's setup, with the README's lines ---
-    collector = RevisedCollector(
-        revision=revision,
-        create_env_fn=make_env(),
-        policy=actor,
-        frames_per_batch=frames_per_batch,
-        total_frames=total_frames,
-        max_frames_per_traj=-1,
-        auto_register_policy_transforms=False,
-    )
+    kwargs = dict(create_env_fn=make_env(), policy=actor, frames_per_batch=frames_per_batch,
+                  total_frames=total_frames, max_frames_per_traj=-1, auto_register_policy_transforms=False)
+    if route == "postproc_fresh":
+        collector = Collector(**kwargs, postproc=revision)
+    else:
+        collector = RevisedCollector(revision=revision, **kwargs)
     data_buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(frames_per_batch),
                                          sampler=SamplerWithoutReplacement(), batch_size=mini_batch_size)
     adv_module = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False)
@@ -91,15 +92,19 @@ def test_ppo_mujoco_loop_with_revised_collector():
     losses = TensorDict(batch_size=[ppo_epochs, num_mini_batches])
 
     # --- the script's main loop (timers, eval, logging, checkpoints left out) ---
-    collected_frames, seen, episodes = 0, [], collections.Counter()
+    collected_frames, seen, episodes, revised = 0, [], collections.Counter(), False
     collector_iter = iter(collector)
     total_iter = len(collector)
     for i in range(total_iter):
         data = next(collector_iter)
-        # How old each step is: batches yielded before it was collected; a batch waits for its episodes to
-        # finish, so none of its steps is newer than this update and none was collected after it.
-        age = i - data["collector", "policy_version"]
-        assert age.min() >= 0 and (i == 0 or age.max() >= 1)
+        # How old each step is: batches yielded before it was collected. A held batch waits for its
+        # episodes to finish, so none of its steps is newer than this update and some are older; a fresh
+        # one was collected by the policy of this update.
+        if route != "postproc_fresh":
+            age = i - data["collector", "policy_version"]
+            assert (age == 0).all() if fresh else age.min() >= 0 and (i == 0 or age.max() >= 1)
+        else:
+            assert data.shape == (2, frames_per_batch // 2)  # as collected: [games, steps]
         frames_in_batch = data.numel()
         collected_frames += frames_in_batch
         episode_rewards = data["next", "episode_reward"][data["next", "done"]]
@@ -113,9 +118,12 @@ def test_ppo_mujoco_loop_with_revised_collector():
             # Advantages on the revised rewards: what GAE on the environment reward gives differs.
             env_reward = data.exclude("advantage", "value_target").clone()
             env_reward["next", "reward"] = data["next", "reward_env"]
-            with torch.no_grad():
-                assert data["ere", "revised"].any()
-                assert not torch.allclose(adv_module(env_reward)["advantage"], data["advantage"])
+            if data["ere", "revised"].any():
+                revised = True
+                with torch.no_grad():
+                    assert not torch.allclose(adv_module(env_reward)["advantage"], data["advantage"])
+            else:
+                assert fresh, "a held batch holds finished episodes only: all_case revises some of their steps"
             data_reshape = data.reshape(-1)
             data_buffer.extend(data_reshape)
             epoch_rows = []
@@ -136,7 +144,9 @@ def test_ppo_mujoco_loop_with_revised_collector():
 
     # Frames: the loop counts the frames it trained on and reaches total_frames in len(collector) batches.
     assert collected_frames == total_frames == total_iter * frames_per_batch
-    assert collector.env_frames >= collected_frames
+    assert revised
+    if route != "postproc_fresh":
+        assert collector.env_frames == collected_frames if fresh else collector.env_frames >= collected_frames
     # Every row at most once over the run; every episode whose last step was trained on was trained whole.
     assert len(seen) == len(set(seen))
     assert max(episodes.values()) == 1 and len(episodes) >= 3
@@ -148,20 +158,33 @@ def test_ppo_mujoco_loop_with_revised_collector():
 
 
 OFFICIAL = Path(sysconfig.get_paths()["purelib"]) / "sota-implementations" / "ppo"
-# The README's lines: (file, anchor line, replacement lines).
-DROP_IN = [
-    ("ppo_mujoco.py", "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n",
-     "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n"
-     "from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, RevisedCollector\n"),
-    ("ppo_mujoco.py", "    collector = Collector(\n",
-     "    collector = RevisedCollector(\n"
-     "        revision=EpisodicRewardRevision(EpisodicMemory(train_env.observation_spec[\"observation\"].shape[-1])),\n"),
+# The README's lines: (file, anchor line, replacement lines), for both routes.
+OBS_DIM = 'train_env.observation_spec["observation"].shape[-1]'
+INFO_READER = [
     ("utils_mujoco.py", "from torchrl.envs.libs.gym import GymEnv\n",
      "from torchrl.envs.libs.gym import GymEnv, default_info_dict_reader\n"),
     ("utils_mujoco.py", "            env_name, device=device, from_pixels=from_pixels, pixels_only=False\n        )\n",
      "            env_name, device=device, from_pixels=from_pixels, pixels_only=False\n        )\n"
      "        env.set_info_dict_reader(default_info_dict_reader([\"outcome\"]))\n"),
 ]
+DROP_IN = {
+    "fresh": [  # 4 lines: the revision as the collector's postproc, unfinished episodes trained at once
+        ("ppo_mujoco.py", "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n",
+         "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n"
+         "from torchrl_ere import EpisodicMemory, EpisodicRewardRevision\n"),
+        ("ppo_mujoco.py", "    collector = Collector(\n",
+         "    collector = Collector(\n"
+         f"        postproc=EpisodicRewardRevision(EpisodicMemory({OBS_DIM}), unfinished=\"train\"),\n"),
+        *INFO_READER],
+    "held": [  # 5 lines: a RevisedCollector, whole episodes revised, batches one update old
+        ("ppo_mujoco.py", "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n",
+         "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n"
+         "from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, RevisedCollector\n"),
+        ("ppo_mujoco.py", "    collector = Collector(\n",
+         "    collector = RevisedCollector(\n"
+         f"        revision=EpisodicRewardRevision(EpisodicMemory({OBS_DIM})),\n"),
+        *INFO_READER],
+}
 CONFIG = """\
 env: {env_name: torchrl_ere/YouShallNotPassHumans-adversary-v0, backend: gym, config_overrides: null, num_envs: 1,
       batch_mode: parallel, normalize_observation: true, max_episode_steps: null}
@@ -178,22 +201,23 @@ checkpoint: {path: null, interval: 0}
 
 @pytest.mark.slow
 @pytest.mark.zoo
-def test_official_ppo_mujoco_script_trains_with_ere(tmp_path, zoo_dir):
-    """torchrl's own ppo_mujoco.py, from site-packages, with the README's five lines, end to end."""
+@pytest.mark.parametrize("route, lines", [("fresh", 4), ("held", 5)])
+def test_official_ppo_mujoco_script_trains_with_ere(tmp_path, zoo_dir, route, lines):
+    """torchrl's own ppo_mujoco.py, from site-packages, with the README's four (or five) lines, end to end."""
     if not (OFFICIAL / "ppo_mujoco.py").is_file():
         pytest.skip(f"torchrl's sota-implementations are not installed ({OFFICIAL})")
     changed = 0
     for name in ("ppo_mujoco.py", "utils_mujoco.py"):
         original = (OFFICIAL / name).read_text()
         text = original
-        for file, anchor, replacement in DROP_IN:
+        for file, anchor, replacement in DROP_IN[route]:
             if file == name:
                 assert text.count(anchor) == 1, f"{name} changed upstream: {anchor!r} not found once"
                 text = text.replace(anchor, replacement)
         (tmp_path / name).write_text(text)
         diff = difflib.ndiff(original.splitlines(), text.splitlines())
         changed += sum(1 for line in diff if line.startswith("+ "))
-    assert changed == 5
+    assert changed == lines
     (tmp_path / "config_mujoco.yaml").write_text(CONFIG)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "TORCHRL_ERE_ZOO": str(zoo_dir),
            "MUJOCO_GL": "egl"}

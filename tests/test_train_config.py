@@ -108,10 +108,14 @@ def test_revision_configs_map_to_modes_and_compose_with_the_objective(fake_zoo):
     from torchrl_ere.training.config import method_name
 
     cfgs = {m: to_train_config(composed(f"revision={m}")) for m in ("none", "ere", "ere_all_case",
-                                                                   "ere_historical_score", "ere_state")}
-    assert [cfgs[m].revision.mode for m in cfgs] == ["none", "two_case", "all_case", "historical_score", "two_case"]
+                                                                   "ere_historical_score", "ere_state", "ere_fresh")}
+    assert [cfgs[m].revision.mode for m in cfgs] == ["none", "two_case", "all_case", "historical_score", "two_case",
+                                                     "two_case"]
     assert cfgs["ere_state"].revision.k == 1
-    assert [method_name(c) for c in cfgs.values()] == ["ppo", "ere", "ere_all_case", "ere_historical_score", "ere_state"]
+    assert [cfgs[m].revision.unfinished for m in cfgs] == ["hold"] * 5 + ["train"]
+    assert cfgs["ere_fresh"].revision.make(4, cfgs["ere_fresh"].memory).unfinished == "train"
+    assert [method_name(c) for c in cfgs.values()] == ["ppo", "ere", "ere_all_case", "ere_historical_score", "ere_state",
+                                                       "ere_fresh"]
 
 
 @pytest.mark.parametrize("override, message", [
@@ -119,6 +123,7 @@ def test_revision_configs_map_to_modes_and_compose_with_the_objective(fake_zoo):
     ("revision.eps=-0.1", "revision: revision coefficient eps must be a finite number >= 0"),
     ("revision.n=0", "revision: group size n must be an integer >= 1"),
     ("revision.mode=three_case", "revision: unknown revision mode 'three_case'"),
+    ("revision.unfinished=drop", "revision: unknown revision unfinished='drop'; valid: hold, train"),
     ("memory.encoder=pca", "memory: unknown encoder 'pca'"),
     ("memory.fit_steps=-2", "memory: fit_steps must be null"),
     ("objective.name=a2c", "objective.name: unknown objective 'a2c'"),

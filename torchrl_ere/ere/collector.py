@@ -33,7 +33,9 @@ class RevisedCollector(Collector):
     frames it took (more: the episodes in flight at the start of each batch) are ``env_frames``.
 
     A batch is released once enough episodes have finished to fill it, so most of its steps were
-    collected one policy update before the loop trains on them. Every step carries
+    collected one policy update before the loop trains on them. With a revision that trains unfinished
+    steps at once (``EpisodicRewardRevision(..., unfinished="train")``) each collected batch is yielded
+    as it was collected, revised, so every step is trained in the update after it was collected. Every step carries
     ``("collector", "policy_version")``, the number of batches yielded before it was collected:
     ``yielded - version`` is its age in updates when batch ``yielded`` trains it.
 
@@ -99,6 +101,12 @@ class RevisedCollector(Collector):
             self.env_frames += batch.numel()
             batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, yielded))  # one policy update per yielded batch
             revised = self.revision.revise(batch)
+            if getattr(self.revision, "unfinished", "hold") == "train":  # the batch itself, nothing held
+                yielded += 1
+                yield revised
+                if yielded == self.num_batches:
+                    return
+                continue
             self._queue = revised if self._queue is None else torch.cat([self._queue, revised])
             while self._queue.shape[0] >= size:
                 out, self._queue = self._queue[:size].clone(), self._queue[size:]

@@ -114,12 +114,15 @@ class RevisionConfig:
     """Revision strength (Eq. 3)."""
     pad: Optional[str] = None
     """null (steps without a full pattern stay unrevised) or edge (repeat the final state)."""
+    unfinished: str = "hold"
+    """Steps of episodes still running at a batch's end: hold (train them once their episode finished, revised;
+    the method) or train (train them now with the env reward, as fresh as PPO's; revise the rest when it ends)."""
     necsa: NecsaConfig = field(default_factory=NecsaConfig)
     """NECSA's settings, read when mode=necsa."""
 
     def __post_init__(self):
         _prefixed("revision", check_revision_args, k=self.k, group_size=self.n, eps=self.eps, mode=self.mode,
-                  pad=self.pad)
+                  pad=self.pad, unfinished=self.unfinished)
         if self.mode == "necsa" and self.pad is not None:
             raise ValueError("revision: mode=necsa takes whole k-step windows only, pad must be null")
 
@@ -134,6 +137,7 @@ class RevisionConfig:
             return None
         if self.mode == "necsa":
             return NecsaRevision(self.necsa.make(obs_dim, action_dim, seed=seed), k=self.k, eps=self.eps,
-                                 scale=self.necsa.scale, action_key="action" if self.necsa.action else None)
+                                 scale=self.necsa.scale, action_key="action" if self.necsa.action else None,
+                                 unfinished=self.unfinished)
         return EpisodicRewardRevision(memory.make(obs_dim, seed=seed), k=self.k, group_size=self.n, eps=self.eps,
-                                      mode=self.mode, pad=self.pad)
+                                      mode=self.mode, pad=self.pad, unfinished=self.unfinished)

@@ -74,6 +74,12 @@ class EpisodeAssembler(nn.Module):
 
     def split(self, td: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase | None]:
         """``(finished episodes, steps to hold)`` of ``held + td``, changing nothing (see :meth:`hold`)."""
+        finished, held, _ = self.split_rows(td)
+        return finished, held
+
+    def split_rows(self, td: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase | None, torch.Tensor]:
+        """:meth:`split`, plus where each finished step sits in ``td.reshape(-1)`` (``-1``: it came from a
+        held fragment of an earlier batch)."""
         self.check(td)
         held = self._held
         flat = td.reshape(td.batch_size.numel())  # not reshape(-1): a [B, 0] batch has no steps
@@ -110,8 +116,9 @@ class EpisodeAssembler(nn.Module):
         rank[finished.nonzero().squeeze(-1)[finish_order]] = torch.arange(finish_order.numel(), device=device)
         keep = step_finished.nonzero().squeeze(-1)
         keep = keep[torch.argsort(rank[segment[keep]], stable=True)]
-        rest = perm[~step_finished]
-        return flat[perm[keep]], (flat[rest] if rest.numel() else None)
+        rest, rows = perm[~step_finished], perm[keep]
+        n_held = flat.shape[0] - n
+        return flat[rows], (flat[rest] if rest.numel() else None), torch.where(rows >= n_held, rows - n_held, -1)
 
     def hold(self, held: TensorDictBase | None) -> None:
         """Keep ``held`` (from :meth:`split`) for the next batch, once the caller has used the split."""

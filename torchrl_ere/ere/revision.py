@@ -23,12 +23,19 @@ from torchrl_ere.ere.patterns import PatternIndex, check_pattern_args, pattern_i
 REVISION_MODES = (*MODES, "necsa")
 
 
+UNFINISHED = ("hold", "train")
+"""What happens to the steps of episodes still running at the end of a batch: ``hold`` them until their
+episode finishes, then train them revised (the method); or ``train`` them now with the env reward."""
+
+
 def check_revision_args(*, k: int = 3, group_size: int = 100, eps: float = 0.1, mode: str = "two_case",
-                        pad: str | None = None) -> None:
+                        pad: str | None = None, unfinished: str = "hold") -> None:
     """Validate the revision's arguments (also used by its config, before anything is built)."""
     check_pattern_args(k, pad)
     if mode not in REVISION_MODES:
         raise ValueError(f"unknown revision mode {mode!r}; valid: {', '.join(REVISION_MODES)}")
+    if unfinished not in UNFINISHED:
+        raise ValueError(f"unknown revision unfinished={unfinished!r}; valid: {', '.join(UNFINISHED)}")
     check_group_size(group_size)
     if not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps < 0:
         raise ValueError(f"revision coefficient eps must be a finite number >= 0, got {eps!r}")
@@ -61,11 +68,21 @@ class EpisodicRewardRevision(Transform):
     unfinished fragments back and completes them with later batches, so every episode is revised
     exactly once, whole; see it for the finishing order.
 
-    The output is a flat TensorDict of the finished episodes, one after another, in finishing order,
-    with all input entries plus: the revised reward at ``reward_key``, the environment reward at
+    What comes out depends on ``unfinished``:
+
+    * ``"hold"`` (the method): a flat TensorDict of the batch's finished episodes, whole (held steps of
+      earlier batches included), one after another in finishing order. Every step is trained once,
+      revised, but a held step is trained one or more policy updates after it was collected.
+    * ``"train"``: the batch itself, its shape and order kept. Steps of episodes that finished in it
+      carry revised rewards (the revision still sees each episode whole); steps of episodes still
+      running carry the env reward, and their episode's later steps are revised when it finishes. Every
+      step is trained once, in the update after it was collected, as in plain PPO, and a fixed-size
+      batch stays fixed-size (``Collector(postproc=revision)`` in any PPO script).
+
+    Both add: the revised reward at ``reward_key``, the environment reward at
     ``reward_key[:-1] + (reward_key[-1] + "_env",)`` (``("next", "reward_env")``), and per-step
-    ``("ere", "h_score")``, ``("ere", "delta")`` (0 where no pattern starts) and
-    ``("ere", "revised")`` (bool), shaped like the reward.
+    ``("ere", "h_score")``, ``("ere", "delta")`` (0 where no pattern starts or the episode is still
+    running) and ``("ere", "revised")`` (bool), shaped like the reward.
 
     Where it runs: ``revision(batch)`` / collector ``postproc`` (``forward``) and replay-buffer
     ``extend`` (``_inv_call``, returning ``None`` - nothing stored - when no episode finished).
@@ -91,6 +108,7 @@ class EpisodicRewardRevision(Transform):
         observation_key: state s_t; the episode's final state s_T is read from
             ``next_observation_key`` (default ``("next", *observation_key)``) at its last step.
         pad: ``None`` or ``"edge"`` (repeat s_T so every step gets a pattern).
+        unfinished: ``"hold"`` or ``"train"`` (above).
 
     Examples:
         >>> import torch
@@ -132,10 +150,11 @@ class EpisodicRewardRevision(Transform):
         observation_key: NestedKey = "observation",
         next_observation_key: NestedKey | None = None,
         pad: str | None = None,
+        unfinished: str = "hold",
     ):
         if not isinstance(memory, nn.Module):
             raise TypeError(f"memory must be an nn.Module, got {type(memory).__name__}")
-        check_revision_args(k=k, group_size=group_size, eps=eps, mode=mode, pad=pad)
+        check_revision_args(k=k, group_size=group_size, eps=eps, mode=mode, pad=pad, unfinished=unfinished)
         if mode not in self.modes:
             raise ValueError(f"{type(self).__name__} does not implement mode {mode!r} (valid: {', '.join(self.modes)}); "
                              "mode 'necsa' is NecsaRevision(NecsaMemory(...))")
@@ -154,7 +173,7 @@ class EpisodicRewardRevision(Transform):
         self.episodes = EpisodeAssembler(traj_key=traj_key, done_key=done_key, mask_key=mask_key)
         self.memory = memory
         self.group = GroupMean(group_size)
-        self.k, self.eps, self.mode, self.pad = k, float(eps), mode, pad
+        self.k, self.eps, self.mode, self.pad, self.unfinished = k, float(eps), mode, pad, unfinished
         self._stats: dict[str, float] = {}
         self._finished = self._decisive = 0  # episodes seen, and those won or lost (the tie warning)
 
@@ -232,7 +251,7 @@ class EpisodicRewardRevision(Transform):
     # ------------------------------------------------------------------ the method
     def _revise(self, td: TensorDictBase) -> TensorDictBase:
         self._check(td)
-        episodes, held = self.episodes.split(td)
+        episodes, held, rows = self.episodes.split_rows(td)
         n, device = episodes.shape[0], episodes.device
         held_steps = 0 if held is None else held.shape[0]
         reward_env = episodes.get(self.reward_key)
@@ -243,7 +262,7 @@ class EpisodicRewardRevision(Transform):
                 out.set(key, torch.zeros_like(reward_env, dtype=torch.bool if key[-1] == "revised" else None))
             self._stats = {"ere/episodes": 0.0, "ere/held_steps": float(held_steps)}
             self.episodes.hold(held)
-            return out
+            return self._as_batch(td, out, rows) if self.unfinished == "train" else out
 
         end = episodes.get(self.done_key).reshape(-1).to(torch.bool)
         idx = self._pattern_index(episodes, end)
@@ -275,7 +294,27 @@ class EpisodicRewardRevision(Transform):
             **self._outcome_stats(outcome[layout.episode], delta_step, revised - reward_env.reshape(-1), mask),
         }
         self.episodes.hold(held)
-        return episodes
+        if self.unfinished == "hold":
+            return episodes
+        out = self._as_batch(td, episodes, rows)
+        self._stats["ere/trained_revised_frac"] = out.get(("ere", "revised")).float().mean().item()
+        return out
+
+    def _as_batch(self, td: TensorDictBase, episodes: TensorDictBase, rows: Tensor) -> TensorDictBase:
+        """``unfinished="train"``: the batch ``td`` as collected, with the revision's entries of its steps
+        that belong to the finished ``episodes`` (``rows``: their places in ``td``, -1 for held steps,
+        already trained); every other step keeps its env reward, with h = delta = 0, unrevised."""
+        out = td.clone(False)
+        reward_env = td.get(self.reward_key)
+        out.set(self.reward_env_key, reward_env)
+        here = rows >= 0
+        for key in (self.reward_key, *ERE_KEYS):
+            source = episodes.get(key)
+            value = reward_env.clone() if key == self.reward_key else torch.zeros(
+                reward_env.shape, dtype=source.dtype, device=reward_env.device)
+            value.view(-1, *source.shape[1:])[rows[here]] = source[here]
+            out.set(key, value)
+        return out
 
     def _check_outcomes(self, outcome: Tensor) -> None:
         """Warn once if the first :data:`TIE_WARNING_EPISODES` finished episodes were all ties: the
@@ -402,5 +441,5 @@ class EpisodicRewardRevision(Transform):
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(k={self.k}, group_size={self.group.group_size}, eps={self.eps}, "
-            f"mode={self.mode!r}, held_steps={self.held_steps})"
+            f"mode={self.mode!r}, unfinished={self.unfinished!r}, held_steps={self.held_steps})"
         )
