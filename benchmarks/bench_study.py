@@ -238,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs_evaluation_s_sum": round(sum(d["eval_s"] for d in described), 1),
         "core_hours": round(sum(d["train_s"] + d["eval_s"] for d in described) / 3600, 2),
         "paper_best_percent": PAPER_BEST[args.game],
-        "evaluations": evaluation_rows(find_runs(out / "runs")),
+        "evaluations": evaluation_rows(find_runs(out / "runs")).to_dict("records"),
         "runs": described,
     }
     if len(methods) == 2 and len(seeds) > 1:  # the second method minus the first, over seeds

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -11,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from torchrl_ere.training.reporting import find_runs, summarise, to_markdown, write_report
 
@@ -32,7 +34,7 @@ def test_table_gives_best_and_final_mean_and_std_over_seeds(tmp_path):
     _fake_run(tmp_path, "2", ["revision=none", "seed=0", "experiment=smoke"], [0.0, 0.1, 0.2], [0.5, 0.5, 0.5])
     runs = find_runs(tmp_path)
     assert sorted({r.label for r in runs}) == ["revision=ere", "revision=none"]  # seed and shared overrides dropped
-    rows = {row["config"]: row for row in summarise(runs)}
+    rows = summarise(runs).set_index("config").to_dict("index")
     ere = rows["revision=ere"]
     assert ere["seeds"] == 2
     assert ere["best_win_mean"] == pytest.approx(0.4) and ere["best_win_std"] == pytest.approx(statistics.stdev([0.5, 0.3]))
@@ -90,7 +92,7 @@ def test_report_names_methods_as_training_does(tmp_path):
             cfg = compose("config", overrides=overrides)
         path = tmp_path / "config.yaml"
         OmegaConf.save(cfg, path)
-        assert method_of(path) == method_name(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig),
+        assert method_of(yaml.safe_load(path.read_text())) == method_name(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig),
                                                                                   cfg))), overrides
 
 
@@ -195,8 +197,8 @@ def test_paper_tables_rows_are_games_columns_are_methods(tmp_path):
     assert final_nl[6:] == ["| KickAndDefend | 75.0 +- 21.2 [2, 3000] | 20.0 +- 0.0 [1, 3000] |",
                             "| SumoAnts | 70.0 +- 0.0 [1, 3000] | 80.0 +- 0.0 [1, 2000] |"]
     assert paper[6:] == [best_win[6], best_nl[7]]  # win rate, but the non-loss rate in SumoAnts
-    assert (_fmt_frames([2e7, 2e7]), _fmt_frames([16384, 32768]), _fmt_frames([])) == ("20.0M", "16.4k-32.8k",
-                                                                                       "no frames")
+    assert (_fmt_frames(2e7, 2e7), _fmt_frames(16384, 32768), _fmt_frames(math.nan, math.nan)) == (
+        "20.0M", "16.4k-32.8k", "no frames")
     paths = write_report(tmp_path, tmp_path / "out")
     with open(paths["cells_csv"]) as f:
         cells = {(r["game"], r["setting"]): r for r in csv.DictReader(f)}
@@ -241,7 +243,7 @@ def test_evaluations_pool_seeds_with_wilson_intervals_and_spread(tmp_path):
         _game_run(tmp_path, str(job), "YouShallNotPassHumans", [f"method={method}", f"seed={seed}"], [0.1], [0.1])
         _evaluation(tmp_path / str(job) / "eval500.json", wins, ties, 500)
     (tmp_path / "2" / "eval_masking.json").write_text(json.dumps({"repeats": 4, "before": {}, "after": {}}))  # skipped
-    rows = {row["setting"]: row for row in evaluation_rows(find_runs(tmp_path))}
+    rows = {row["setting"]: row for row in evaluation_rows(find_runs(tmp_path)).to_dict("records")}
     assert sorted(rows) == ["method=ere", "method=ppo"]
     ppo = rows["method=ppo"]
     assert (ppo["seeds"], ppo["episodes"], ppo["wins"], ppo["ties"], ppo["losses"], ppo["non_losses"]) == (2, 1000, 40, 5, 955, 45)

@@ -22,8 +22,8 @@ seeds with 95% Wilson intervals, the spread over seeds and each seed's win rate.
 from __future__ import annotations
 
 import collections
-import csv
 import itertools
+import json
 import math
 import statistics
 import warnings
@@ -31,9 +31,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import json
-
 import yaml
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
 
 from torchrl_ere.training.config import method_label
 from torchrl_ere.training.metrics import read_metrics, wilson_interval
@@ -41,7 +41,10 @@ from torchrl_ere.training.metrics import read_metrics, wilson_interval
 CURVES = ("train/win_rate", "train/non_loss_rate")
 GAME_ORDER = ("YouShallNotPassHumans", "KickAndDefend", "SumoAnts", "SumoHumans")  # the paper's rows
 NON_LOSS_GAMES = ("SumoAnts",)  # where the paper's Tables 7-11 give the non-loss rate
+UNKNOWN_GAME = "unknown game"
 SETTING_DROPS = ("seed", "env", "sweep")  # rows, spread and the preset are not columns
+CONFIG_DROPS = ("seed", "resume", "resume_from")  # the spread, and how a run was continued
+RUN_STATS = ("best_win", "final_win", "best_non_loss", "final_non_loss")  # per run, then mean +- std over seeds
 STATISTICS = (  # (title, statistic, metric or None for the paper's choice per game)
     ("Best win rate (%), Table 5", "best", "win"),
     ("Best non-loss rate (%), Table 6", "best", "non_loss"),
@@ -51,8 +54,18 @@ STATISTICS = (  # (title, statistic, metric or None for the paper's choice per g
 )
 
 
+PANDAS_HINT = 'the report needs pandas: pip install "torchrl_ere[report]"'
 PLOTS_HINT = 'plots skipped: matplotlib is not installed; get them with pip install "torchrl_ere[report]"'
 METRIC_NAMES = {"win": "win rate", "non_loss": "non-loss rate"}
+
+
+def require_pandas():
+    """The ``pandas`` module (the ``report`` extra), or an ImportError that says how to install it."""
+    try:
+        import pandas
+    except ImportError:
+        raise ImportError(PANDAS_HINT) from None
+    return pandas
 
 
 @dataclass
@@ -85,28 +98,53 @@ class Run:
         return values[-1] if values else math.nan
 
 
-def _label(overrides: list[str]) -> tuple[str, int | None]:
-    """The run's overrides minus seed and Hydra's (sorted, joined; empty when none), and its seed."""
+def _choices(overrides_file: Path, parser: OverridesParser) -> tuple[list[str], list[tuple[str, str]], int | None]:
+    """A run's saved overrides through Hydra's parser: the lines as saved, the ``(key, "key=value")`` pairs
+    that choose its configuration (Hydra's own and :data:`CONFIG_DROPS` left out; a deletion is ``~key``)
+    and its seed."""
+    lines = list((yaml.safe_load(overrides_file.read_text()) if overrides_file.is_file() else None) or [])
+    try:
+        parsed = parser.parse_overrides(lines)
+    except HydraException as err:
+        raise ValueError(f"{overrides_file}: not Hydra overrides ({err})") from None
     seed, kept = None, []
-    for item in overrides:
-        key, _, value = item.partition("=")
-        key = key.lstrip("+~")
-        if key == "seed":
-            seed = int(value)
-        elif not key.startswith("hydra") and key not in ("resume", "resume_from"):
-            kept.append(f"{key}={value}")
-    return ",".join(sorted(kept)), seed
+    for override in parsed:
+        key = override.key_or_group if override.package is None else f"{override.key_or_group}@{override.package}"
+        if override.key_or_group == "seed":
+            seed = int(override.value())
+        elif not override.is_hydra_override() and override.key_or_group not in CONFIG_DROPS:
+            deleted = override.is_delete() and override.value() is None
+            kept.append((key, f"~{key}" if deleted else f"{key}={override.get_value_string()}"))
+    return lines, kept, seed
 
 
-def method_of(config_file: Path) -> str | None:
-    """The method label of a run (``ppo``, ``ere``, ``necsa``, ``guo``, ``ere+guo``) from its saved
-    ``.hydra/config.yaml``, as training names it (:func:`~torchrl_ere.training.config.method_label`);
+def _joined(pairs) -> str:
+    return ",".join(text for _, text in pairs)
+
+
+def _saved_config(run_dir: Path) -> dict:
+    """The run's ``.hydra/config.yaml`` (empty when it has none), read once for all the report takes from it."""
+    config_file = run_dir / ".hydra" / "config.yaml"
+    return (yaml.safe_load(config_file.read_text()) if config_file.is_file() else None) or {}
+
+
+def method_of(cfg: dict) -> str | None:
+    """The method label of a run (``ppo``, ``ere``, ``necsa``, ``guo``, ``ere+guo``) from its saved config
+    (:func:`_saved_config`), as training names it (:func:`~torchrl_ere.training.config.method_label`);
     None without a config."""
-    if not config_file.is_file():
+    if not cfg:
         return None
-    cfg = yaml.safe_load(config_file.read_text()) or {}
     revision, objective = cfg.get("revision") or {}, cfg.get("objective") or {}
     return method_label(revision.get("name", "ere"), revision.get("mode", "two_case"), objective.get("name", "ppo"))
+
+
+def _game_and_victim(cfg: dict) -> tuple[str | None, str | None]:
+    """The run's game and victim (with its settings) from its saved config."""
+    victim = cfg.get("victim") or {}
+    spec = victim.get("spec")
+    if spec is not None:
+        spec += "".join(f", {flag}" for flag in ("masked", "deterministic") if victim.get(flag))
+    return (cfg.get("env") or {}).get("name"), spec
 
 
 def _unnamed(run: Run) -> str:
@@ -119,15 +157,6 @@ def _natural(path: Path) -> list:
     return [int(part) if part.isdigit() else part for part in path.parts]
 
 
-def _setting_parts(overrides: list[str]) -> list[str]:
-    kept = []
-    for item in overrides:
-        key = item.partition("=")[0].lstrip("+~")
-        if not key.startswith("hydra") and key not in (*SETTING_DROPS, "resume", "resume_from"):
-            kept.append(item.lstrip("+~"))
-    return kept
-
-
 def _roots(root: str | Path | Sequence[str | Path]) -> list[Path]:
     roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
     if not roots:
@@ -138,15 +167,14 @@ def _roots(root: str | Path | Sequence[str | Path]) -> list[Path]:
     return roots
 
 
-def _per_game_keys(runs: list[Run], parts: list[list[str]]) -> set[str]:
+def _per_game_keys(runs: list[Run], parts: list[list[tuple[str, str]]]) -> set[str]:
     """Overrides that are fixed within each game but differ between games (e.g. each game's frame budget in
     a study run game by game): like ``env``, they belong to the row, not to a column."""
     values: dict[str, dict[str | None, set[str]]] = {}
     holders: collections.Counter[str] = collections.Counter()  # runs that set the key
     for run, p in zip(runs, parts):
-        for item in p:
-            key, _, value = item.partition("=")
-            values.setdefault(key, {}).setdefault(run.game, set()).add(value)
+        for key, text in p:
+            values.setdefault(key, {}).setdefault(run.game, set()).add(text)
             holders[key] += 1
     return {key for key, by_game in values.items()
             if holders[key] == len(runs) and all(len(v) == 1 for v in by_game.values())
@@ -156,7 +184,7 @@ def _per_game_keys(runs: list[Run], parts: list[list[str]]) -> set[str]:
 def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
     """Every run under ``root`` (a multirun directory, one run directory, or several of either: e.g. one
     sweep per game), folder by folder in launch order."""
-    runs = []
+    runs, choices, parser = [], [], OverridesParser.create()
     found = [m for r in _roots(root) for m in sorted(r.rglob("metrics.jsonl"), key=lambda m: _natural(m.relative_to(r)))]
     seen = collections.Counter(m.resolve() for m in found)
     twice = sorted({str(m.parent) for m in found if seen[m.resolve()] > 1})
@@ -164,31 +192,28 @@ def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
         raise ValueError(f"run folders overlap: {', '.join(twice)} would be counted twice")
     for metrics in found:
         run_dir = metrics.parent
-        overrides_file = run_dir / ".hydra" / "overrides.yaml"
-        overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.is_file() else []
-        label, seed = _label(overrides or [])
+        overrides, kept, seed = _choices(run_dir / ".hydra" / "overrides.yaml", parser)
+        cfg = _saved_config(run_dir)
         rows = read_metrics(metrics)
-        game, victim = _game_and_victim(run_dir / ".hydra" / "config.yaml")
-        window = _window(run_dir / ".hydra" / "config.yaml")
+        game, victim = _game_and_victim(cfg)
+        window = int((cfg.get("experiment") or {}).get("window") or 100)
         finished = itertools.accumulate(r.get("train/episodes", math.inf) for r in rows)
-        runs.append(Run(run_dir, label, seed, [r.get("train/frames") for r in rows],
+        runs.append(Run(run_dir, "", seed, [r.get("train/frames") for r in rows],
                         [r.get(CURVES[0]) for r in rows], [r.get(CURVES[1]) for r in rows], game, victim,
-                        list(overrides or []), method=method_of(run_dir / ".hydra" / "config.yaml"),
+                        overrides, method=method_of(cfg),
                         full_window=[n >= window for n in finished], evaluations=read_evaluations(run_dir)))
+        choices.append(kept)
     if not runs:
         raise FileNotFoundError(f"no training runs (metrics.jsonl) under {', '.join(map(str, _roots(root)))}")
-    parts = [_setting_parts(r.overrides) for r in runs]
+    parts = [[(k, v) for k, v in kept if k not in SETTING_DROPS] for kept in choices]
     per_game = _per_game_keys(runs, parts)
-    parts = [[x for x in p if x.partition("=")[0] not in per_game] for p in parts]
+    parts = [[(k, v) for k, v in p if k not in per_game] for p in parts]
     shared = set.intersection(*map(set, parts)) if len({tuple(p) for p in parts}) > 1 else set()
-    for r, p in zip(runs, parts):
-        r.setting = ",".join(x for x in p if x not in shared) or _unnamed(r)
-    common = set.intersection(*(set(r.label.split(",")) for r in runs)) if len(runs) > 1 else set()
-    if len({r.label for r in runs}) > 1:  # name configurations by what differs between them
-        for r in runs:
-            r.label = ",".join(p for p in r.label.split(",") if p not in common)
-    for r in runs:
-        r.label = r.label or _unnamed(r)
+    labels = [sorted(kept, key=lambda pair: pair[1]) for kept in choices]  # a configuration: its overrides in any order
+    common = set.intersection(*map(set, labels)) if len({_joined(lab) for lab in labels}) > 1 else set()
+    for r, p, lab in zip(runs, parts, labels):  # name columns and configurations by what differs between them
+        r.setting = _joined(x for x in p if x not in shared) or _unnamed(r)
+        r.label = _joined(x for x in lab if x not in common) or _unnamed(r)
     return runs
 
 
@@ -224,134 +249,145 @@ def _opponent(result: dict) -> str:
     return ", ".join([result["opponent"], *flags])
 
 
-def evaluation_rows(runs: list[Run]) -> list[dict]:
-    """Per (game, setting, opponent, adversary mode): seeds, episodes, the outcome counts pooled over
-    seeds with 95% Wilson intervals, mean and std over seeds of each rate, and each seed's win rate."""
-    groups: dict[tuple, list[tuple[Run, dict]]] = {}
+def _mean(values) -> float:
+    values = [v for v in values if math.isfinite(v)]
+    return statistics.fmean(values) if values else math.nan
+
+
+def _std(values) -> float:
+    values = [v for v in values if math.isfinite(v)]
+    return statistics.stdev(values) if len(values) > 1 else 0.0 if values else math.nan
+
+
+def spread(columns: Sequence[str] | dict[str, str]) -> dict[str, tuple]:
+    """Named aggregations for ``groupby(...).agg(**spread(...))``: ``<name>_mean`` and ``<name>_std`` of each
+    column (``{name: column}``, or the columns' own names) over its finite values, std 0 for one value and
+    nan for none; rounded exactly (:mod:`statistics`), so a table's numbers do not move with pandas' sums."""
+    named = columns if isinstance(columns, dict) else {column: column for column in columns}
+    return {f"{name}_{stat}": (column, how) for name, column in named.items()
+            for stat, how in (("mean", _mean), ("std", _std))}
+
+
+def percent(frame, stat: str) -> list[str]:
+    """Each row's ``<stat>_mean`` and ``<stat>_std`` as ``mean +- std`` in percent (``n/a`` without a mean)."""
+    return ["n/a" if math.isnan(mean) else f"{100 * mean:.1f} +- {100 * std:.1f}"
+            for mean, std in zip(frame[f"{stat}_mean"], frame[f"{stat}_std"])]
+
+
+def markdown_table(frame) -> str:
+    """``frame``'s columns and rows as a markdown table (pandas' own ``to_markdown`` needs ``tabulate``)."""
+    lines = ["| " + " | ".join(map(str, frame.columns)) + " |", "|" + " --- |" * len(frame.columns)]
+    lines += ["| " + " | ".join(map(str, row)) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(frame, path: Path) -> None:
+    """``frame`` as CSV, as the :mod:`csv` module writes it (``nan`` for a missing number, CRLF lines)."""
+    frame.to_csv(path, index=False, na_rep="nan", lineterminator="\r\n")
+
+
+def _ordered_games(games) -> list[str]:
+    """The games present: the paper's rows first, in its order, then the others as they come."""
+    present = list(dict.fromkeys(games))
+    return [g for g in GAME_ORDER if g in present] + [g for g in present if g not in GAME_ORDER]
+
+
+def evaluation_rows(runs: list[Run]):
+    """A DataFrame, one row per (game, setting, opponent, adversary mode): seeds, episodes, the outcome counts
+    pooled over seeds with 95% Wilson intervals, mean and std over seeds of each rate, and each seed's win
+    rate; empty when no run has an evaluation."""
+    pd = require_pandas()
+    keys, results = ["game", "setting", "opponent", "adversary"], []
     for run in runs:
-        for result in run.evaluations:
-            adversary = "deterministic" if result["adversary_deterministic"] else "stochastic"
-            key = (result.get("game") or run.game or "unknown game", run.setting, _opponent(result), adversary)
-            groups.setdefault(key, []).append((run, result))
-    present = list(dict.fromkeys(key[0] for key in groups))
-    order = {g: i for i, g in enumerate([g for g in GAME_ORDER if g in present] + [g for g in present if g not in GAME_ORDER])}
-    rows = []
-    for (game, setting, opponent, adversary), members in sorted(groups.items(), key=lambda kv: order[kv[0][0]]):
-        episodes = [res["episodes"] for _, res in members]
-        row = {"game": game, "setting": setting, "opponent": opponent, "adversary": adversary,
-               "seeds": len(members), "episodes": sum(episodes)}
-        for name, counted in OUTCOMES.items():
-            rates = [res[f"{name}_rate"] if name != "non_loss" else res["win_rate"] + res["tie_rate"]
-                     for _, res in members]
-            count = sum(round(rate * n) for rate, n in zip(rates, episodes))
-            row[counted] = count
-            row[f"{name}_rate"] = count / row["episodes"]
-            row[f"{name}_ci_low"], row[f"{name}_ci_high"] = wilson_interval(count, row["episodes"])
-            row[f"{name}_seed_mean"], row[f"{name}_seed_std"] = _mean_std(rates)
-        row["per_seed_win_rate"] = {str(run.seed): res["win_rate"] for run, res in members}
-        rows.append(row)
-    return rows
+        for res in run.evaluations:
+            rates = {name: res[f"{name}_rate"] for name in ("win", "tie", "loss")}
+            rates["non_loss"] = rates["win"] + rates["tie"]
+            results.append({"game": res.get("game") or run.game or UNKNOWN_GAME, "setting": run.setting,
+                            "opponent": _opponent(res),
+                            "adversary": "deterministic" if res["adversary_deterministic"] else "stochastic",
+                            "seed": str(run.seed), "episodes": res["episodes"],
+                            **{f"{name}_rate": rate for name, rate in rates.items()},
+                            **{OUTCOMES[name]: round(rate * res["episodes"]) for name, rate in rates.items()}})
+    if not results:
+        return pd.DataFrame()
+    rows = pd.DataFrame(results).groupby(keys, sort=False).agg(
+        seeds=("seed", "size"), episodes=("episodes", "sum"), seed_list=("seed", list), win_list=("win_rate", list),
+        **{counted: (counted, "sum") for counted in OUTCOMES.values()},
+        **spread({f"{name}_seed": f"{name}_rate" for name in OUTCOMES}))
+    columns = ["seeds", "episodes"]
+    for name, counted in OUTCOMES.items():
+        rows[f"{name}_rate"] = rows[counted] / rows["episodes"]
+        rows[[f"{name}_ci_low", f"{name}_ci_high"]] = [wilson_interval(count, n)
+                                                       for count, n in zip(rows[counted], rows["episodes"])]
+        columns += [counted, *(f"{name}_{x}" for x in ("rate", "ci_low", "ci_high", "seed_mean", "seed_std"))]
+    rows["per_seed_win_rate"] = [dict(zip(seeds, wins)) for seeds, wins in zip(rows.seed_list, rows.win_list)]
+    rank = {game: i for i, game in enumerate(_ordered_games(rows.index.get_level_values("game")))}
+    return (rows[[*columns, "per_seed_win_rate"]].reset_index()
+            .sort_values("game", key=lambda games: games.map(rank), kind="stable", ignore_index=True))
 
 
 def evaluation_table(runs: list[Run]) -> str:
     """Markdown of :func:`evaluation_rows` (percentages); empty when no run has an evaluation."""
     rows = evaluation_rows(runs)
-    if not rows:
+    if rows.empty:
         return ""
 
-    def pooled(row, name):
-        return (f"{100 * row[f'{name}_rate']:.1f} [{100 * row[f'{name}_ci_low']:.1f}, "
-                f"{100 * row[f'{name}_ci_high']:.1f}]")
+    def pooled(name):
+        return [f"{100 * rate:.1f} [{100 * low:.1f}, {100 * high:.1f}]" for rate, low, high in
+                zip(rows[f"{name}_rate"], rows[f"{name}_ci_low"], rows[f"{name}_ci_high"])]
 
-    lines = ["## Final checkpoints evaluated (python -m torchrl_ere.evaluate)", "",
-             "pooled over seeds: % of all episodes [95% Wilson interval]; spread: mean +- std over seeds", "",
-             "| game | setting | opponent | adversary | seeds | episodes | win % | win % over seeds | tie % | "
-             "non-loss % | non-loss % over seeds | win % per seed |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for row in rows:
-        per_seed = ", ".join(f"{seed}: {100 * rate:.1f}" for seed, rate in row["per_seed_win_rate"].items())
-        lines.append(
-            f"| {row['game']} | {row['setting']} | {row['opponent']} | {row['adversary']} | {row['seeds']} | "
-            f"{row['episodes']} | {pooled(row, 'win')} | {100 * row['win_seed_mean']:.1f} +- "
-            f"{100 * row['win_seed_std']:.1f} | {pooled(row, 'tie')} | {pooled(row, 'non_loss')} | "
-            f"{100 * row['non_loss_seed_mean']:.1f} +- {100 * row['non_loss_seed_std']:.1f} | {per_seed} |")
-    return "\n".join(lines) + "\n"
+    table = rows[["game", "setting", "opponent", "adversary", "seeds", "episodes"]].copy()
+    table["win %"], table["win % over seeds"] = pooled("win"), percent(rows, "win_seed")
+    table["tie %"], table["non-loss %"] = pooled("tie"), pooled("non_loss")
+    table["non-loss % over seeds"] = percent(rows, "non_loss_seed")
+    table["win % per seed"] = [", ".join(f"{seed}: {100 * rate:.1f}" for seed, rate in per_seed.items())
+                               for per_seed in rows["per_seed_win_rate"]]
+    return ("## Final checkpoints evaluated (python -m torchrl_ere.evaluate)\n\n"
+            "pooled over seeds: % of all episodes [95% Wilson interval]; spread: mean +- std over seeds\n\n"
+            + markdown_table(table))
 
 
-def write_evaluations_csv(rows: list[dict], path: Path) -> None:
+def write_evaluations_csv(rows, path: Path) -> None:
     """:func:`evaluation_rows` as CSV (fractions; the per-seed win rates as ``seed:rate`` pairs)."""
-    flat = [{**row, "per_seed_win_rate": " ".join(f"{k}:{v}" for k, v in row["per_seed_win_rate"].items())}
-            for row in rows]
-    write_csv(flat, path)
+    pairs = [" ".join(f"{k}:{v}" for k, v in per_seed.items()) for per_seed in rows["per_seed_win_rate"]]
+    write_csv(rows.assign(per_seed_win_rate=pairs), path)
 
 
-def _game_and_victim(config_file: Path) -> tuple[str | None, str | None]:
-    """The run's game and victim (with its settings) from Hydra's saved config, if there is one."""
-    if not config_file.is_file():
-        return None, None
-    cfg = yaml.safe_load(config_file.read_text()) or {}
-    victim = cfg.get("victim") or {}
-    spec = victim.get("spec")
-    if spec is not None:
-        spec += "".join(f", {flag}" for flag in ("masked", "deterministic") if victim.get(flag))
-    return (cfg.get("env") or {}).get("name"), spec
+def run_table(runs: list[Run]):
+    """A DataFrame, one row per run: its configuration, game and setting, the frames it reached and its
+    best and final win and non-loss rates (:data:`RUN_STATS`)."""
+    pd = require_pandas()
+    return pd.DataFrame({"config": [r.label for r in runs], "game": [r.game or UNKNOWN_GAME for r in runs],
+                         "setting": [r.setting for r in runs], "frames": [r.final(r.frames) for r in runs],
+                         **{f"{which}_{metric}": [getattr(r, which)(getattr(r, metric)) for r in runs]
+                            for metric in ("win", "non_loss") for which in ("best", "final")}})
 
 
-def _window(config_file: Path) -> int:
-    """The rolling window of the logged rates (``experiment.window``; 100 when no config says)."""
-    cfg = yaml.safe_load(config_file.read_text()) if config_file.is_file() else None
-    return int(((cfg or {}).get("experiment") or {}).get("window") or 100)
+def summarise(runs: list[Run]):
+    """A DataFrame, one row per configuration (sorted): seeds and mean/std of best and final win and non-loss rates."""
+    return run_table(runs).groupby("config").agg(seeds=("game", "size"), **spread(RUN_STATS)).reset_index()
 
 
-def _mean_std(values: list[float]) -> tuple[float, float]:
-    values = [v for v in values if math.isfinite(v)]
-    if not values:
-        return math.nan, math.nan
-    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
-
-
-def summarise(runs: list[Run]) -> list[dict]:
-    """One row per configuration: seeds and mean/std of best and final win and non-loss rates."""
-    rows = []
-    for label in sorted({r.label for r in runs}):
-        group = [r for r in runs if r.label == label]
-        row = {"config": label, "seeds": len(group)}
-        for name, attr in (("win", "win"), ("non_loss", "non_loss")):
-            for which in ("best", "final"):
-                mean, std = _mean_std([getattr(r, which)(getattr(r, attr)) for r in group])
-                row[f"{which}_{name}_mean"], row[f"{which}_{name}_std"] = mean, std
-        rows.append(row)
-    return rows
-
-
-def _fmt_frames(frames: list[float]) -> str:
+def _fmt_frames(low: float, high: float) -> str:
+    """The frames the runs of a cell reached: one number when they agree, else the range."""
     def one(n: float) -> str:
         return f"{n / 1e6:.1f}M" if n >= 1e6 else f"{n / 1e3:.1f}k" if n >= 1e4 else f"{n:.0f}"
 
-    frames = [f for f in frames if f is not None and math.isfinite(f)]
-    if not frames:
+    if math.isnan(low):
         return "no frames"
-    lo, hi = min(frames), max(frames)
-    return one(lo) if lo == hi else f"{one(lo)}-{one(hi)}"
+    return one(low) if low == high else f"{one(low)}-{one(high)}"
 
 
-def layout(runs: list[Run]) -> tuple[list[str], list[str], dict[tuple[str, str], dict]]:
-    """``(games, settings, cells)``: the paper's rows and columns, and per (game, setting) the seeds, the
-    frames each run reached and mean/std over seeds of the best and final win and non-loss rates."""
-    present = list(dict.fromkeys(r.game or "unknown game" for r in runs))
-    games = [g for g in GAME_ORDER if g in present] + [g for g in present if g not in GAME_ORDER]
-    settings = list(dict.fromkeys(r.setting for r in runs))
-    cells = {}
-    for game in games:
-        for setting in settings:
-            group = [r for r in runs if (r.game or "unknown game") == game and r.setting == setting]
-            if not group:
-                continue
-            cell = {"seeds": len(group), "frames": [r.final(r.frames) for r in group]}
-            for metric in ("win", "non_loss"):
-                for which in ("best", "final"):
-                    cell[f"{which}_{metric}"] = _mean_std([getattr(r, which)(getattr(r, metric)) for r in group])
-            cells[game, setting] = cell
+def layout(runs: list[Run]):
+    """``(games, settings, cells)``: the paper's rows and columns, and a DataFrame indexed by (game, setting),
+    games first: the seeds, the fewest and most frames its runs reached and mean/std over seeds of the
+    best and final win and non-loss rates."""
+    pd = require_pandas()
+    table = run_table(runs)
+    games, settings = _ordered_games(table["game"]), list(dict.fromkeys(table["setting"]))
+    table["game"], table["setting"] = pd.Categorical(table["game"], games), pd.Categorical(table["setting"], settings)
+    cells = table.groupby(["game", "setting"], observed=True).agg(
+        seeds=("config", "size"), frames_min=("frames", "min"), frames_max=("frames", "max"), **spread(RUN_STATS))
     return games, settings, cells
 
 
@@ -365,54 +401,34 @@ def _headers(settings: list[str]) -> tuple[list[str], str]:
 
 def paper_tables(runs: list[Run]) -> str:
     """The paper's tables (rows = games, columns = settings), one per statistic, as markdown."""
+    pd = require_pandas()
     games, settings, cells = layout(runs)
     headers, named = _headers(settings)
+    frames = [f"[{seeds}, {_fmt_frames(low, high)}]"
+              for seeds, low, high in zip(cells["seeds"], cells["frames_min"], cells["frames_max"])]
     out = []
     for title, which, metric in STATISTICS:
-        lines = [f"### {title}", "",
-                 f"rows: game; columns: {named}; cells: mean +- std over seeds [seeds, frames per run]", "",
-                 "| game | " + " | ".join(headers) + " |", "| --- |" + " --- |" * len(headers)]
-        for game in games:
-            row = []
-            for setting in settings:
-                cell = cells.get((game, setting))
-                if cell is None:
-                    row.append("n/a")
-                    continue
-                chosen = metric or ("non_loss" if game in NON_LOSS_GAMES else "win")
-                mean, std = cell[f"{which}_{chosen}"]
-                value = "n/a" if math.isnan(mean) else f"{100 * mean:.1f} +- {100 * std:.1f}"
-                row.append(f"{value} [{cell['seeds']}, {_fmt_frames(cell['frames'])}]")
-            lines.append(f"| {game} | " + " | ".join(row) + " |")
-        out.append("\n".join(lines))
+        text = {m: percent(cells, f"{which}_{m}") for m in ("win", "non_loss")}
+        chosen = [metric or ("non_loss" if game in NON_LOSS_GAMES else "win") for game in cells.index.get_level_values("game")]
+        grid = (pd.Series([f"{text[m][i]} {frames[i]}" for i, m in enumerate(chosen)], index=cells.index)
+                .unstack("setting").reindex(index=games, columns=settings).fillna("n/a"))
+        grid.columns = headers
+        out.append(f"### {title}\n\nrows: game; columns: {named}; cells: mean +- std over seeds [seeds, frames per run]"
+                   f"\n\n{markdown_table(grid.rename_axis('game').reset_index()).rstrip()}")
     return "\n\n".join(out) + "\n"
 
 
 def write_cells_csv(runs: list[Run], path: Path) -> None:
     """One row per (game, setting): seeds, frames and mean/std of every statistic (fractions, not %)."""
-    _, _, cells = layout(runs)
-    with open(path, "w", newline="") as f:
-        writer = csv.writer(f)
-        stats = [f"{w}_{m}" for m in ("win", "non_loss") for w in ("best", "final")]
-        writer.writerow(["game", "setting", "seeds", "frames_min", "frames_max",
-                         *(f"{s}_{x}" for s in stats for x in ("mean", "std"))])
-        for (game, setting), cell in cells.items():
-            frames = [v for v in cell["frames"] if v is not None and math.isfinite(v)] or [math.nan]
-            writer.writerow([game, setting, cell["seeds"], min(frames), max(frames),
-                             *(v for s in stats for v in cell[s])])
+    write_csv(layout(runs)[2].reset_index(), path)
 
 
-def to_markdown(rows: list[dict]) -> str:
-    def cell(row, key):
-        mean, std = row[f"{key}_mean"], row[f"{key}_std"]
-        return "n/a" if math.isnan(mean) else f"{100 * mean:.1f} +- {100 * std:.1f}"
-
-    lines = ["| config | seeds | best win % | final win % | best non-loss % | final non-loss % |",
-             "| --- | --- | --- | --- | --- | --- |"]
-    for row in rows:
-        lines.append(f"| {row['config']} | {row['seeds']} | {cell(row, 'best_win')} | {cell(row, 'final_win')} | "
-                     f"{cell(row, 'best_non_loss')} | {cell(row, 'final_non_loss')} |")
-    return "\n".join(lines) + "\n"
+def to_markdown(summary) -> str:
+    """:func:`summarise` as a markdown table (percentages)."""
+    table = summary[["config", "seeds"]].copy()
+    for stat, title in zip(RUN_STATS, ("best win %", "final win %", "best non-loss %", "final non-loss %")):
+        table[title] = percent(summary, stat)
+    return markdown_table(table)
 
 
 def report_markdown(runs: list[Run]) -> str:
@@ -421,13 +437,6 @@ def report_markdown(runs: list[Run]) -> str:
     return (f"## As the paper lays them out\n\n{paper_tables(runs)}\n"
             f"## Per configuration (all games)\n\n{to_markdown(summarise(runs))}"
             + (f"\n{evaluations}" if evaluations else ""))
-
-
-def write_csv(rows: list[dict], path: Path) -> None:
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def curves_figure(runs: list[Run], metric: str = "win"):
@@ -451,7 +460,7 @@ def curves_figure(runs: list[Run], metric: str = "win"):
     for ax in axes.flat[len(games):]:
         ax.remove()
     for ax, game in zip(axes.flat, games):
-        panel = [r for r in runs if (r.game or "unknown game") == game]
+        panel = [r for r in runs if (r.game or UNKNOWN_GAME) == game]
         _panel(ax, panel, [s for s in settings if any(r.setting == s for r in panel)], metric)
         victims = sorted({r.victim for r in panel if r.victim}) or ["unknown victim"]
         ax.set_title(f"{game} vs {'; '.join(victims)}: {METRIC_NAMES[metric]}")
@@ -521,7 +530,7 @@ def write_report(root: str | Path | Sequence[str | Path], out_dir: str | Path | 
     write_csv(rows, paths["csv"])
     write_cells_csv(runs, paths["cells_csv"])
     evaluations = evaluation_rows(runs)
-    if evaluations:
+    if not evaluations.empty:
         paths["evaluations_csv"] = out / "evaluations.csv"
         write_evaluations_csv(evaluations, paths["evaluations_csv"])
     try:
