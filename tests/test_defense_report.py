@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from torchrl_ere.report import main
-from torchrl_ere.training.defense_report import find_retrain_runs, table7
+from torchrl_ere.defense.report import find_retrain_runs, table7
 
 META = {"game": "SumoAnts", "victim": "zoo:1", "adversary": "adv/checkpoint.pt", "mode": "single"}
 
@@ -46,7 +46,7 @@ def runs(tmp_path) -> Path:
 
 
 def test_table7_lowest_adversary_rates_mean_and_std_over_runs(runs):
-    rows = {r["mode"]: r for r in table7(find_retrain_runs(runs))}
+    rows = {r["mode"]: r for r in table7(find_retrain_runs(runs)).to_dict("records")}
     single, dual = rows["single"], rows["dual"]
     assert (single["runs"], dual["runs"]) == (2, 1)
     assert single["lowest_win_mean"] == pytest.approx(0.2) and single["lowest_win_std"] == pytest.approx(0.1414213562)
@@ -65,6 +65,10 @@ def test_report_command_writes_tables_1_and_7_and_figure_3(runs, capsys):
         in table7
     assert "| SumoAnts | zoo:1 | adv/checkpoint.pt | dual | 1 | 0.0 +- 0.0 | 45.0 +- 0.0 | 65.0 +- 0.0 | 85.0 +- 0.0 |" \
         in table7
+    assert (runs / "report" / "table7.csv").read_text().splitlines()[1:] == [  # the rows in sorted order
+        "SumoAnts,zoo:1,adv/checkpoint.pt,dual,1,0.45,0.0,0.65,0.0,0.0,0.0,0.85,0.0",
+        "SumoAnts,zoo:1,adv/checkpoint.pt,single,2,0.2,0.1414213562373095,0.35,0.21213203435596426,0.55,"
+        "0.07071067811865474,0.6,0.14142135623730948"]
     table1 = (runs / "report" / "table1.md").read_text()
     assert "| SumoAnts | adv/checkpoint.pt | zoo:1 | 100 x 4 | 75.0 +- 5.0 | 25.0 +- 0.0 | 50.0 +- 5.0 | 12.5 +- 0.0 |" \
         in table1

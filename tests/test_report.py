@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import csv
 import json
 import math
@@ -325,3 +326,50 @@ def test_one_report_over_one_sweep_per_game(tmp_path, capsys):
     assert "name its folder with --out" in capsys.readouterr().err
     assert report.main([str(kad), str(sumo), "--out", str(tmp_path / "both")]) == 0
     assert (tmp_path / "both" / "report.md").read_text().startswith(f"# Runs under {kad}, {sumo}\n")
+
+
+def test_overrides_through_hydras_parser(tmp_path):
+    """Added, deleted, escaped and Hydra's own overrides, resume and the seed, as Hydra's parser reads them."""
+    _fake_run(tmp_path, "0", ["+extra.flag=true", "~victim.masked", "hydra.job.chdir=True", "resume=true", "seed=2",
+                              "victim.spec=zoo\\:1", "method=ere"], [0.1], [0.2])
+    _fake_run(tmp_path, "1", ["seed=3", "method=ppo", "victim.spec=zoo\\:1"], [0.1], [0.2])
+    assert [(r.label, r.setting, r.seed) for r in find_runs(tmp_path)] == [
+        ("extra.flag=true,method=ere,~victim.masked", "extra.flag=true,~victim.masked,method=ere", 2),
+        ("method=ppo", "method=ppo", 3)]
+    (tmp_path / "1" / ".hydra" / "overrides.yaml").write_text("- method=[ppo\n")
+    with pytest.raises(ValueError, match=r"1/.hydra/overrides.yaml: not Hydra overrides"):
+        find_runs(tmp_path)
+
+
+def test_each_saved_file_is_read_once_per_run(tmp_path, monkeypatch, capsys):
+    from torchrl_ere import report
+
+    for i in range(2):
+        _game_run(tmp_path, str(i), "SumoAnts", ["method=ppo", f"seed={i}"], [0.1], [0.2])
+    reads = collections.Counter()
+    read_text = Path.read_text
+
+    def counted(path, *args, **kwargs):
+        reads[path.relative_to(tmp_path).as_posix()] += 1
+        return read_text(path, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "read_text", counted)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # no plots: the tables alone
+    assert report.main([str(tmp_path)]) == 0
+    assert reads == {f"{i}/{name}": 1 for i in "01" for name in ("metrics.jsonl", ".hydra/config.yaml",
+                                                                  ".hydra/overrides.yaml")}
+
+
+def test_report_without_pandas_says_how_to_get_it(tmp_path, monkeypatch, capsys):
+    from torchrl_ere import report
+
+    _fake_run(tmp_path, "0", ["seed=0"], [0.1], [0.2])
+    monkeypatch.setitem(sys.modules, "pandas", None)  # import pandas -> ImportError
+    runs = find_runs(tmp_path)  # finding runs needs no pandas (benchmarks read runs with it)
+    with pytest.raises(ImportError, match=r'^the report needs pandas: pip install "torchrl_ere\[report\]"$'):
+        summarise(runs)
+    with pytest.raises(SystemExit) as exit_:
+        report.main([str(tmp_path)])
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err == 'torchrl_ere.report: error: the report needs pandas: pip install "torchrl_ere[report]"\n'
+    assert not (tmp_path / "report.md").exists()

@@ -8,15 +8,17 @@ and 11; needs matplotlib, the ``report`` extra), and prints the tables. Several 
 per game) make one report, with ``--out``.
 A folder of victim-retraining runs (``python -m torchrl_ere.retrain``) and ``evaluate masking=true``
 results gets the defense report instead: ``table7.md`` / ``table7.csv``, ``figure3.png`` and
-``table1.md`` (:mod:`torchrl_ere.training.defense_report`).
+``table1.md`` (:mod:`torchrl_ere.defense.report`).
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from torchrl_ere.cli import check_writable, user_errors
-from torchrl_ere.training.reporting import PLOTS_HINT, find_runs, report_markdown, write_report
+from torchrl_ere.defense.report import has_defense_results, write_defense_report
+from torchrl_ere.training.reporting import PLOTS_HINT, find_runs, report_markdown, require_pandas, write_report
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,13 +29,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if len(args.runs) > 1 and args.out is None:
         parser.error(f"{len(args.runs)} run folders make one report: name its folder with --out")
+    with user_errors("torchrl_ere.report", extra=(ImportError,)):
+        require_pandas()  # the report extra: say how to get it before reading any run
     with user_errors("torchrl_ere.report"):
         if len(args.runs) == 1 and defense_report(args.runs[0], args.out):
             return 0
-        find_runs(args.runs)  # no folder, or no runs in it
+        runs = find_runs(args.runs)  # no folder, or no runs in it
         check_writable(args.out or args.runs[0], "output folder")
-        paths = write_report(args.runs, args.out)
-    print(report_markdown(find_runs(args.runs)))
+        paths = write_report(args.runs, args.out, runs)
+    print(report_markdown(runs))
     for name, path in paths.items():
         print(f"{name}: {path}")
     if "win_plot" not in paths:
@@ -43,10 +47,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def defense_report(runs: str, out: str | None) -> bool:
     """Tables 1 and 7 and Figure 3 when ``runs`` holds defense results; False when it holds none."""
-    from pathlib import Path
-
-    from torchrl_ere.training.defense_report import has_defense_results, write_defense_report
-
     if not Path(runs).is_dir() or not has_defense_results(runs):
         return False
     check_writable(out or runs, "output folder")

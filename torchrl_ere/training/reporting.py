@@ -514,11 +514,12 @@ def plot_curves(runs: list[Run], path: Path, metric: str = "win") -> None:
     plt.close(fig)
 
 
-def write_report(root: str | Path | Sequence[str | Path], out_dir: str | Path | None = None) -> dict[str, Path]:
+def write_report(root: str | Path | Sequence[str | Path], out_dir: str | Path | None = None,
+                 runs: list[Run] | None = None) -> dict[str, Path]:
     """The paper's tables and the per-configuration summary (markdown + CSV) and win / non-loss curves
     (PNG, when matplotlib is installed) for the runs under ``root`` (one folder or several, as
-    :func:`find_runs`); returns what it wrote."""
-    runs = find_runs(root)
+    :func:`find_runs`; ``runs``: what it found already); returns what it wrote."""
+    runs = find_runs(root) if runs is None else runs
     roots = _roots(root)
     if out_dir is None and len(roots) > 1:
         raise ValueError("a report over several run folders needs an output folder (out_dir)")

@@ -20,19 +20,21 @@ Examples:
 
 from __future__ import annotations
 
-import csv
 import json
 import math
-import statistics
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from torchrl_ere.defense.masking_eval import table1_markdown
 from torchrl_ere.training.metrics import read_metrics
+from torchrl_ere.training.reporting import markdown_table, percent, require_pandas, spread, write_csv
 
 META_NAME = "retrain.json"
 GROUP_KEYS = ("game", "victim", "adversary", "mode")
+TABLE7 = {"first_win": "adversary win % (first)", "lowest_win": "lowest adversary win %",  # per run: column title
+          "lowest_non_loss": "lowest adversary non-loss %", "zoo_win": "victim win % vs zoo (last eval)"}
 
 
 @dataclass
@@ -101,42 +103,27 @@ def has_defense_results(root: str | Path) -> bool:
     return bool(find_retrain_runs(root) or find_masking_results(root))
 
 
-def _mean_std(values: list[float]) -> tuple[float, float]:
-    values = [v for v in values if math.isfinite(v)]
-    if not values:
-        return math.nan, math.nan
-    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+def table7(runs: list[RetrainRun]):
+    """A DataFrame, one row per configuration (:data:`GROUP_KEYS`, in order): runs, and mean and std over
+    its runs of the first and the lowest adversary win rate, the lowest non-loss rate and the victim's
+    last win rate against its zoo opponent."""
+    pd = require_pandas()
+    per_run = pd.DataFrame([{**dict(zip(GROUP_KEYS, r.group)), "lowest_win": lowest(r.win, r.window),
+                             "lowest_non_loss": lowest(r.non_loss, r.window),
+                             "first_win": next((v for v in r.win if v is not None), math.nan),
+                             "zoo_win": r.eval_win[-1] if r.eval_win else math.nan}
+                            for r in sorted(runs, key=lambda r: str(r.group))], columns=[*GROUP_KEYS, *TABLE7])
+    return (per_run.groupby(list(GROUP_KEYS), sort=False, dropna=False)
+            .agg(runs=("zoo_win", "size"), **spread(["lowest_win", "lowest_non_loss", "first_win", "zoo_win"]))
+            .reset_index())
 
 
-def table7(runs: list[RetrainRun]) -> list[dict[str, Any]]:
-    """One row per configuration: runs, lowest adversary win / non-loss rate, the victim's last zoo win rate."""
-    rows = []
-    for group in sorted({r.group for r in runs}, key=str):
-        members = [r for r in runs if r.group == group]
-        row: dict[str, Any] = dict(zip(GROUP_KEYS, group), runs=len(members))
-        for name, values in (("lowest_win", [lowest(r.win, r.window) for r in members]),
-                             ("lowest_non_loss", [lowest(r.non_loss, r.window) for r in members]),
-                             ("first_win", [next((v for v in r.win if v is not None), math.nan) for r in members]),
-                             ("zoo_win", [r.eval_win[-1] if r.eval_win else math.nan for r in members])):
-            row[f"{name}_mean"], row[f"{name}_std"] = _mean_std(values)
-        rows.append(row)
-    return rows
-
-
-def _cell(row: dict[str, Any], key: str) -> str:
-    mean, std = row[f"{key}_mean"], row[f"{key}_std"]
-    return "n/a" if math.isnan(mean) else f"{100 * mean:.1f} +- {100 * std:.1f}"
-
-
-def table7_markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| game | victim | adversary | mode | runs | adversary win % (first) | lowest adversary win % | "
-             "lowest adversary non-loss % | victim win % vs zoo (last eval) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows:
-        lines.append(f"| {r['game']} | {r['victim']} | {r['adversary']} | {r['mode']} | {r['runs']} | "
-                     f"{_cell(r, 'first_win')} | {_cell(r, 'lowest_win')} | {_cell(r, 'lowest_non_loss')} | "
-                     f"{_cell(r, 'zoo_win')} |")
-    return "\n".join(lines) + "\n"
+def table7_markdown(rows) -> str:
+    """:func:`table7` as a markdown table (percentages)."""
+    table = rows[[*GROUP_KEYS, "runs"]].copy()
+    for stat, title in TABLE7.items():
+        table[title] = percent(rows, stat)
+    return markdown_table(table)
 
 
 def figure3(runs: list[RetrainRun], path: str | Path) -> None:
@@ -195,8 +182,6 @@ def figure3(runs: list[RetrainRun], path: str | Path) -> None:
 def write_defense_report(root: str | Path, out_dir: str | Path | None = None) -> dict[str, Path]:
     """Table 7 (markdown + CSV) and Figure 3 (PNG, with matplotlib) for the retraining runs under ``root``,
     Table 1 (markdown) for its masking results; returns what it wrote."""
-    from torchrl_ere.defense.masking_eval import table1_markdown
-
     out = Path(out_dir) if out_dir is not None else Path(root)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
@@ -209,10 +194,7 @@ def write_defense_report(root: str | Path, out_dir: str | Path | None = None) ->
         rows = table7(runs)
         paths["table7"], paths["table7_csv"] = out / "table7.md", out / "table7.csv"
         paths["table7"].write_text(f"# Victim retraining under {root} (Table 7)\n\n" + table7_markdown(rows))
-        with open(paths["table7_csv"], "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        write_csv(rows, paths["table7_csv"])
         try:
             import matplotlib  # noqa: F401
         except ImportError:
