@@ -371,5 +371,6 @@ def test_report_without_pandas_says_how_to_get_it(tmp_path, monkeypatch, capsys)
     with pytest.raises(SystemExit) as exit_:
         report.main([str(tmp_path)])
     assert exit_.value.code == 2
-    assert capsys.readouterr().err == 'torchrl_ere.report: error: the report needs pandas: pip install "torchrl_ere[report]"\n'
+    hint = 'the report needs pandas: pip install "torchrl_ere[report]"'
+    assert capsys.readouterr().err == f"torchrl_ere.report: error: {hint}\n"
     assert not (tmp_path / "report.md").exists()

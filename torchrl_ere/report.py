@@ -4,8 +4,8 @@ Writes ``report.md`` (the paper's tables: rows = games, columns = methods or set
 +- std over seeds of the best and of the final win / non-loss rate with the seeds and frames; then one
 row per configuration), ``report.csv`` and ``report_cells.csv`` (the same numbers) and
 ``win_rate.png`` / ``non_loss_rate.png`` (a panel per game, mean +- std over seeds, as its Figures 2
-and 11; needs matplotlib, the ``report`` extra), and prints the tables. Several folders (e.g. one sweep
-per game) make one report, with ``--out``.
+and 11), and prints the tables. Several folders (e.g. one sweep per game) make one report, with ``--out``.
+The ``report`` extra has what it needs: pandas for the tables, matplotlib for the plots (skipped without).
 A folder of victim-retraining runs (``python -m torchrl_ere.retrain``) and ``evaluate masking=true``
 results gets the defense report instead: ``table7.md`` / ``table7.csv``, ``figure3.png`` and
 ``table1.md`` (:mod:`torchrl_ere.defense.report`).

@@ -17,6 +17,9 @@ of seeds and the frames each run reached.
 Final checkpoints evaluated with ``python -m torchrl_ere.evaluate ... out=<run dir>/eval<anything>.json``
 get their own table (:func:`evaluation_table`): per game, setting and opponent, the outcomes pooled over
 seeds with 95% Wilson intervals, the spread over seeds and each seed's win rate.
+
+Finding runs needs only the core install; the tables are pandas DataFrames, grouped and aggregated by
+pandas (the ``report`` extra, :func:`require_pandas`), written as markdown and CSV.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ GAME_ORDER = ("YouShallNotPassHumans", "KickAndDefend", "SumoAnts", "SumoHumans"
 NON_LOSS_GAMES = ("SumoAnts",)  # where the paper's Tables 7-11 give the non-loss rate
 UNKNOWN_GAME = "unknown game"
 SETTING_DROPS = ("seed", "env", "sweep")  # rows, spread and the preset are not columns
-CONFIG_DROPS = ("seed", "resume", "resume_from")  # the spread, and how a run was continued
+CONFIG_DROPS = ("resume", "resume_from")  # how a run was continued does not change its configuration
 RUN_STATS = ("best_win", "final_win", "best_non_loss", "final_non_loss")  # per run, then mean +- std over seeds
 STATISTICS = (  # (title, statistic, metric or None for the paper's choice per game)
     ("Best win rate (%), Table 5", "best", "win"),
@@ -205,9 +208,9 @@ def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
         choices.append(kept)
     if not runs:
         raise FileNotFoundError(f"no training runs (metrics.jsonl) under {', '.join(map(str, _roots(root)))}")
-    parts = [[(k, v) for k, v in kept if k not in SETTING_DROPS] for kept in choices]
+    parts = [[(key, text) for key, text in kept if key not in SETTING_DROPS] for kept in choices]
     per_game = _per_game_keys(runs, parts)
-    parts = [[(k, v) for k, v in p if k not in per_game] for p in parts]
+    parts = [[(key, text) for key, text in p if key not in per_game] for p in parts]
     shared = set.intersection(*map(set, parts)) if len({tuple(p) for p in parts}) > 1 else set()
     labels = [sorted(kept, key=lambda pair: pair[1]) for kept in choices]  # a configuration: its overrides in any order
     common = set.intersection(*map(set, labels)) if len({_joined(lab) for lab in labels}) > 1 else set()
@@ -256,13 +259,16 @@ def _mean(values) -> float:
 
 def _std(values) -> float:
     values = [v for v in values if math.isfinite(v)]
-    return statistics.stdev(values) if len(values) > 1 else 0.0 if values else math.nan
+    if not values:
+        return math.nan
+    return statistics.stdev(values) if len(values) > 1 else 0.0
 
 
 def spread(columns: Sequence[str] | dict[str, str]) -> dict[str, tuple]:
     """Named aggregations for ``groupby(...).agg(**spread(...))``: ``<name>_mean`` and ``<name>_std`` of each
     column (``{name: column}``, or the columns' own names) over its finite values, std 0 for one value and
-    nan for none; rounded exactly (:mod:`statistics`), so a table's numbers do not move with pandas' sums."""
+    nan for none. Computed by :mod:`statistics`, exactly rounded: pandas' own running sums can differ in the
+    last digit, which the CSVs show."""
     named = columns if isinstance(columns, dict) else {column: column for column in columns}
     return {f"{name}_{stat}": (column, how) for name, column in named.items()
             for stat, how in (("mean", _mean), ("std", _std))}
@@ -409,7 +415,8 @@ def paper_tables(runs: list[Run]) -> str:
     out = []
     for title, which, metric in STATISTICS:
         text = {m: percent(cells, f"{which}_{m}") for m in ("win", "non_loss")}
-        chosen = [metric or ("non_loss" if game in NON_LOSS_GAMES else "win") for game in cells.index.get_level_values("game")]
+        chosen = [metric or ("non_loss" if game in NON_LOSS_GAMES else "win")
+                  for game in cells.index.get_level_values("game")]
         grid = (pd.Series([f"{text[m][i]} {frames[i]}" for i, m in enumerate(chosen)], index=cells.index)
                 .unstack("setting").reindex(index=games, columns=settings).fillna("n/a"))
         grid.columns = headers
