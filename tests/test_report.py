@@ -48,6 +48,10 @@ def test_table_gives_best_and_final_mean_and_std_over_seeds(tmp_path):
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths.values())
     with open(paths["csv"]) as f:
         assert [r["config"] for r in csv.DictReader(f)] == ["revision=ere", "revision=none"]
+    # the numbers as statistics rounds them (pandas' std ends ...953), the lines as the csv module ends them
+    assert paths["csv"].read_bytes().split(b"\r\n")[1:] == [
+        b"revision=ere,2,0.4,0.1414213562373095,0.30000000000000004,0.1414213562373095,0.75,0.21213203435596428,"
+        b"0.65,0.21213203435596428", b"revision=none,1,0.2,0.0,0.2,0.0,0.5,0.0,0.5,0.0", b""]
 
 
 def _config(run: Path, revision: str, mode: str, objective: str, game: str = "SumoAnts") -> None:

@@ -104,7 +104,7 @@ def has_defense_results(root: str | Path) -> bool:
 
 
 def table7(runs: list[RetrainRun]):
-    """A DataFrame, one row per configuration (:data:`GROUP_KEYS`, in order): runs, and mean and std over
+    """A DataFrame, one row per configuration (:data:`GROUP_KEYS`, sorted): runs, and mean and std over
     its runs of the first and the lowest adversary win rate, the lowest non-loss rate and the victim's
     last win rate against its zoo opponent."""
     pd = require_pandas()
