@@ -18,8 +18,20 @@ import torchrl_ere.games  # noqa: F401  (registers the Gymnasium ids; MuJoCo loa
 
 __version__ = "0.1.0"
 
-CONFIG_DIR = Path(__file__).resolve().parent / "conf"
-"""The packaged Hydra configs (``torchrl_ere.train``'s ``config_path``); add yours with ``--config-dir``."""
+
+def _config_dir() -> Path:
+    """The Hydra configs: ``torchrl_ere/conf``, where a wheel installs the top-level ``conf/`` as package data
+    (setup.py), else the checkout's ``conf/`` beside this package (a source checkout, an editable install)."""
+    package = Path(__file__).resolve().parent
+    for folder in (package / "conf", package.parent / "conf"):
+        if (folder / "config.yaml").is_file():
+            return folder
+    raise FileNotFoundError(f"torchrl_ere's Hydra configs are missing: no config.yaml in {package / 'conf'} "
+                            f"(a wheel) nor in {package.parent / 'conf'} (a checkout); reinstall torchrl_ere")
+
+
+CONFIG_DIR = _config_dir()
+"""The Hydra configs (``torchrl_ere.train``'s ``config_path``); add yours with ``--config-dir``."""
 
 
 def __getattr__(name: str):

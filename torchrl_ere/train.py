@@ -1,7 +1,7 @@
 """Train an adversary with PPO, with or without ERE: ``python -m torchrl_ere.train [overrides]``.
 
 With no overrides this is the main job: SumoAnts, ERE against zoo victim 1, about ten minutes on a
-2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``torchrl_ere/conf/``; add your own with ``--config-dir <dir>``) map one to one
+2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``conf/``; add your own with ``--config-dir <dir>``) map one to one
 to components: ``env``, ``victim``, ``revision``, ``memory``, ``objective``, ``ppo``, ``logger``, ``experiment``.
 ``method`` picks a revision and an objective together (``ppo``, ``ere``, ``necsa``, ``guo``, ``wu``);
 ``sweep`` holds the paper's multiruns (``-m sweep=table8``; see :mod:`torchrl_ere.training.sweeps`).
@@ -64,8 +64,8 @@ register_configs()
 register_help_resolver()
 
 
-# config_path is the packaged folder's absolute path: a relative one would be looked up as the module
-# ``torchrl_ere.conf`` when the function is not in ``__main__`` (the console scripts), and conf/ is no package.
+# config_path is the configs' absolute path (``CONFIG_DIR``): a relative one would be looked up as the module
+# ``torchrl_ere.conf`` when the function is not in ``__main__`` (the console scripts), which a checkout lacks.
 @hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> float:
     """Hydra's task (single runs and sweep jobs): validate, train, return the final win rate (a sweeper's objective)."""
