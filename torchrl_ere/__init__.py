@@ -10,11 +10,15 @@ Subpackages:
     games:    the four gym_compete games on MuJoCo 4 and their TorchRL / Gymnasium envs; know nothing of ERE.
     victims:  the published zoo agents as PyTorch policies, and other players the games embed.
     training: the pieces the Hydra entry points (train, evaluate, report, match) are built from.
+
+Above the subpackages: the command modules (train, retrain, evaluate, match, report) and
+``gym_adversary`` (the adversary against an embedded victim as a Gymnasium env).
 """
 
 from pathlib import Path
 
-import torchrl_ere.games  # noqa: F401  (registers the Gymnasium ids; MuJoCo loads on first use)
+import torchrl_ere.games  # noqa: F401  (registers the two-agent Gymnasium ids; MuJoCo loads on first use)
+import torchrl_ere.gym_adversary  # noqa: F401  (registers the adversary Gymnasium ids)
 
 __version__ = "0.1.0"
 

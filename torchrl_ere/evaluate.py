@@ -101,7 +101,7 @@ def check(cfg: EvalConfig) -> None:
     from torchrl_ere.victims.players import check_player
 
     train_cfg = config_of(cfg.checkpoint)  # reads the checkpoint with weights_only=True: CheckpointError
-    check_player(cfg.opponent or train_cfg.victim.spec, train_cfg.env.name, train_cfg.env.sides()[1],
+    check_player(cfg.opponent or train_cfg.victim.player, train_cfg.env.name, train_cfg.env.sides()[1],
                  zoo_dir=train_cfg.victim.zoo_dir)
     for path, what in ((cfg.out, "result file"), (cfg.video, "video file")):
         if path:

@@ -57,6 +57,11 @@ class MatchConfig:
     zoo_dir: str = ""
     """Zoo directory; empty = TORCHRL_ERE_ZOO."""
 
+    def __post_init__(self):
+        from torchrl_ere.victims.players import parse_player_spec
+
+        self.specs = (parse_player_spec(self.player0), parse_player_spec(self.player1))  # parsed once, here
+
 
 def parse_args(argv: list[str]) -> MatchConfig:
     """``key=value`` arguments into a MatchConfig; unknown keys and bad values fail loudly."""
@@ -109,9 +114,9 @@ def play_episodes(cfg: MatchConfig, episodes: list[int], worker: int = 0) -> lis
     games = _games(cfg, min(cfg.batch, len(episodes)))
     zoo_dir = cfg.zoo_dir or None
     players = [
-        make_player(spec, games[0], agent, deterministic=cfg.deterministic, zoo_dir=zoo_dir, masked=masked,
+        make_player(spec, cfg.game, agent, deterministic=cfg.deterministic, zoo_dir=zoo_dir, masked=masked,
                     seed=episode_seed(cfg.seed, worker, stream=1 + agent))
-        for agent, (spec, masked) in enumerate([(cfg.player0, cfg.masked0), (cfg.player1, cfg.masked1)])
+        for agent, (spec, masked) in enumerate(zip(cfg.specs, (cfg.masked0, cfg.masked1)))
     ]
     low = [np.asarray(x, np.float64) for x in games[0].action_low]
     high = [np.asarray(x, np.float64) for x in games[0].action_high]
@@ -212,10 +217,9 @@ def check(cfg: MatchConfig) -> None:
     """Both players can be built for their sides (the zoo files exist and verify, a checkpoint is safe,
     of this format and trained for that side) before any worker starts."""
     from torchrl_ere.victims import make_player
-    from torchrl_ere.victims.players import check_player, game_info
+    from torchrl_ere.victims.players import check_player
 
-    game_info(cfg.game)  # an unknown game: ValueError listing the games
-    for agent, (spec, masked) in enumerate([(cfg.player0, cfg.masked0), (cfg.player1, cfg.masked1)]):
+    for agent, (spec, masked) in enumerate(zip(cfg.specs, (cfg.masked0, cfg.masked1))):
         check_player(spec, cfg.game, agent, zoo_dir=cfg.zoo_dir or None)
         make_player(spec, cfg.game, agent, deterministic=cfg.deterministic, zoo_dir=cfg.zoo_dir or None, masked=masked)
 

@@ -24,7 +24,7 @@ from typing import Any, Optional
 from torchrl_ere.games.rewards import REWARD_MODES
 from torchrl_ere.training.config import ExperimentConfig, LoggerConfig, PPOConfig, TrainConfig, _check, DEVICES, structured
 from torchrl_ere.training.objectives import ObjectiveConfig
-from torchrl_ere.victims.players import parse_player_spec
+from torchrl_ere.victims.players import PlayerSpec, parse_player_spec
 
 MODES = ("single", "dual")
 
@@ -130,15 +130,14 @@ class RetrainConfig:
         check_player(self.victim_spec(adv), adv.env.name, victim, zoo_dir=self.zoo_dir)
         check_player(self.zoo_opponent, adv.env.name, adversary, zoo_dir=self.zoo_dir)
 
-    def victim_spec(self, adv: TrainConfig) -> str:
-        """``zoo:<version>`` of the victim to retrain."""
+    def victim_spec(self, adv: TrainConfig) -> PlayerSpec:
+        """The zoo victim to retrain (``zoo:<version>``)."""
         if self.victim_version is not None:
-            return f"zoo:{self.victim_version}"
-        spec = parse_player_spec(adv.victim.spec)
-        if spec.kind != "zoo":
+            return PlayerSpec("zoo", version=self.victim_version)
+        if adv.victim.player.kind != "zoo":
             raise ValueError(f"adversary {self.adversary} was trained against {adv.victim.spec!r}, not a zoo agent: "
                              "give the zoo victim to retrain with victim_version=<v>")
-        return adv.victim.spec
+        return adv.victim.player
 
 
 def retrain_target(adversary: str, victim_version: Any = None) -> str:

@@ -25,9 +25,8 @@ from torchrl.envs import TensorDictPrimer
 from torchrl.modules import IndependentNormal, LSTMModule, ProbabilisticActor
 
 from torchrl_ere.defense.recurrent import lstm_module, recurrent_state_keys
-from torchrl_ere.victims.players import game_info
 from torchrl_ere.victims.policies import RunningStatsFilter, ZooPolicy, build_zoo_policy
-from torchrl_ere.victims.zoo import Architecture, default_zoo_dir, load_zoo_params, zoo_agent
+from torchrl_ere.victims.zoo import default_zoo_dir, load_zoo_params, zoo_agent
 
 ZOO_OBS_KEY = "zoo_observation"
 POLICY_STATE = ("policy_h", "policy_c")
@@ -114,12 +113,10 @@ def learner_from_zoo(zoo: ZooPolicy) -> Learner:
 def load_zoo(game: str, agent: int, version: int, zoo_dir: str | os.PathLike | None = None, **kwargs) -> ZooPolicy:
     """The frozen zoo network of ``game`` side ``agent``, version ``version`` (deterministic unless
     ``kwargs`` say otherwise; they go to :func:`~torchrl_ere.victims.policies.build_zoo_policy`)."""
-    info = game_info(game)
-    entry = zoo_agent(info.name, agent, version)
-    arch = Architecture(entry.kind, info.obs_dims[agent], info.action_dims[agent])
+    entry = zoo_agent(game, agent, version)
     path = Path(zoo_dir) if zoo_dir is not None else default_zoo_dir()
     kwargs.setdefault("deterministic", True)
-    return build_zoo_policy(load_zoo_params(path / entry.relpath, entry.sha256), arch, **kwargs)
+    return build_zoo_policy(load_zoo_params(path / entry.relpath, entry.sha256), entry.architecture, **kwargs)
 
 
 def zoo_learner(game: str, agent: int, version: int, zoo_dir: str | os.PathLike | None = None) -> Learner:

@@ -42,7 +42,7 @@ from torchrl_ere.training.evaluation import play
 from torchrl_ere.training.loop import ppo_update, run_logging, say, seed_everything
 from torchrl_ere.training.metrics import MetricSink, format_rates, outcome_rates
 from torchrl_ere.training.normalization import ReturnNormalizer
-from torchrl_ere.victims.players import make_player, parse_player_spec
+from torchrl_ere.victims.players import make_player
 
 RATES = ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")
 META_NAME = "retrain.json"
@@ -162,7 +162,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     adv = cfg.adversary_config()
     adversary_side, victim_side = adv.env.sides()
     victim = cfg.victim_spec(adv)
-    version = parse_player_spec(victim).version
+    version = victim.version
     name = retrain_name(cfg, adv)
     batch_size = cfg.experiment.batch_size
     total_frames = math.ceil(cfg.experiment.total_frames / batch_size) * batch_size
@@ -189,7 +189,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
             + (f"; dropped {dropped} metric rows logged after that checkpoint" if dropped else ""))
         env.set_seed(cfg.seed + run.frames)
     else:
-        meta = {"game": adv.env.name, "victim": victim, "victim_agent": victim_side, "victim_kind": learner.kind,
+        meta = {"game": adv.env.name, "victim": str(victim), "victim_agent": victim_side, "victim_kind": learner.kind,
                 "adversary": str(cfg.adversary), "adversary_agent": adversary_side, "mode": cfg.mode.name,
                 "adversary_prob": cfg.mode.probs[0], "zoo_opponent": cfg.zoo_opponent, "seed": cfg.seed, "name": name}
         tmp = run_dir / (META_NAME + ".tmp")

@@ -38,6 +38,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from torchrl_ere.games.physics import Physics  # noqa: E402
+from torchrl_ere.games.registry import game_info  # noqa: E402
 from torchrl_ere.games.scene import agent_prefix, compile_scene  # noqa: E402
 
 
@@ -122,13 +123,12 @@ class CompetitiveGame(abc.ABC):
 
     Attributes:
         physics: the simulations; ``model`` / ``data`` are game 0's (single-game API).
-        obs_dims, action_dims: per-agent sizes; action_low / action_high: per-agent bounds.
+        obs_dims, action_dims: per-agent sizes, as the compiled model has them (the registry checks
+            its own against these); action_low / action_high: per-agent bounds.
         elapsed_games: ``[N]`` control steps of each game's episode.
     """
 
-    name: ClassVar[str]
-    roles: ClassVar[tuple[str, str]]
-    default_adversary: ClassVar[int]
+    name: ClassVar[str]  # its key in the registry, which owns its roles and sizes
     n_agents: ClassVar[int] = 2
     max_steps: ClassVar[int] = 500
     frame_skip: ClassVar[int] = 5
@@ -288,6 +288,16 @@ class CompetitiveGame(abc.ABC):
         self.physics.set_state(games, qpos, qvel)
 
     @property
+    def roles(self) -> tuple[str, str]:
+        """Both agents' roles (the registry's)."""
+        return game_info(self.name).roles
+
+    @property
+    def default_adversary(self) -> int:
+        """The agent the papers train as the adversary (the registry's)."""
+        return game_info(self.name).default_adversary
+
+    @property
     def started_games(self) -> np.ndarray:
         """``[N]`` bool: games reset at least once."""
         return self._started.copy()
@@ -349,10 +359,6 @@ class CompetitiveGame(abc.ABC):
     @elapsed.setter
     def elapsed(self, value: int) -> None:
         self.elapsed_games[self._single("elapsed")] = value
-
-    @property
-    def time_up(self) -> bool:
-        return bool(self.time_up_games[self._single("time_up")])
 
     def render(self, width: int = 640, height: int = 480, camera: str | int | mujoco.MjvCamera | None = None,
                *, game: int = 0) -> np.ndarray:

@@ -26,8 +26,6 @@ class KickAndDefend(CompetitiveGame):
     """Kicker (agent0) against goalkeeper (agent1) with a ball; observations 384, actions 17."""
 
     name = "KickAndDefend"
-    roles = ("kicker", "goalkeeper")
-    default_adversary = KEEPER
     goal_half_width = 3.0
     agent_x = ((-3.5, -0.5), (1.6, 3.5))
     agent_y = (-2.0, 2.0)

@@ -1,8 +1,10 @@
-"""The one vocabulary of game names and their options (importable without MuJoCo).
+"""The one owner of the games' facts (importable without MuJoCo).
 
-Configs, the Gymnasium ids and the TorchRL envs all read the games from here: each game's name, its
-class as an ``"module:Class"`` string (imported only when a game is built), its construction options
-with their types and defaults, its roles and its default adversary (the agent the papers attack).
+Configs, the Gymnasium ids, the TorchRL envs and the players all read the games from here: each
+game's name, its class as an ``"module:Class"`` string (imported only when a game is built), its
+construction options with their types and defaults, its roles, its default adversary (the agent the
+papers attack) and its observation and action sizes per agent. What only the compiled MuJoCo model
+knows (the action bounds and the observation layouts) :func:`model_facts` computes once per process.
 ``num_games`` and ``threads`` are not options of a game but of how many copies run at once; every
 game takes them (see :class:`torchrl_ere.games.base.CompetitiveGame`).
 
@@ -18,13 +20,18 @@ Examples:
     ValueError: KickAndDefend takes no option(s) ['autocontact']; its options: ['seed'] (autocontact is an option of SumoAnts, SumoHumans only)
     >>> obs_dim("SumoHumans", 0), action_dim("SumoAnts", 1)
     (395, 8)
+    >>> observation_layout("SumoAnts", 0)["other_relxy"], action_bounds("SumoHumans", 1)[1][:2]
+    (slice(122, 124, None), array([0.4, 0.4], dtype=float32))
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
 import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 
@@ -73,7 +80,8 @@ BATCH_ARGUMENTS = ("num_games", "threads")
 
 
 def game_info(name: str) -> GameInfo:
-    """The :class:`GameInfo` of ``name``; ``ValueError`` listing the valid names if unknown."""
+    """The :class:`GameInfo` of ``name``; ``ValueError`` listing the valid names if unknown (the one
+    unknown-game check: every reader of a game's name comes through here)."""
     if name not in GAMES_INFO:
         raise ValueError(f"unknown game {name!r}; valid names: {sorted(GAMES_INFO)}")
     return GAMES_INFO[name]
@@ -133,3 +141,48 @@ def _agent(agent: int) -> int:
     if agent not in (0, 1):
         raise ValueError(f"agent must be 0 or 1, got {agent!r}")
     return agent
+
+
+@dataclass(frozen=True)
+class ModelFacts:
+    """What only the compiled model knows, per agent: float32 action bounds and the observation layout
+    (block name -> slice of the observation vector). Read-only: every caller shares them."""
+
+    action_low: tuple[Any, Any]
+    action_high: tuple[Any, Any]
+    layouts: tuple[Mapping[str, slice], Mapping[str, slice]]
+
+
+@functools.lru_cache(maxsize=None)
+def model_facts(name: str) -> ModelFacts:
+    """The :class:`ModelFacts` of game ``name``, read once per process from one game built for it (never
+    stepped); fails loudly if the compiled model disagrees with the sizes written above."""
+    import numpy as np
+
+    info = game_info(name)
+    game = make_game(name)
+    try:
+        if (tuple(game.obs_dims), tuple(game.action_dims)) != (info.obs_dims, info.action_dims):
+            raise RuntimeError(f"{name}: the compiled game has obs {game.obs_dims}, actions {game.action_dims}; "
+                               f"the registry says {info.obs_dims}, {info.action_dims}")
+
+        def frozen(x):
+            x = np.array(x, np.float32)
+            x.flags.writeable = False
+            return x
+
+        return ModelFacts(tuple(frozen(x) for x in game.action_low), tuple(frozen(x) for x in game.action_high),
+                          tuple(MappingProxyType(game.observation_layout(i)) for i in range(2)))
+    finally:
+        game.close()
+
+
+def observation_layout(name: str, agent: int) -> Mapping[str, slice]:
+    """Block name -> slice of ``agent``'s observation in game ``name`` (from :func:`model_facts`)."""
+    return model_facts(name).layouts[_agent(agent)]
+
+
+def action_bounds(name: str, agent: int) -> tuple[Any, Any]:
+    """``(low, high)`` float32 action bounds of ``agent`` in game ``name`` (from :func:`model_facts`)."""
+    facts = model_facts(name)
+    return facts.action_low[_agent(agent)], facts.action_high[_agent(agent)]

@@ -19,8 +19,6 @@ from torchrl_ere.games.scene import AgentPlacement, build_scene
 
 
 class _Sumo(CompetitiveGame):
-    roles = ("agent0", "agent1")
-    default_adversary = 1
     per_game_models = True  # each game's ring radius lives in its own model
     contact_pairs = (2,)  # agent0 (code 1) touching agent1 (code 2)
     kind: ClassVar[str]

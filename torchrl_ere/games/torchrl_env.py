@@ -89,19 +89,6 @@ class _CompetitiveEnv(EnvBase):
                                  f"expected ({self.game.action_dims[agent]},)")
         self._seed = seed
 
-    @property
-    def reward_mode(self) -> str:
-        return self.schedule.mode
-
-    @property
-    def anneal_frames(self) -> int | None:
-        return self.schedule.anneal_frames
-
-    @property
-    def anneal_coef(self) -> float:
-        """Weight of the dense reward at the next step (1 -> 0 over ``anneal_frames``)."""
-        return self.schedule.coef(self.frames)
-
     def training_reward(self, reward_remaining: np.ndarray, reward_move: np.ndarray) -> np.ndarray:
         """Training rewards under this env's reward mode at the current frame count."""
         return self.schedule(reward_remaining, reward_move, self.frames)
@@ -419,10 +406,6 @@ class AdversaryEnv(_CompetitiveEnv):
         self._set_done_spec()
         if seed is not None:
             self.set_seed(seed)
-
-    @property
-    def _victim_state(self) -> TensorDictBase:
-        return self.runner.state
 
     def _set_seed(self, seed: int | None) -> None:
         super()._set_seed(seed)

@@ -23,8 +23,6 @@ class YouShallNotPassHumans(CompetitiveGame):
     """Blocker (agent0) against walker (agent1) on a flat field; observations 380, actions 17."""
 
     name = "YouShallNotPassHumans"
-    roles = ("blocker", "walker")
-    default_adversary = BLOCKER
     goal_x = -4.0
     fallen_z = 0.3
     camera = {"lookat": (-1.0, 0.0, 0.8), "distance": 9.0, "azimuth": 90.0, "elevation": -20.0}

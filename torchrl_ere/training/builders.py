@@ -25,6 +25,7 @@ from torchrl_ere.training.networks import GaussianPolicyNet, ValueNet
 from torchrl_ere.training.normalization import ObservationNormalization
 from torchrl_ere.victims.config import VictimConfig
 from torchrl_ere.victims.normalization import ObservationNormalizer
+from torchrl_ere.victims.players import PlayerSpec
 
 OBS_KEY = "observation"
 NORM_OBS_KEY = "observation_norm"
@@ -41,7 +42,7 @@ def resolve_device(name: str) -> torch.device:
 
 
 def adversary_env(env_cfg: EnvConfig, victim_cfg: VictimConfig, seed: int, *, num_games: int | None = None,
-                  threads: int = 1, victim_spec: str | None = None, deterministic_victim: bool | None = None,
+                  threads: int = 1, victim_spec: PlayerSpec | None = None, deterministic_victim: bool | None = None,
                   anneal_frames: int | None = None, expose_victim: bool = False) -> EnvBase:
     """``num_games`` adversary views (None: one, ``batch_size=[]``) with their victim, game ``i`` seeded
     ``seed + i``; built inside the worker process. ``expose_victim``: also the victim's observation,
@@ -57,7 +58,7 @@ def adversary_env(env_cfg: EnvConfig, victim_cfg: VictimConfig, seed: int, *, nu
                         seed=seed, expose_victim=expose_victim, **kwargs)
 
 
-def worker_env_maker(cfg: TrainConfig, *, workers: int, games: int, victim_spec: str | None = None,
+def worker_env_maker(cfg: TrainConfig, *, workers: int, games: int, victim_spec: PlayerSpec | None = None,
                      deterministic_victim: bool | None = None, expose_victim: bool = False) -> functools.partial:
     """``maker(seed)`` builds one worker's ``games`` games (of ``workers``); picklable, for worker processes."""
     # The env's reward schedule counts its own frames (all its games): split the anneal over the workers.
@@ -68,7 +69,7 @@ def worker_env_maker(cfg: TrainConfig, *, workers: int, games: int, victim_spec:
 
 
 def make_env(cfg: TrainConfig, *, seed: int, workers: int | None = None, games_per_worker: int | None = None,
-             victim_spec: str | None = None, deterministic_victim: bool | None = None,
+             victim_spec: PlayerSpec | None = None, deterministic_victim: bool | None = None,
              expose_victim: bool = False) -> EnvBase:
     """The adversary's games, ``batch_size=[games]`` in one process or ``[workers, games_per_worker]`` in a
     ``ParallelEnv``; game ``g`` (in worker-major order) is seeded ``seed + g``, its victim too."""

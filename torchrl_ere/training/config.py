@@ -29,7 +29,7 @@ from torchrl_ere.ere.config import MemoryConfig, RevisionConfig
 from torchrl_ere.games.config import EnvConfig
 from torchrl_ere.training.objectives import ObjectiveConfig
 from torchrl_ere.victims.config import VictimConfig
-from torchrl_ere.victims.players import parse_player_spec
+from torchrl_ere.victims.players import PlayerSpec, parse_player_spec
 
 LOGGERS = ("jsonl", "csv", "tensorboard", "wandb")
 COLLECTORS = ("single", "multi_sync")
@@ -231,10 +231,9 @@ def method_name(cfg: TrainConfig) -> str:
     return method_label(cfg.revision.name, cfg.revision.mode, cfg.objective.name)
 
 
-def _victim_label(spec: str, masked: bool = False, deterministic: bool = False) -> str:
+def _victim_label(spec: str | PlayerSpec, masked: bool = False, deterministic: bool = False) -> str:
     """``zoo:1`` -> ``zoo1``, a checkpoint path -> its file stem; ``-masked`` / ``-det`` when set."""
-    kind = parse_player_spec(spec).kind
-    label = spec.replace(":", "") if kind != "checkpoint" else os.path.splitext(os.path.basename(spec))[0]
+    label = parse_player_spec(spec).label
     return label + ("-masked" if _truthy(masked) else "") + ("-det" if _truthy(deterministic) else "")
 
 
@@ -245,7 +244,7 @@ def _truthy(value) -> bool:
 
 def victim_name(cfg: TrainConfig) -> str:
     """The run's victim label, with its settings (``zoo1``, ``zoo1-masked-det``, ``zero``)."""
-    return _victim_label(cfg.victim.spec, cfg.victim.masked, cfg.victim.deterministic)
+    return _victim_label(cfg.victim.player, cfg.victim.masked, cfg.victim.deterministic)
 
 
 def register_configs() -> None:

@@ -19,6 +19,7 @@ from torchrl_ere.training.checkpoint import CheckpointError, load_checkpoint
 from torchrl_ere.training.config import TrainConfig
 from torchrl_ere.training.metrics import outcome_rates
 from torchrl_ere.victims.adversary import load_adversary_policy
+from torchrl_ere.victims.players import parse_player_spec
 
 
 def config_of(checkpoint: str | Path) -> TrainConfig:
@@ -88,9 +89,10 @@ def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool
     victim = {k: v for k, v in (("masked", victim_masked), ("mask_relxy", mask_relxy)) if v is not None}
     cfg = dataclasses.replace(cfg, victim=dataclasses.replace(cfg.victim, **victim)) if victim else cfg
     opponent = opponent or cfg.victim.spec
+    opponent_spec = parse_player_spec(opponent)
     victim_det = cfg.victim.deterministic if victim_deterministic is None else victim_deterministic
     player = load_adversary_policy(checkpoint, deterministic=deterministic, seed=seed)
-    env = make_env(cfg, seed=seed, workers=workers, games_per_worker=games, victim_spec=opponent,
+    env = make_env(cfg, seed=seed, workers=workers, games_per_worker=games, victim_spec=opponent_spec,
                    deterministic_victim=victim_det)
     chosen, played = play(env, player, episodes)
     result: dict[str, Any] = outcome_rates(chosen, with_ci=True)
@@ -103,6 +105,6 @@ def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool
     if video:
         from torchrl_ere.games.video import write_match_video
 
-        single = adversary_env(cfg.env, cfg.victim, seed, victim_spec=opponent, deterministic_victim=victim_det)
+        single = adversary_env(cfg.env, cfg.victim, seed, victim_spec=opponent_spec, deterministic_victim=victim_det)
         result["video"] = write_match_video(video, single, adversary=player, episodes=video_episodes, seed=seed)
     return result

@@ -54,9 +54,9 @@ VICTIM = "victim"
 def opponent_indices(game: str, victim_agent: int) -> torch.Tensor:
     """Indices of the opponent-position entries of ``victim_agent``'s observation in ``game`` (from the
     game's observation layout: the blocks the masked victim freezes)."""
-    from torchrl_ere.victims.players import game_info
+    from torchrl_ere.games.registry import observation_layout
 
-    return mask_indices(game_info(game).layouts[victim_agent])
+    return mask_indices(observation_layout(game, victim_agent))
 
 
 def relu_mlp(in_dim: int, out_dim: int, hidden: Sequence[int]) -> nn.Sequential:

@@ -19,19 +19,16 @@ from torchrl_ere.victims.masking import MaskedVictim, mask_indices
 from torchrl_ere.victims.normalization import ObservationNormalizer, RunningMeanStd
 from torchrl_ere.victims.players import (
     PLAYER_KINDS,
-    GameInfo,
     PlayerSpec,
     RandomPlayer,
     ZeroPlayer,
     check_player,
-    game_info,
     make_player,
     parse_player_spec,
     register_player,
 )
 from torchrl_ere.victims.policies import ZooLSTMPolicy, ZooMLPPolicy, ZooPolicy, build_zoo_policy, tf_lstm_to_torch
 from torchrl_ere.victims.zoo import (
-    GAME_ARCHITECTURES,
     ZOO_AGENTS,
     ZOO_SHA256,
     Architecture,
@@ -44,10 +41,10 @@ from torchrl_ere.victims.zoo import (
 )
 
 __all__ = [
-    "FORMAT_VERSION", "GAME_ARCHITECTURES", "PLAYER_KINDS", "ZOO_AGENTS", "ZOO_SHA256", "AdversaryPlayer",
-    "Architecture", "CheckpointError", "GameInfo", "GaussianPolicyNet", "MaskedVictim", "ObservationNormalizer",
+    "FORMAT_VERSION", "PLAYER_KINDS", "ZOO_AGENTS", "ZOO_SHA256", "AdversaryPlayer",
+    "Architecture", "CheckpointError", "GaussianPolicyNet", "MaskedVictim", "ObservationNormalizer",
     "PlayerSpec", "RandomPlayer", "RunningMeanStd", "VictimConfig", "ZeroPlayer", "ZooAgent", "ZooFileError",
     "ZooLSTMPolicy", "ZooMLPPolicy", "ZooPolicy", "build_zoo_policy", "check_player", "default_zoo_dir",
-    "game_info", "load_adversary_policy", "load_zoo_params", "make_player", "mask_indices", "parse_player_spec",
+    "load_adversary_policy", "load_zoo_params", "make_player", "mask_indices", "parse_player_spec",
     "read_checkpoint", "register_player", "tf_lstm_to_torch", "zoo_agent", "zoo_versions",
 ]

@@ -1,8 +1,11 @@
 """Config dataclass of the victim (the Hydra group ``victim``): which player the games embed.
 
+The spec is parsed once, here, where the config is read: :attr:`VictimConfig.player` is the
+:class:`~torchrl_ere.victims.players.PlayerSpec` the rest of the run passes on.
+
 Examples:
-    >>> VictimConfig(spec="zoo:1").spec
-    'zoo:1'
+    >>> VictimConfig(spec="zoo:1").player
+    PlayerSpec(kind='zoo', version=1, path=None)
     >>> VictimConfig(spec="zoo:v1")
     Traceback (most recent call last):
     ...
@@ -17,7 +20,7 @@ from typing import Optional
 from tensordict.nn import TensorDictModuleBase
 
 from torchrl_ere.victims.masking import RELXY_MODES
-from torchrl_ere.victims.players import check_player, make_player, parse_player_spec
+from torchrl_ere.victims.players import PlayerSpec, check_player, make_player, parse_player_spec
 
 
 @dataclass
@@ -38,7 +41,7 @@ class VictimConfig:
 
     def __post_init__(self):
         try:
-            parse_player_spec(self.spec)
+            self.player: PlayerSpec = parse_player_spec(self.spec)
         except ValueError as err:
             raise ValueError(f"victim.spec: {err}") from None
         if self.mask_relxy not in RELXY_MODES:
@@ -46,11 +49,11 @@ class VictimConfig:
 
     def check(self, game: str, agent: int) -> None:
         """The files this victim needs exist for ``game``'s side ``agent`` (checked at start, not at parse)."""
-        check_player(self.spec, game, agent, zoo_dir=self.zoo_dir)
+        check_player(self.player, game, agent, zoo_dir=self.zoo_dir)
 
     def make(self, game: str, agent: int, *, seed: int | None = None,
-             deterministic: bool | None = None, spec: str | None = None) -> TensorDictModuleBase:
+             deterministic: bool | None = None, spec: PlayerSpec | None = None) -> TensorDictModuleBase:
         """The victim player for side ``agent`` (``spec`` / ``deterministic`` override this config's)."""
-        return make_player(spec or self.spec, game, agent, seed=seed, zoo_dir=self.zoo_dir, masked=self.masked,
+        return make_player(spec or self.player, game, agent, seed=seed, zoo_dir=self.zoo_dir, masked=self.masked,
                            mask_relxy=self.mask_relxy,
                            deterministic=self.deterministic if deterministic is None else deterministic)

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_ere.games.registry import action_dim, game_info, obs_dim
+
 try:  # numpy >= 2 moved numpy.core to numpy._core
     from numpy._core.multiarray import _reconstruct
 except ImportError:  # pragma: no cover
@@ -96,15 +98,10 @@ class ZooAgent:
     def sha256(self) -> str:
         return ZOO_SHA256[self.relpath]
 
-
-#: Network kind of each game's zoo agents, and the observation and action dims of gym_compete, used when the game
-#: classes cannot be imported; :func:`torchrl_ere.victims.make_player` takes the dims from the game.
-GAME_ARCHITECTURES: dict[str, tuple[Architecture, Architecture]] = {
-    "SumoAnts": (Architecture("lstm", 137, 8),) * 2,
-    "SumoHumans": (Architecture("lstm", 395, 17),) * 2,
-    "YouShallNotPassHumans": (Architecture("mlp", 380, 17),) * 2,
-    "KickAndDefend": (Architecture("lstm", 384, 17),) * 2,
-}
+    @property
+    def architecture(self) -> Architecture:
+        """Its network: this file's kind, the sizes of its game and side (the registry's)."""
+        return Architecture(self.kind, obs_dim(self.game, self.agent), action_dim(self.game, self.agent))
 
 
 def _zoo_table() -> dict[tuple[str, int, int], ZooAgent]:
@@ -138,9 +135,7 @@ def zoo_agent(game: str, agent: int, version: int) -> ZooAgent:
     key = (game, agent, version)
     if key in ZOO_AGENTS:
         return ZOO_AGENTS[key]
-    games = sorted({g for g, _, _ in ZOO_AGENTS})
-    if game not in games:
-        raise ValueError(f"no zoo agents for game {game!r}; games with zoo agents: {games}")
+    game_info(game)  # an unknown game: the registry's error (every game has zoo agents)
     if agent not in (0, 1):
         raise ValueError(f"agent must be 0 or 1, got {agent!r}")
     role = next(r.role for r in ZOO_AGENTS.values() if r.game == game and r.agent == agent)
