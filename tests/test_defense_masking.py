@@ -8,7 +8,8 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
 from torchrl_ere.victims.masking import MaskedVictim, mask_indices, relxy_indices
-from torchrl_ere.victims.players import game_info, make_player
+from torchrl_ere.games.registry import observation_layout
+from torchrl_ere.victims.players import make_player
 
 # own qpos (x, y, z) | other qpos (x, y, z) | other_relxy (x, y)
 LAYOUT = {"qpos": slice(0, 3), "other_qpos": slice(3, 6), "other_relxy": slice(6, 8)}
@@ -49,7 +50,7 @@ def test_frozen_keeps_the_first_relative_xy():
 
 
 def test_players_default_to_gleaves_reading(zoo_dir):
-    layout = game_info("SumoAnts").layouts[0]
+    layout = observation_layout("SumoAnts", 0)
     player = make_player("zoo:1", "SumoAnts", 0, masked=True, zoo_dir=zoo_dir)
     assert player.relxy.tolist() == relxy_indices(layout).tolist()
     assert make_player("zoo:1", "SumoAnts", 0, masked=True, zoo_dir=zoo_dir, mask_relxy="frozen").relxy is None

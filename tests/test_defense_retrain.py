@@ -25,7 +25,7 @@ from torchrl_ere.training.config import ExperimentConfig, TrainConfig
 from torchrl_ere.training.metrics import read_metrics
 from torchrl_ere.victims.adversary import GaussianPolicyNet
 from torchrl_ere.victims.normalization import ObservationNormalizer
-from torchrl_ere.victims.players import game_info
+from torchrl_ere.games.registry import action_dim, obs_dim
 
 REPO = Path(__file__).resolve().parents[1]
 GAMES = {"YouShallNotPassHumans": 1, "SumoAnts": 0}  # game -> victim side (MLP walker, LSTM ant)
@@ -38,8 +38,7 @@ def adversaries(tmp_path_factory, zoo_dir) -> dict[str, Path]:
     for game in GAMES:
         cfg = TrainConfig(env=EnvConfig(name=game))
         side = cfg.env.sides()[0]
-        info = game_info(game)
-        obs, act = info.obs_dims[side], info.action_dims[side]
+        obs, act = obs_dim(game, side), action_dim(game, side)
         torch.manual_seed(0)
         path = tmp_path_factory.mktemp(game) / "checkpoint.pt"
         save_checkpoint(path, {"config": dataclasses.asdict(cfg), "frames": 0, "iteration": 0,

@@ -15,6 +15,7 @@ from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_ere.games import GAME_NAMES, AdversaryEnv, TwoPlayerEnv, game_class, make_game
+from torchrl_ere.games.registry import action_dim, default_adversary, observation_layout
 from torchrl_ere.games.victim_protocol import rng_key
 from torchrl_ere.victims.masking import MaskedVictim, mask_indices
 
@@ -54,12 +55,12 @@ class NoisyVictim(TensorDictModuleBase):
 
 
 def victim_of(kind: str, name: str, agent: int, zoo_dir=None):
-    dim = make_game(name).action_dims[agent]
+    dim = action_dim(name, agent)
     if kind == "zeros":
         return lambda obs: torch.zeros(*obs.shape[:-1], dim)
     if kind == "noisy":
         return NoisyVictim(dim)
-    layout = make_game(name).observation_layout(agent)
+    layout = observation_layout(name, agent)
     if kind == "masked-noisy":
         return MaskedVictim(NoisyVictim(dim), mask_indices(layout))
     from torchrl_ere.victims import make_player
@@ -94,8 +95,8 @@ KEYS = ["observation", "reward", "reward_remaining", "reward_move", "outcome", "
 
 def assert_batch_matches_singles(name: str, kind: str, n: int, threads: int, zoo_dir=None, steps: int = 14):
     seed = 11
-    adv = game_class(name).default_adversary
-    dim = make_game(name).action_dims[adv]
+    adv = default_adversary(name)
+    dim = action_dim(name, adv)
     rng = np.random.default_rng(0)
     actions = torch.as_tensor(rng.uniform(-1.5, 1.5, (steps, n, dim)), dtype=torch.float32)
     forced = {2: np.arange(n) == 1, 9: np.arange(n) == n - 1}

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import torchrl_ere.games
@@ -49,6 +50,24 @@ def test_registry_agrees_with_the_games():
         assert (game.roles, game.default_adversary) == (info.roles, registry.default_adversary(name))
         assert [o.name for o in info.options] == [p for p in ("autocontact", "seed") if hasattr(game, p) or p == "seed"]
     assert torchrl_ere.games.GAMES == {n: registry.game_class(n) for n in registry.GAME_NAMES}
+
+
+def test_model_facts_are_the_games_and_computed_once(monkeypatch):
+    """Bounds and layouts come from one game built per name, cached and shared read-only by every caller."""
+    for name in registry.GAME_NAMES:
+        game, facts = registry.make_game(name), registry.model_facts(name)
+        for agent in range(2):
+            assert registry.observation_layout(name, agent) == game.observation_layout(agent)
+            low, high = registry.action_bounds(name, agent)
+            np.testing.assert_array_equal(low, game.action_low[agent].astype(np.float32))
+            np.testing.assert_array_equal(high, game.action_high[agent].astype(np.float32))
+            assert low.dtype == np.float32 and not low.flags.writeable
+        with pytest.raises(TypeError):
+            facts.layouts[0]["qpos"] = slice(0, 1)
+    monkeypatch.setattr(registry, "make_game", None)  # built already: asking again builds nothing
+    assert registry.model_facts(name) is facts
+    with pytest.raises(ValueError, match="agent must be 0 or 1"):
+        registry.observation_layout("SumoAnts", 2)
 
 
 def test_check_game_options_messages():

@@ -14,9 +14,10 @@ import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 
-from torchrl_ere.games.gym_env import ADVERSARY_ENV_IDS, ENV_IDS, AdversaryGymEnv
+from torchrl_ere.games.gym_env import ENV_IDS
 from torchrl_ere.games.registry import GAME_NAMES
 from torchrl_ere.games.rewards import RewardSchedule
+from torchrl_ere.gym_adversary import ADVERSARY_ENV_IDS, AdversaryGymEnv
 
 SUMO_ID = ADVERSARY_ENV_IDS["SumoAnts"]
 

@@ -16,7 +16,6 @@ import pytest
 
 from torchrl_ere.victims import download
 from torchrl_ere.victims.zoo import (
-    GAME_ARCHITECTURES,
     ZOO_AGENTS,
     ZOO_SHA256,
     Architecture,
@@ -55,7 +54,7 @@ def test_every_published_file_loads_with_its_size(zoo_dir, name):
 
 
 def test_architecture_sizes_match_zoo_md():
-    assert [GAME_ARCHITECTURES[g][0].n_params for g in ("YouShallNotPassHumans", "SumoAnts", "SumoHumans",
+    assert [zoo_agent(g, 0, 1).architecture.n_params for g in ("YouShallNotPassHumans", "SumoAnts", "SumoHumans",
                                                           "KickAndDefend")] == [59_039, 299_943, 367_677, 364_839]
     assert Architecture("mlp", 122, 8).n_params == 24_905
     with pytest.raises(ValueError, match="unknown zoo architecture kind 'gru'"):
@@ -72,7 +71,7 @@ def test_registry_every_entry_has_a_checksum_and_roles():
     assert zoo_agent("YouShallNotPassHumans", 1, 1).role == "walker"
     with pytest.raises(ValueError, match=r"published versions: \[1, 2, 3, 4\]"):
         zoo_agent("SumoAnts", 0, 7)
-    with pytest.raises(ValueError, match="games with zoo agents"):
+    with pytest.raises(ValueError, match=r"unknown game 'Chess'; valid names: \["):
         zoo_agent("Chess", 0, 1)
 
 
