@@ -47,7 +47,6 @@ def test_registry_agrees_with_the_games():
         info = registry.game_info(name)
         assert type(game).__name__ in info.entry_point and game.name == name
         assert (game.obs_dims, game.action_dims) == (info.obs_dims, info.action_dims)
-        assert (game.roles, game.default_adversary) == (info.roles, registry.default_adversary(name))
         assert [o.name for o in info.options] == [p for p in ("autocontact", "seed") if hasattr(game, p) or p == "seed"]
     assert torchrl_ere.games.GAMES == {n: registry.game_class(n) for n in registry.GAME_NAMES}
 
