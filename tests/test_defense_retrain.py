@@ -102,7 +102,7 @@ def test_retrain_command_writes_metrics_and_a_checkpoint_and_resumes(tmp_path, z
     from torchrl_ere.defense.config import to_retrain_config
     from torchrl_ere.defense.loop import retrain
     from torchrl_ere.retrain import main
-    from torchrl_ere.train import compose
+    from torchrl_ere.cli import compose
 
     run = tmp_path / "run"
     evaluation = ["evaluation.every=2", "evaluation.episodes=1", "evaluation.games=1"] if mode == "single" \

@@ -66,7 +66,7 @@ def test_retrain_run_folders_carry_the_game_and_the_victim(tmp_path):
 
     from torchrl_ere.defense.config import register_configs as register_retrain
     from torchrl_ere.games.config import EnvConfig
-    from torchrl_ere.train import compose, run_dir_of
+    from torchrl_ere.cli import compose, run_dir_of
     from torchrl_ere.training.checkpoint import save_checkpoint
     from torchrl_ere.training.config import TrainConfig
     from torchrl_ere.victims.config import VictimConfig

@@ -30,9 +30,8 @@ from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 from torchrl_ere import CONFIG_DIR  # noqa: E402
-from torchrl_ere.cli import COMMAND_GROUPS, fail, user_errors  # noqa: E402
+from torchrl_ere.cli import COMMAND_GROUPS, command, fail, user_errors  # noqa: E402
 from torchrl_ere.defense.config import RetrainConfig, register_configs, to_retrain_config  # noqa: E402
-from torchrl_ere.train import command  # noqa: E402
 
 PROG = "torchrl_ere.retrain"
 CONFIG_NAME = "retrain"
