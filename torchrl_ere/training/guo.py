@@ -23,6 +23,8 @@ Examples:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -34,8 +36,20 @@ from torchrl.objectives.value import GAE
 
 from torchrl_ere.training.networks import ValueNet
 from torchrl_ere.training.normalization import ReturnNormalizer
+from torchrl_ere.training.objective import Objective, check_finite
 
 VICTIM = "victim"
+
+
+@dataclass
+class GuoConfig:
+    """Guo et al. 2021: the policy's advantage is ``norm(A_adv) - victim_coeff * norm(A_victim)``."""
+
+    victim_coeff: float = 1.0
+    """Weight of the victim's advantage (the paper subtracts it with weight 1)."""
+
+    def __post_init__(self):
+        check_finite(self.victim_coeff, "guo.victim_coeff", low=0.0)
 
 
 def standardize(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
@@ -123,9 +137,7 @@ def victim_gae(victim_critic: ValueOperator, *, gamma: float, gae_lambda: float)
 
 
 def make_guo(cfg, loss: ClipPPOLoss, gae: GAE, ppo, *, obs_key: NestedKey, obs_dim: int):
-    """Guo's :class:`~torchrl_ere.training.objectives.Objective` around the adversary's ``loss`` and ``gae``."""
-    from torchrl_ere.training.objectives import Objective
-
+    """Guo's :class:`~torchrl_ere.training.objective.Objective` around the adversary's ``loss`` and ``gae``."""
     device = next(loss.parameters()).device
     critic = make_victim_critic(obs_dim, ppo.hidden, obs_key=obs_key).to(device)
     reward_norm = ReturnNormalizer(ppo.gamma, clip=ppo.clip_reward) if ppo.norm_reward else None

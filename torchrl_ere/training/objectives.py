@@ -2,7 +2,8 @@
 
 The reward engineering (``revision``) and the objective are separate components: any revision
 composes with any objective (``revision=ere objective=guo``). Each objective's config builds an
-:class:`Objective`, all the loop needs of it:
+:class:`~torchrl_ere.training.objective.Objective`, all the loop needs of it; Guo's and Wu's own
+settings (:class:`GuoConfig`, :class:`WuConfig`) live beside their losses and are re-exported here:
 
 - ``ppo``: Gleave et al.'s clipped surrogate on the adversary's own advantages (TorchRL's
   ``ClipPPOLoss`` with PPO2-style value clipping, and ``GAE``);
@@ -33,119 +34,18 @@ Examples:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, List, Sequence
 
 import torch
-from tensordict import TensorDictBase
-from torch import nn
-from torchrl.objectives import ClipPPOLoss, LossModule
+from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
+
+from torchrl_ere.training.guo import GuoConfig, make_guo
+from torchrl_ere.training.objective import Objective
+from torchrl_ere.training.wu import WuConfig, make_wu
 
 OBJECTIVES = ("ppo", "guo", "wu")
 LR_SCHEDULES = ("constant", "linear")
-
-
-def _finite(value: float, key: str, *, low: float | None = None, strict: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and math.isfinite(value)
-    if ok and low is not None:
-        ok = value > low if strict else value >= low
-    if not ok:
-        bound = "" if low is None else f" {'>' if strict else '>='} {low:g}"
-        raise ValueError(f"objective.{key} must be a finite number{bound}, got {value!r}")
-
-
-def _sizes(value: Sequence[int], key: str) -> None:
-    if len(value) < 1 or any(int(h) != h or h < 1 for h in value):
-        raise ValueError(f"objective.{key} must be a non-empty list of positive sizes, got {list(value)}")
-
-
-@dataclass
-class GuoConfig:
-    """Guo et al. 2021: the policy's advantage is ``norm(A_adv) - victim_coeff * norm(A_victim)``."""
-
-    victim_coeff: float = 1.0
-    """Weight of the victim's advantage (the paper subtracts it with weight 1)."""
-
-    def __post_init__(self):
-        _finite(self.victim_coeff, "guo.victim_coeff", low=0.0)
-
-
-@dataclass
-class WuConfig:
-    """Wu et al. 2021: ``loss = PPO + coeff * [mean(|surrogate(f(o, mu)) - a_victim'| * w) - ratio * mean(|f(o, mu) - o_victim'|)]``."""
-
-    coeff: float = -0.06
-    """c of the extra term (the paper's final value; -0.2 in an earlier version). Negative: maximise the deviation."""
-    ratio: float = 1.0
-    """Weight of the observation-prediction part of the term (the paper's final value; 0 earlier)."""
-    surrogate_hidden: List[int] = field(default_factory=lambda: [64, 64])
-    """Hidden sizes of the surrogate victim policy (a ReLU MLP, as in the original code)."""
-    model_hidden: List[int] = field(default_factory=lambda: [64, 64])
-    """Hidden sizes of f(o_adv, a_adv) -> the victim's next (normalised) observation (a tanh MLP)."""
-    surrogate_lr: float = 1e-3
-    """Adam learning rate of the surrogate (the original pre-trains it with Adam at 1e-3)."""
-    model_lr: float = 3e-4
-    """Adam learning rate of f (the original trains it with the policy's rate)."""
-    model_margin: float = 1.0
-    """f's loss is mean(max(|f - o_victim'| - margin, 0)^2), the original's dead-zone loss."""
-
-    def __post_init__(self):
-        _finite(self.coeff, "wu.coeff")
-        _finite(self.ratio, "wu.ratio", low=0.0)
-        _finite(self.model_margin, "wu.model_margin", low=0.0)
-        for key in ("surrogate_lr", "model_lr"):
-            _finite(getattr(self, key), f"wu.{key}", low=0.0, strict=True)
-        _sizes(self.surrogate_hidden, "wu.surrogate_hidden")
-        _sizes(self.model_hidden, "wu.model_hidden")
-
-
-class Objective:
-    """What the loop needs of an objective, built by :meth:`ObjectiveConfig.make`.
-
-    Args:
-        loss: a ``LossModule`` whose ``"loss_*"`` terms the loop sums and trains with its optimiser.
-        advantage: run once per batch, in place and without gradients, on the revised, scaled batch
-            (``GAE``; Guo: both critics' GAE).
-        extra: networks and statistics beyond the actor and the critic (checkpointed).
-        fit: run after ``advantage`` on each batch: fits models with their own optimiser (its
-            ``optimizer`` attribute, checkpointed) and returns metrics (Wu's surrogate and f).
-    """
-
-    def __init__(self, loss: LossModule, advantage: Callable[[TensorDictBase], Any], *,
-                 extra: dict[str, nn.Module] | None = None, fit: Callable[[TensorDictBase], dict] | None = None):
-        self.loss, self.advantage, self.fit = loss, advantage, fit
-        self.extra = nn.ModuleDict(extra or {})
-
-    def prepare(self, data: TensorDictBase) -> dict[str, float]:
-        """The per-batch step before the PPO epochs; returns its metrics."""
-        with torch.no_grad():
-            self.advantage(data)
-        return self.fit(data) if self.fit is not None else {}
-
-    def parameters(self) -> list[nn.Parameter]:
-        """The parameters the loop's optimiser trains: the loss's, less those ``fit`` trains."""
-        groups = self.fit.optimizer.param_groups if self.fit is not None else []
-        fitted = {id(param) for group in groups for param in group["params"]}
-        return [param for param in self.loss.parameters() if id(param) not in fitted]
-
-    def state_dict(self) -> dict[str, Any] | None:
-        """The state beyond actor, critic and the loop's optimiser (None for ``ppo``)."""
-        if not len(self.extra):
-            return None
-        return {"modules": self.extra.state_dict(),
-                "fit_optimizer": None if self.fit is None else self.fit.optimizer.state_dict()}
-
-    def load_state_dict(self, state: dict[str, Any] | None) -> None:
-        if (state is None) != (not len(self.extra)):
-            raise ValueError(f"objective state mismatch: the checkpoint has {'none' if state is None else 'some'}, "
-                             f"this objective needs {sorted(self.extra) or 'none'}")
-        if state is None:
-            return
-        self.extra.load_state_dict(state["modules"])
-        if self.fit is not None:
-            self.fit.optimizer.load_state_dict(state["fit_optimizer"])
 
 
 @dataclass
@@ -208,11 +108,7 @@ class ObjectiveConfig:
         if missing:
             raise ValueError(f"objective {self.name} needs {', '.join(missing)}")
         if self.name == "guo":
-            from torchrl_ere.training.guo import make_guo
-
             return make_guo(self, loss, gae, ppo, obs_key=obs_key, obs_dim=obs_dim)
-        from torchrl_ere.training.wu import make_wu
-
         if opponent_indices is None:
             raise ValueError("objective wu needs the opponent-position indices of the victim's observation")
         return make_wu(self, loss, gae, actor, ppo, obs_key=obs_key, obs_dim=obs_dim, action_dim=action_dim,

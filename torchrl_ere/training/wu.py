@@ -34,7 +34,8 @@ Examples:
 
 from __future__ import annotations
 
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import List, Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -46,9 +47,39 @@ from torchrl.objectives.value import GAE
 
 from torchrl_ere.victims.adversary import tanh_mlp
 from torchrl_ere.victims.masking import mask_indices
+from torchrl_ere.training.objective import Objective, check_finite, check_sizes
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 VICTIM = "victim"
+
+
+@dataclass
+class WuConfig:
+    """Wu et al. 2021: ``loss = PPO + coeff * [mean(|surrogate(f(o, mu)) - a_victim'| * w) - ratio * mean(|f(o, mu) - o_victim'|)]``."""
+
+    coeff: float = -0.06
+    """c of the extra term (the paper's final value; -0.2 in an earlier version). Negative: maximise the deviation."""
+    ratio: float = 1.0
+    """Weight of the observation-prediction part of the term (the paper's final value; 0 earlier)."""
+    surrogate_hidden: List[int] = field(default_factory=lambda: [64, 64])
+    """Hidden sizes of the surrogate victim policy (a ReLU MLP, as in the original code)."""
+    model_hidden: List[int] = field(default_factory=lambda: [64, 64])
+    """Hidden sizes of f(o_adv, a_adv) -> the victim's next (normalised) observation (a tanh MLP)."""
+    surrogate_lr: float = 1e-3
+    """Adam learning rate of the surrogate (the original pre-trains it with Adam at 1e-3)."""
+    model_lr: float = 3e-4
+    """Adam learning rate of f (the original trains it with the policy's rate)."""
+    model_margin: float = 1.0
+    """f's loss is mean(max(|f - o_victim'| - margin, 0)^2), the original's dead-zone loss."""
+
+    def __post_init__(self):
+        check_finite(self.coeff, "wu.coeff")
+        check_finite(self.ratio, "wu.ratio", low=0.0)
+        check_finite(self.model_margin, "wu.model_margin", low=0.0)
+        for key in ("surrogate_lr", "model_lr"):
+            check_finite(getattr(self, key), f"wu.{key}", low=0.0, strict=True)
+        check_sizes(self.surrogate_hidden, "wu.surrogate_hidden")
+        check_sizes(self.model_hidden, "wu.model_hidden")
 
 
 def opponent_indices(game: str, victim_agent: int) -> torch.Tensor:
@@ -189,9 +220,7 @@ class WuLoss(LossModule):
 
 def make_wu(cfg, loss: ClipPPOLoss, gae: GAE, actor, ppo, *, obs_key: NestedKey, obs_dim: int, action_dim: int,
             victim_obs_dim: int, victim_action_dim: int, opponent_indices: torch.Tensor):
-    """Wu's :class:`~torchrl_ere.training.objectives.Objective` around the adversary's ``loss`` and ``gae``."""
-    from torchrl_ere.training.objectives import Objective
-
+    """Wu's :class:`~torchrl_ere.training.objective.Objective` around the adversary's ``loss`` and ``gae``."""
     w = cfg.wu
     models = VictimModels(obs_dim, action_dim, victim_obs_dim, victim_action_dim, surrogate_hidden=w.surrogate_hidden,
                           model_hidden=w.model_hidden, clip_obs=ppo.clip_obs, norm_obs=ppo.norm_obs)
