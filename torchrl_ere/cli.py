@@ -197,7 +197,8 @@ def check_keys(overrides: list[str], *, job: str, schema: type, hints: dict[str,
     groups: otherwise a ValueError naming what the command takes (Hydra would answer "append with +key=...",
     which the schema rejects in turn)."""
     groups = list(COMMAND_GROUPS[job])
-    keys = [f.name for f in dataclasses.fields(schema) if f.name not in groups]
+    own = schema.__dict__.get("__annotations__", {})  # the command's own keys first, then those of every run
+    keys = sorted((f.name for f in dataclasses.fields(schema) if f.name not in groups), key=lambda k: k not in own)
     for override in overrides:
         if override.startswith(("+", "~")) or override.startswith(("hydra.", "hydra/", "hydra=")):
             continue

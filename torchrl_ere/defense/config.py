@@ -22,8 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from torchrl_ere.games.rewards import REWARD_MODES
-from torchrl_ere.training.config import ExperimentConfig, LoggerConfig, PPOConfig, TrainConfig, _check, DEVICES, structured
-from torchrl_ere.training.objectives import ObjectiveConfig
+from torchrl_ere.training.config import RunConfig, TrainConfig, require, structured, victim_label
 from torchrl_ere.victims.players import parse_player_spec
 
 MODES = ("single", "dual")
@@ -40,8 +39,8 @@ class ModeConfig:
     """dual: probability that an episode is played against the adversary."""
 
     def __post_init__(self):
-        _check(self.name in MODES, f"mode.name: unknown retraining mode {self.name!r}; valid: {', '.join(MODES)}")
-        _check(0 < self.adversary_prob <= 1, f"mode.adversary_prob must be in (0, 1], got {self.adversary_prob}")
+        require(self.name in MODES, f"mode.name: unknown retraining mode {self.name!r}; valid: {', '.join(MODES)}")
+        require(0 < self.adversary_prob <= 1, f"mode.adversary_prob must be in (0, 1], got {self.adversary_prob}")
 
     @property
     def probs(self) -> list[float]:
@@ -60,8 +59,9 @@ class DefenseEvalConfig:
 
 
 @dataclass
-class RetrainConfig:
-    """The whole retraining run."""
+class RetrainConfig(RunConfig):
+    """The whole retraining run: the run's fields (:class:`~torchrl_ere.training.config.RunConfig`) and who
+    plays whom."""
 
     adversary: str = "???"
     """The fixed adversary: a training checkpoint (or its run directory)."""
@@ -82,34 +82,25 @@ class RetrainConfig:
     zoo_dir: Optional[str] = None
     """Directory of the published zoo agents; None = $TORCHRL_ERE_ZOO."""
     evaluation: DefenseEvalConfig = field(default_factory=DefenseEvalConfig)
-    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
-    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
-    seed: int = 0
-    device: str = "cpu"
-    resume: bool = False
-    resume_from: Optional[str] = None
 
     def __post_init__(self):
-        _check(self.reward in REWARD_MODES, f"reward: unknown reward {self.reward!r}; valid: {', '.join(REWARD_MODES)}")
-        _check(self.reward != "anneal" or self.anneal_frames > 0, "reward=anneal needs anneal_frames > 0")
-        _check(self.victim_version is None or self.victim_version >= 1,
-               f"victim_version must be null or >= 1, got {self.victim_version}")
-        _check(self.experiment.collector == "single", "retrain collects in the training process: "
-               f"experiment.collector must be single, got {self.experiment.collector!r}")
-        _check(self.sequence_length is None or self.sequence_length >= 1,
-               f"sequence_length must be null or >= 1, got {self.sequence_length}")
-        _check(self.sequence_length is None or self.experiment.frames_per_game % self.sequence_length == 0,
-               f"sequence_length ({self.sequence_length}) must divide the {self.experiment.frames_per_game} frames "
-               "each game plays per batch (experiment.frames_per_batch / games)")
+        super().__post_init__()
+        require(self.reward in REWARD_MODES, f"reward: unknown reward {self.reward!r}; valid: {', '.join(REWARD_MODES)}")
+        require(self.reward != "anneal" or self.anneal_frames > 0, "reward=anneal needs anneal_frames > 0")
+        require(self.victim_version is None or self.victim_version >= 1,
+                f"victim_version must be null or >= 1, got {self.victim_version}")
+        require(self.experiment.collector == "single", "retrain collects in the training process: "
+                f"experiment.collector must be single, got {self.experiment.collector!r}")
+        require(self.sequence_length is None or self.sequence_length >= 1,
+                f"sequence_length must be null or >= 1, got {self.sequence_length}")
+        require(self.sequence_length is None or self.experiment.frames_per_game % self.sequence_length == 0,
+                f"sequence_length ({self.sequence_length}) must divide the {self.experiment.frames_per_game} frames "
+                "each game plays per batch (experiment.frames_per_batch / games)")
         for key in ("every", "episodes", "games"):
-            _check(getattr(self.evaluation, key) >= (0 if key == "every" else 1),
+            require(getattr(self.evaluation, key) >= (0 if key == "every" else 1),
                    f"evaluation.{key} must be >= {0 if key == 'every' else 1}, got {getattr(self.evaluation, key)}")
-        _check(bool(DEVICES.match(self.device)), f"device must be cpu, cuda, cuda:<i> or auto, got {self.device!r}")
-        _check(self.resume or self.resume_from is None, "resume_from is set but resume=false")
-        _check(self.objective.name == "ppo", f"objective.name: victim retraining trains with ppo (Gleave et al.'s "
-               f"fine-tuning), got {self.objective.name!r}")
+        require(self.objective.name == "ppo", f"objective.name: victim retraining trains with ppo (Gleave et al.'s "
+                f"fine-tuning), got {self.objective.name!r}")
         try:
             parse_player_spec(self.zoo_opponent)
         except ValueError as err:
@@ -144,11 +135,9 @@ class RetrainConfig:
 def retrain_target(adversary: str, victim_version: Any = None) -> str:
     """``<game>/<victim>`` of a retraining run, for its folder (``${retrain_target:${adversary},${victim_version}}``
     in ``retrain.yaml``): the adversary checkpoint's game and the zoo victim retrained (``zoo1``)."""
-    from torchrl_ere.training.config import _victim_label
-
     adv = RetrainConfig(adversary=str(adversary)).adversary_config()
     spec = adv.victim.spec if victim_version in (None, "None", "null") else f"zoo:{int(victim_version)}"
-    return f"{adv.env.name}/{_victim_label(spec)}"
+    return f"{adv.env.name}/{victim_label(spec)}"
 
 
 def register_configs() -> None:

@@ -9,6 +9,9 @@ drawn per episode). One iteration per collected batch:
 3. scale rewards, values one step per frame from the stored states, GAE;
 4. ClipPPOLoss on whole-game sequences in recurrent mode (LSTM victims) or on frames (MLP victims);
 5. every ``evaluation.every`` iterations, play the victim against its original zoo opponent; checkpoint.
+
+The run's frame (counters, resume, checkpoint cadence, stop, metric rows, summary lines) is
+:class:`~torchrl_ere.training.run.RunLoop`, shared with training.
 """
 
 from __future__ import annotations
@@ -16,41 +19,34 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import logging
-import math
 import os
-import time
-from collections import deque
 from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, ParallelEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.objectives.value import GAE
-from tqdm.auto import tqdm
 
 from torchrl_ere.defense.config import RetrainConfig, to_retrain_config
 from torchrl_ere.defense.learner import Learner, zoo_learner
 from torchrl_ere.defense.opponents import CHOICE_KEY, OpponentMix, RetrainEnv
 from torchrl_ere.defense.recurrent import bootstrap_values, sequences
 from torchrl_ere.training.builders import make_logger, make_objective, resolve_device
-from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from torchrl_ere.training.config import TrainConfig, _victim_label
+from torchrl_ere.training.config import TrainConfig, victim_label
 from torchrl_ere.training.evaluation import play
-from torchrl_ere.training.loop import ppo_update, run_logging, say, seed_everything
-from torchrl_ere.training.metrics import MetricSink, format_rates, outcome_rates
+from torchrl_ere.training.metrics import format_rates, outcome_rates, rate_metrics
 from torchrl_ere.training.normalization import ReturnNormalizer
+from torchrl_ere.training.run import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
+                                      seed_everything)
 from torchrl_ere.victims.players import make_player, parse_player_spec
 
-RATES = ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")
 META_NAME = "retrain.json"
 
 
 def retrain_name(cfg: RetrainConfig, adv: TrainConfig) -> str:
     label = Path(cfg.adversary).parent.name if Path(cfg.adversary).is_file() else Path(cfg.adversary).name
-    return (f"{adv.env.name}__retrain-{cfg.mode.name}__{_victim_label(cfg.victim_spec(adv))}__vs-{label}"
+    return (f"{adv.env.name}__retrain-{cfg.mode.name}__{victim_label(cfg.victim_spec(adv))}__vs-{label}"
             f"__seed{cfg.seed}")
 
 
@@ -102,49 +98,33 @@ def evaluate_against_zoo(cfg: RetrainConfig, adv: TrainConfig, learner: Learner,
 
 
 @dataclasses.dataclass
-class RetrainRun:
-    """Everything a retraining checkpoint holds."""
+class RetrainingState:
+    """What a retraining checkpoint holds beside the run's counters: the victim's networks (as a player
+    reads them), its optimiser, the reward scaling, the lowest full-window adversary rates so far."""
 
-    cfg: RetrainConfig
     learner: Learner
     optimizer: torch.optim.Optimizer
     reward_norm: ReturnNormalizer | None
     game: str
     agent: int
     version: int
-    frames: int = 0
-    iteration: int = 0
-    window: deque = dataclasses.field(default_factory=deque)
     lowest: dict = dataclasses.field(default_factory=dict)
 
     def state_dict(self) -> dict[str, Any]:
         return {
-            "config": dataclasses.asdict(self.cfg), "frames": self.frames, "iteration": self.iteration,
-            "window": list(self.window), "lowest": dict(self.lowest),
+            "lowest": dict(self.lowest),
             "policy_config": {"kind": f"retrained_zoo_{self.learner.kind}", "game": self.game, "agent": self.agent,
                               "zoo_version": self.version},
             "policy_state_dict": self.learner.networks().state_dict(), "obs_norm_state": {},
             "optimizer_state_dict": self.optimizer.state_dict(),
-            "reward_norm_state": None if self.reward_norm is None else self.reward_norm.state_dict(),
-            "rng": rng_state()}
+            "reward_norm_state": None if self.reward_norm is None else self.reward_norm.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.learner.networks().load_state_dict(state["policy_state_dict"])
         self.optimizer.load_state_dict(state["optimizer_state_dict"])
         if self.reward_norm is not None:
             self.reward_norm.load_state_dict(state["reward_norm_state"])
-        self.frames, self.iteration = state["frames"], state["iteration"]
-        self.window.extend(state["window"])
         self.lowest.update(state["lowest"])
-        set_rng_state(state["rng"])
-
-
-def finished(batch: TensorDictBase) -> dict[str, torch.Tensor]:
-    """Per finished episode: the victim's outcome, the opponent index, length and env return."""
-    done = batch["next", "done"].squeeze(-1)
-    return {"outcome": batch["next", "outcome"].squeeze(-1)[done], "opponent": batch["next", CHOICE_KEY].squeeze(-1)[done],
-            "length": batch["next", "step_count"].squeeze(-1)[done].float(),
-            "reward": batch["next", "episode_reward"].squeeze(-1)[done]}
 
 
 def retrain(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
@@ -156,38 +136,26 @@ def retrain(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
 
 
 def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
-    logging.getLogger("torchrl").setLevel(logging.WARNING)
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
     adv = cfg.adversary_config()
     adversary_side, victim_side = adv.env.sides()
     victim = cfg.victim_spec(adv)
     version = parse_player_spec(victim).version
-    name = retrain_name(cfg, adv)
-    batch_size = cfg.experiment.batch_size
-    total_frames = math.ceil(cfg.experiment.total_frames / batch_size) * batch_size
 
+    name = retrain_name(cfg, adv)
     logger = make_logger(cfg, run_dir, name)
-    sink = MetricSink(logger, run_dir / "metrics.jsonl")
     learner = zoo_learner(adv.env.name, victim_side, version, cfg.zoo_dir)
     learner.actor.to(device), learner.critic.to(device)
     env = make_retrain_env(cfg, adv, learner, seed=cfg.seed, specs=opponent_specs(cfg), probs=cfg.mode.probs)
-    frames_per_game = cfg.experiment.frames_per_game
-    length = cfg.sequence_length or frames_per_game
+    length = cfg.sequence_length or cfg.experiment.frames_per_game
     objective, optimizer = make_objective(cfg, learner.actor, learner.critic, env)  # objective=ppo: its loss
-    loss_module = objective.loss
     gae = GAE(gamma=cfg.ppo.gamma, lmbda=cfg.ppo.gae_lambda, value_network=None, average_gae=False, vectorized=True)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
-    run = RetrainRun(cfg, learner, optimizer, reward_norm, adv.env.name, victim_side, version,
-                     window=deque(maxlen=cfg.experiment.window))
-    ckpt_path = run_dir / CHECKPOINT_NAME
-    if cfg.resume:
-        source = Path(cfg.resume_from) if cfg.resume_from else ckpt_path
-        run.load_state_dict(load_checkpoint(source))
-        dropped = sink.keep_until(run.iteration)
-        say(f"[{name}] resuming from {source} at {run.frames} frames (iteration {run.iteration})"
-            + (f"; dropped {dropped} metric rows logged after that checkpoint" if dropped else ""))
-        env.set_seed(cfg.seed + run.frames)
+    state = RetrainingState(learner, optimizer, reward_norm, adv.env.name, victim_side, version)
+    loop = RunLoop(cfg, run_dir, name, state, logger)
+    if loop.resume():
+        env.set_seed(cfg.seed + loop.frames)
     else:
         meta = {"game": adv.env.name, "victim": victim, "victim_agent": victim_side, "victim_kind": learner.kind,
                 "adversary": str(cfg.adversary), "adversary_agent": adversary_side, "mode": cfg.mode.name,
@@ -195,119 +163,96 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
         tmp = run_dir / (META_NAME + ".tmp")
         tmp.write_text(json.dumps(meta, indent=1) + "\n")
         os.replace(tmp, run_dir / META_NAME)
-    say(f"[{name}] retraining {adv.env.name} zoo victim {victim} (agent {victim_side}, {learner.kind.upper()}"
+    say(f"[{loop.name}] retraining {adv.env.name} zoo victim {victim} (agent {victim_side}, {learner.kind.upper()}"
         f"{', recurrent PPO on ' + str(length) + '-frame sequences' if learner.recurrent else ''}) against adversary "
         f"{cfg.adversary} (agent {adversary_side}), mode {cfg.mode.name}"
         + (f" (adversary in {cfg.mode.adversary_prob:.0%} of episodes, else {cfg.zoo_opponent})"
            if cfg.mode.name == "dual" else "")
-        + f", {total_frames} frames, run dir {run_dir}")
+        + f", {loop.total_frames} frames, run dir {run_dir}")
+    if loop.nothing_left():
+        env.close()
+        return final_rates(loop, state.lowest, {})[0]
 
-    def evaluation(step: int) -> dict[str, float]:
-        if cfg.evaluation.every == 0:
-            return {}
+    def evaluation() -> dict[str, float]:
         rates = evaluate_against_zoo(cfg, adv, learner, seed=cfg.seed + 1_000_003)
-        return {"eval_zoo/episodes": rates["episodes"], **{f"eval_zoo/victim_{k}": rates[k] for k in RATES}}
+        return {"eval_zoo/episodes": rates["episodes"], **rate_metrics("eval_zoo/victim_", rates)}
 
-    remaining = total_frames - run.frames
     final_eval: dict[str, float] = {}
-    if run.iteration == 0 and remaining > 0 and cfg.evaluation.every:
-        final_eval = evaluation(0)
-        sink.log({"train/frames": 0, "train/iteration": 0, **final_eval}, step=0)
-    collector = None
-    if remaining > 0:
-        collector = Collector(env, learner.policy(), frames_per_batch=batch_size, total_frames=remaining,
-                              env_device="cpu", policy_device=device, storing_device=device, split_trajs=False,
-                              auto_register_policy_transforms=False)
-    bar = tqdm(total=total_frames, initial=run.frames, unit="frames", disable=not cfg.experiment.progress_bar,
-               dynamic_ncols=True)
-    stopped_after, stopped = 0, False
-    t_collect = time.perf_counter()
-    for batch in collector or ():
-        t0 = time.perf_counter()
-        data = batch.reshape(-1, frames_per_game)  # [games, T] whatever the worker layout
-        run.frames += data.numel()
-        run.iteration += 1
-        episodes = finished(data)
+    if loop.iteration == 0 and cfg.evaluation.every:
+        final_eval = evaluation()
+        loop.sink.log({"train/frames": 0, "train/iteration": 0, **final_eval}, step=0)
+    collector = Collector(env, learner.policy(), frames_per_batch=cfg.experiment.batch_size, total_frames=loop.remaining,
+                          env_device="cpu", policy_device=device, storing_device=device, split_trajs=False,
+                          auto_register_policy_transforms=False)
+    for batch in loop.batches(collector):
+        # 1. Collect (LSTM states carried in the batch); 2. the adversary's outcomes against this victim.
+        loop.lap("collect")
+        data = batch.reshape(-1, cfg.experiment.frames_per_game)  # [games, T] whatever the worker layout
+        episodes = finished_episodes(data, opponent=CHOICE_KEY)
         against = episodes["opponent"] == 0
         adversary_outcomes = (-episodes["outcome"][against]).tolist()
-        run.window.extend(adversary_outcomes)
-        rates, batch_rates = outcome_rates(run.window), outcome_rates(adversary_outcomes)
+        loop.window.extend(adversary_outcomes)
+        rates = outcome_rates(loop.window)
         for key in ("win_rate", "non_loss_rate"):  # over full windows only: a few episodes say little
-            if len(run.window) == run.window.maxlen and (key not in run.lowest or rates[key] < run.lowest[key]):
-                run.lowest[key], run.lowest[f"{key}_frames"] = rates[key], run.frames
+            if len(loop.window) == loop.window.maxlen and (key not in state.lowest or rates[key] < state.lowest[key]):
+                state.lowest[key], state.lowest[f"{key}_frames"] = rates[key], loop.frames
         step_reward = data["next", "reward"].mean().item()
 
+        # 3. Scale the rewards; values of every frame from the stored LSTM states; GAE.
         if reward_norm is not None:
             data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
         bootstrap_values(data, learner.critic)
         with torch.no_grad():
             gae(data)
-        t1 = time.perf_counter()
-        lr = cfg.objective.learning_rate(cfg.ppo.lr, run.frames - data.numel(), total_frames)
-        for group in optimizer.param_groups:
-            group["lr"] = lr
+        loop.lap("gae")
+
+        # 4. Buffer and loss: whole-game sequences in recurrent mode (LSTM victims), else frames.
+        lr = loop.set_learning_rate(optimizer)
         if learner.recurrent:
-            metrics = ppo_update(sequences(data, length, state_keys=learner.state_keys), loss_module, optimizer, cfg,
-                                 device, recurrent=True)
+            metrics = ppo_update(sequences(data, length, state_keys=learner.state_keys), objective.loss, optimizer,
+                                 cfg, device, recurrent=True)
         else:
-            metrics = ppo_update(data, loss_module, optimizer, cfg, device)
-        t2 = time.perf_counter()
-        zoo_rates = outcome_rates(episodes["outcome"][~against].tolist())
+            metrics = ppo_update(data, objective.loss, optimizer, cfg, device)
+        loop.lap("ppo")
+
+        # 5. Log; evaluate against the zoo opponent every evaluation.every iterations and at the end.
         metrics.update({
-            "train/frames": run.frames, "train/iteration": run.iteration, "train/episodes": len(episodes["outcome"]),
-            "adversary/episodes": len(adversary_outcomes),
-            **{f"adversary/{k}": rates[k] for k in RATES}, **{f"adversary/batch_{k}": batch_rates[k] for k in RATES},
-            "train/episode_length": episodes["length"].mean().item() if len(episodes["length"]) else math.nan,
-            "train/episode_reward": episodes["reward"].mean().item() if len(episodes["reward"]) else math.nan,
-            "train/step_reward": step_reward, "adversary/window_episodes": len(run.window),
-            "train/action_std": batch["scale"].mean().item(), "train/lr": lr,
-            "time/collect": t0 - t_collect, "time/gae": t1 - t0, "time/ppo": t2 - t1,
-        })
+            **episode_metrics(episodes), "adversary/episodes": len(adversary_outcomes),
+            **rate_metrics("adversary/", rates), **rate_metrics("adversary/batch_", outcome_rates(adversary_outcomes)),
+            "train/step_reward": step_reward, "adversary/window_episodes": len(loop.window),
+            "train/action_std": batch["scale"].mean().item(), "train/lr": lr})
         if cfg.mode.name == "dual":
-            metrics.update({"zoo/episodes": zoo_rates["episodes"], **{f"zoo/victim_{k}": zoo_rates[k] for k in RATES}})
-        last = run.frames >= total_frames
-        if cfg.evaluation.every and (run.iteration % cfg.evaluation.every == 0 or last):
-            final_eval = evaluation(run.iteration)
+            zoo_rates = outcome_rates(episodes["outcome"][~against].tolist())
+            metrics.update({"zoo/episodes": zoo_rates["episodes"], **rate_metrics("zoo/victim_", zoo_rates)})
+        if cfg.evaluation.every and (loop.iteration % cfg.evaluation.every == 0 or loop.last):
+            final_eval = evaluation()
             metrics.update(final_eval)
-        metrics.update({"time/iteration": time.perf_counter() - t_collect,
-                        "time/fps": data.numel() / (time.perf_counter() - t_collect)})
-        sink.log(metrics, step=run.frames)
-        if run.iteration % cfg.experiment.checkpoint_every == 0 or last:
-            save_checkpoint(ckpt_path, run.state_dict())
-        bar.update(data.numel())
-        bar.set_postfix(adv_win=f"{rates['win_rate']:.2f}", adv_non_loss=f"{rates['non_loss_rate']:.2f}", refresh=False)
-        stopped_after += 1
-        if cfg.experiment.stop_after is not None and stopped_after >= cfg.experiment.stop_after and not last:
-            save_checkpoint(ckpt_path, run.state_dict())
-            stopped = True
-            break
-        t_collect = time.perf_counter()
-    bar.close()
-    if collector is not None:
-        collector.shutdown()
+        loop.end_iteration(metrics, adv_win=rates["win_rate"], adv_non_loss=rates["non_loss_rate"])
+    collector.shutdown()
     if not env.is_closed:
         env.close()
-    final = {**outcome_rates(run.window, with_ci=True), "frames": run.frames, "iterations": run.iteration,
-             "stopped": stopped, **final_eval}
+    final, summary = final_rates(loop, state.lowest, final_eval)
+    loop.finish(summary)
+    return final
+
+
+def final_rates(loop: RunLoop, lowest: dict[str, float], final_eval: dict[str, float]) -> tuple[dict[str, Any], str]:
+    """The run's result (the adversary's rates, the lowest full-window ones, the last zoo evaluation) and its
+    summary line."""
+    final = {**loop.result(), **final_eval}
     # The window never filled: the lowest full-window rate is not defined; report the last rates instead.
-    lowest = run.lowest or {"win_rate": final["win_rate"], "win_rate_frames": run.frames,
-                            "non_loss_rate": final["non_loss_rate"], "non_loss_rate_frames": run.frames}
+    filled = bool(lowest)
+    lowest = lowest or {"win_rate": final["win_rate"], "win_rate_frames": loop.frames,
+                        "non_loss_rate": final["non_loss_rate"], "non_loss_rate_frames": loop.frames}
     final.update({f"lowest_{k}": v for k, v in lowest.items()})
-    if len(run.window) == 0:
+    if len(loop.window) == 0:
         summary = "no adversary episodes finished yet"
     else:
         summary = (f"adversary rates over the last {format_rates(final)}; lowest adversary win rate "
                    f"{lowest['win_rate']:.3f} (at {lowest['win_rate_frames']} frames), lowest non-loss "
-                   f"{lowest['non_loss_rate']:.3f}{'' if run.lowest else ' (window never filled: last rates)'}")
+                   f"{lowest['non_loss_rate']:.3f}{'' if filled else ' (window never filled: last rates)'}")
     if final_eval:
-        summary += (f"; victim vs {cfg.zoo_opponent}: win {final_eval['eval_zoo/victim_win_rate']:.3f} "
+        summary += (f"; victim vs {loop.cfg.zoo_opponent}: win {final_eval['eval_zoo/victim_win_rate']:.3f} "
                     f"non-loss {final_eval['eval_zoo/victim_non_loss_rate']:.3f} "
                     f"({int(final_eval['eval_zoo/episodes'])} episodes)")
-    if stopped:
-        say(f"[{name}] stopped after {stopped_after} iterations (experiment.stop_after) at {run.frames} of "
-            f"{total_frames} frames; continue with resume=true. So far: {summary}")
-    elif remaining <= 0:
-        say(f"[{name}] nothing left to train: the checkpoint already reached the total frame count")
-    else:
-        say(f"[{name}] final {summary}  ({run.frames} frames)")
-    return final
+    return final, summary

@@ -4,7 +4,8 @@ Each Hydra group is the config class of the component it builds, defined beside 
 ``env`` (:class:`~torchrl_ere.games.config.EnvConfig`), ``victim``
 (:class:`~torchrl_ere.victims.config.VictimConfig`), ``revision`` and ``memory``
 (:mod:`torchrl_ere.ere.config`), ``objective`` (:mod:`torchrl_ere.training.objectives`); this module
-adds the PPO optimisation (``ppo``), the logger and the run's scale (``experiment``). Each value is
+adds the PPO optimisation (``ppo``), the logger and the run's scale (``experiment``), which with the
+seed, device and resume make :class:`RunConfig`, the root every run shares (victim retraining too). Each value is
 validated once, by the class that owns it, when the config is read. ``register_configs()`` stores
 the root schema as ``train_schema``; OmegaConf checks the types of every override against it.
 
@@ -45,7 +46,8 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def _check(ok: bool, message: str) -> None:
+def require(ok: bool, message: str) -> None:
+    """A config check: ``message`` as a ValueError unless ``ok``."""
     if not ok:
         raise ValueError(message)
 
@@ -73,12 +75,12 @@ class PPOConfig:
 
     def __post_init__(self):
         for key in ("lr", "adam_eps", "max_grad_norm", "clip_obs", "clip_reward"):
-            _check(getattr(self, key) > 0, f"ppo.{key} must be > 0, got {getattr(self, key)}")
+            require(getattr(self, key) > 0, f"ppo.{key} must be > 0, got {getattr(self, key)}")
         for key in ("epochs", "num_minibatches"):
-            _check(getattr(self, key) >= 1, f"ppo.{key} must be >= 1, got {getattr(self, key)}")
+            require(getattr(self, key) >= 1, f"ppo.{key} must be >= 1, got {getattr(self, key)}")
         for key in ("gamma", "gae_lambda"):
-            _check(0 <= getattr(self, key) <= 1, f"ppo.{key} must be in [0, 1], got {getattr(self, key)}")
-        _check(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), f"ppo.hidden must be positive sizes, got {self.hidden}")
+            require(0 <= getattr(self, key) <= 1, f"ppo.{key} must be in [0, 1], got {getattr(self, key)}")
+        require(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), f"ppo.hidden must be positive sizes, got {self.hidden}")
 
 
 @dataclass
@@ -93,8 +95,8 @@ class LoggerConfig:
     wandb_mode: str = "offline"
 
     def __post_init__(self):
-        _check(self.backend in LOGGERS, f"logger.backend: unknown logger {self.backend!r}; valid: {', '.join(LOGGERS)}")
-        _check(self.wandb_mode in ("online", "offline", "disabled"), f"logger.wandb_mode: {self.wandb_mode!r} is not online/offline/disabled")
+        require(self.backend in LOGGERS, f"logger.backend: unknown logger {self.backend!r}; valid: {', '.join(LOGGERS)}")
+        require(self.wandb_mode in ("online", "offline", "disabled"), f"logger.wandb_mode: {self.wandb_mode!r} is not online/offline/disabled")
 
 
 @dataclass
@@ -150,15 +152,15 @@ class ExperimentConfig:
     def __post_init__(self):
         for key in ("total_frames", "frames_per_batch", "games_per_worker", "threads_per_worker", "checkpoint_every",
                     "window", "threads"):
-            _check(getattr(self, key) >= 1, f"experiment.{key} must be >= 1, got {getattr(self, key)}")
-        _check(self.collector in COLLECTORS, f"experiment.collector: unknown collector {self.collector!r}; "
-               f"valid: {', '.join(COLLECTORS)}")
-        _check(self.workers is None or self.workers >= 1, f"experiment.workers must be null or >= 1, got {self.workers}")
-        _check(self.total_games is None or self.total_games >= 1,
-               f"experiment.total_games must be null or >= 1, got {self.total_games}")
-        _check(self.stop_after is None or self.stop_after >= 1, f"experiment.stop_after must be null or >= 1, got {self.stop_after}")
-        _check(self.total_frames >= self.frames_per_batch, f"experiment.total_frames ({self.total_frames}) is smaller "
-               f"than one batch (frames_per_batch = {self.frames_per_batch})")
+            require(getattr(self, key) >= 1, f"experiment.{key} must be >= 1, got {getattr(self, key)}")
+        require(self.collector in COLLECTORS, f"experiment.collector: unknown collector {self.collector!r}; "
+                f"valid: {', '.join(COLLECTORS)}")
+        require(self.workers is None or self.workers >= 1, f"experiment.workers must be null or >= 1, got {self.workers}")
+        require(self.total_games is None or self.total_games >= 1,
+                f"experiment.total_games must be null or >= 1, got {self.total_games}")
+        require(self.stop_after is None or self.stop_after >= 1, f"experiment.stop_after must be null or >= 1, got {self.stop_after}")
+        require(self.total_frames >= self.frames_per_batch, f"experiment.total_frames ({self.total_frames}) is smaller "
+                f"than one batch (frames_per_batch = {self.frames_per_batch})")
 
     @property
     def num_workers(self) -> int:
@@ -190,13 +192,11 @@ class ExperimentConfig:
 
 
 @dataclass
-class TrainConfig:
-    """The whole training run (root of the Hydra config)."""
+class RunConfig:
+    """The root fields every run shares, training an adversary (:class:`TrainConfig`) or retraining a victim
+    (:class:`~torchrl_ere.defense.config.RetrainConfig`): the objective, PPO's optimisation, the logger,
+    the run's scale, its seed, device and resume."""
 
-    env: EnvConfig = field(default_factory=EnvConfig)
-    victim: VictimConfig = field(default_factory=VictimConfig)
-    revision: RevisionConfig = field(default_factory=RevisionConfig)
-    memory: MemoryConfig = field(default_factory=MemoryConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
@@ -209,10 +209,20 @@ class TrainConfig:
     resume_from: Optional[str] = None
 
     def __post_init__(self):
-        _check(bool(DEVICES.match(self.device)), f"device must be cpu, cuda, cuda:<i> or auto, got {self.device!r}")
-        _check(self.resume or self.resume_from is None, "resume_from is set but resume=false")
+        require(bool(DEVICES.match(self.device)), f"device must be cpu, cuda, cuda:<i> or auto, got {self.device!r}")
+        require(self.resume or self.resume_from is None, "resume_from is set but resume=false")
         batch = self.experiment.batch_size
-        _check(batch >= self.ppo.num_minibatches, f"ppo.num_minibatches ({self.ppo.num_minibatches}) exceeds the batch size ({batch})")
+        require(batch >= self.ppo.num_minibatches, f"ppo.num_minibatches ({self.ppo.num_minibatches}) exceeds the batch size ({batch})")
+
+
+@dataclass
+class TrainConfig(RunConfig):
+    """The whole training run (root of the Hydra config): the run's fields and the adversary's components."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    victim: VictimConfig = field(default_factory=VictimConfig)
+    revision: RevisionConfig = field(default_factory=RevisionConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
 
     def check_files(self) -> None:
         """The files the run needs exist (run once at start, not when the config is built)."""
@@ -231,7 +241,7 @@ def method_name(cfg: TrainConfig) -> str:
     return method_label(cfg.revision.name, cfg.revision.mode, cfg.objective.name)
 
 
-def _victim_label(spec: str, masked: bool = False, deterministic: bool = False) -> str:
+def victim_label(spec: str, masked: bool = False, deterministic: bool = False) -> str:
     """``zoo:1`` -> ``zoo1``, a checkpoint path -> its file stem; ``-masked`` / ``-det`` when set."""
     kind = parse_player_spec(spec).kind
     label = spec.replace(":", "") if kind != "checkpoint" else os.path.splitext(os.path.basename(spec))[0]
@@ -245,7 +255,7 @@ def _truthy(value) -> bool:
 
 def victim_name(cfg: TrainConfig) -> str:
     """The run's victim label, with its settings (``zoo1``, ``zoo1-masked-det``, ``zero``)."""
-    return _victim_label(cfg.victim.spec, cfg.victim.masked, cfg.victim.deterministic)
+    return victim_label(cfg.victim.spec, cfg.victim.masked, cfg.victim.deterministic)
 
 
 def register_configs() -> None:
@@ -258,7 +268,7 @@ def register_configs() -> None:
     if not OmegaConf.has_resolver("method"):
         OmegaConf.register_new_resolver("method", method_label)
     if not OmegaConf.has_resolver("victim"):
-        OmegaConf.register_new_resolver("victim", _victim_label)
+        OmegaConf.register_new_resolver("victim", victim_label)
 
 
 def structured(schema: type, cfg: Any):

@@ -4,6 +4,8 @@ Examples:
     >>> rates = outcome_rates([1, 1, 0, -1])
     >>> rates["win_rate"], rates["tie_rate"], rates["non_loss_rate"]
     (0.5, 0.25, 0.75)
+    >>> rate_metrics("train/", rates)["train/loss_rate"]
+    0.25
     >>> lo, hi = wilson_interval(5, 10)
     >>> round(lo, 4), round(hi, 4)
     (0.2366, 0.7634)
@@ -18,6 +20,8 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 Z95 = 1.959963984540054
+#: The outcome rates every run logs (:func:`outcome_rates`' keys but ``episodes``).
+RATES = ("win_rate", "tie_rate", "loss_rate", "non_loss_rate")
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -48,6 +52,11 @@ def outcome_rates(outcomes: Iterable[int], with_ci: bool = False) -> dict[str, f
         if with_ci:
             out[f"{name}_ci_low"], out[f"{name}_ci_high"] = wilson_interval(c, n)
     return out
+
+
+def rate_metrics(prefix: str, rates: Mapping[str, float]) -> dict[str, float]:
+    """The :data:`RATES` of ``rates`` as metrics named ``<prefix><rate>`` (``train/win_rate``, ...)."""
+    return {f"{prefix}{k}": rates[k] for k in RATES}
 
 
 def format_rates(rates: Mapping[str, float]) -> str:
