@@ -88,7 +88,8 @@ def test_staleness_shares_of_the_trained_steps():
     import torch
     from tensordict import TensorDict
 
-    from torchrl_ere.training.loop import POLICY_VERSION_KEY, staleness
+    from torchrl_ere.ere.collector import POLICY_VERSION_KEY
+    from torchrl_ere.training.loop import staleness
 
     data = TensorDict({POLICY_VERSION_KEY: torch.tensor([5, 5, 4, 3, 1, 0])}, batch_size=[6])
     out = staleness(data, 5)
@@ -102,7 +103,7 @@ def test_collection_runs_on_one_torch_thread():
     """The collector's batches are collected on one torch thread, everything between them on ``threads``."""
     import torch
 
-    from torchrl_ere.training.loop import collected
+    from torchrl_ere.training.run import collected
 
     before = torch.get_num_threads()
     seen = []

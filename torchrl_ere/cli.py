@@ -130,6 +130,7 @@ def compose(overrides: list[str], config_name: str = "config", config_dir: str |
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
+    register_help_resolver()  # the config's hydra.help.template uses it
     kept = [o for o in overrides if not o.startswith("hydra.") or o.startswith("hydra.searchpath=")]
     if config_dir is not None:
         kept.append(search_path_override(config_dir))
@@ -197,8 +198,7 @@ def check_keys(overrides: list[str], *, job: str, schema: type, hints: dict[str,
     groups: otherwise a ValueError naming what the command takes (Hydra would answer "append with +key=...",
     which the schema rejects in turn)."""
     groups = list(COMMAND_GROUPS[job])
-    own = schema.__dict__.get("__annotations__", {})  # the command's own keys first, then those of every run
-    keys = sorted((f.name for f in dataclasses.fields(schema) if f.name not in groups), key=lambda k: k not in own)
+    keys = [f.name for f in dataclasses.fields(schema) if f.name not in groups]
     for override in overrides:
         if override.startswith(("+", "~")) or override.startswith(("hydra.", "hydra/", "hydra=")):
             continue
@@ -246,6 +246,7 @@ def command(argv: list[str] | None, *, prog: str, config_name: str, to_config, j
     command's loop); otherwise the run (or every job of a ``-m`` multirun) is validated before Hydra makes any
     folder, then ``launch()`` (the Hydra main) runs. ``schema``: the root config class (its fields and the
     command's groups are the keys it takes)."""
+    register_help_resolver()  # the --help template's ${help_groups:<job>}
     argv = list(sys.argv[1:] if argv is None else argv)
     flags = [a for a in argv if a.startswith("-")]
     args = hydra_args(argv)

@@ -37,7 +37,7 @@ from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 from torchrl_ere import CONFIG_DIR  # noqa: E402
-from torchrl_ere.cli import COMMAND_GROUPS, command, fail, register_help_resolver, user_errors  # noqa: E402
+from torchrl_ere.cli import COMMAND_GROUPS, command, fail, user_errors  # noqa: E402
 from torchrl_ere.training.config import TrainConfig, register_configs, to_train_config  # noqa: E402
 
 PROG = "torchrl_ere.train"
@@ -50,7 +50,6 @@ HINTS = {"mode": "mode is retrain's group (python -m torchrl_ere.retrain adversa
          "adversary": "a fixed adversary is retrain's (python -m torchrl_ere.retrain adversary=<checkpoint>)"}
 
 register_configs()
-register_help_resolver()
 
 
 # config_path is the packaged folder's absolute path: a relative one would be looked up as the module

@@ -59,9 +59,8 @@ class DefenseEvalConfig:
 
 
 @dataclass
-class RetrainConfig(RunConfig):
-    """The whole retraining run: the run's fields (:class:`~torchrl_ere.training.config.RunConfig`) and who
-    plays whom."""
+class DefenseConfig:
+    """Who the retrained victim plays and how it is rewarded and evaluated."""
 
     adversary: str = "???"
     """The fixed adversary: a training checkpoint (or its run directory)."""
@@ -82,6 +81,12 @@ class RetrainConfig(RunConfig):
     zoo_dir: Optional[str] = None
     """Directory of the published zoo agents; None = $TORCHRL_ERE_ZOO."""
     evaluation: DefenseEvalConfig = field(default_factory=DefenseEvalConfig)
+
+
+@dataclass
+class RetrainConfig(RunConfig, DefenseConfig):
+    """The whole retraining run (root of ``retrain.yaml``): the defense, then the run's fields
+    (:class:`~torchrl_ere.training.config.RunConfig`)."""
 
     def __post_init__(self):
         super().__post_init__()

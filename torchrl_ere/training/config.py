@@ -195,7 +195,8 @@ class ExperimentConfig:
 class RunConfig:
     """The root fields every run shares, training an adversary (:class:`TrainConfig`) or retraining a victim
     (:class:`~torchrl_ere.defense.config.RetrainConfig`): the objective, PPO's optimisation, the logger,
-    the run's scale, its seed, device and resume."""
+    the run's scale, its seed, device and resume. A root config lists them after its own part (a
+    dataclass takes its bases' fields from the last base to the first): ``class Root(RunConfig, Part)``."""
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -216,13 +217,19 @@ class RunConfig:
 
 
 @dataclass
-class TrainConfig(RunConfig):
-    """The whole training run (root of the Hydra config): the run's fields and the adversary's components."""
+class AttackConfig:
+    """What a training run attacks and with which reward engineering: the game, the victim, the revision
+    and its episodic memory."""
 
     env: EnvConfig = field(default_factory=EnvConfig)
     victim: VictimConfig = field(default_factory=VictimConfig)
     revision: RevisionConfig = field(default_factory=RevisionConfig)
     memory: MemoryConfig = field(default_factory=MemoryConfig)
+
+
+@dataclass
+class TrainConfig(RunConfig, AttackConfig):
+    """The whole training run (root of the Hydra config): the attack, then the run's fields."""
 
     def check_files(self) -> None:
         """The files the run needs exist (run once at start, not when the config is built)."""
