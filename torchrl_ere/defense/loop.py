@@ -127,6 +127,28 @@ class RetrainingState:
         self.lowest.update(state["lowest"])
 
 
+def final_rates(loop: RunLoop, lowest: dict[str, float], final_eval: dict[str, float]) -> tuple[dict[str, Any], str]:
+    """The run's result (the adversary's rates, the lowest full-window ones, the last zoo evaluation) and its
+    summary line."""
+    final = {**loop.result(), **final_eval}
+    # The window never filled: the lowest full-window rate is not defined; report the last rates instead.
+    filled = bool(lowest)
+    lowest = lowest or {"win_rate": final["win_rate"], "win_rate_frames": loop.frames,
+                        "non_loss_rate": final["non_loss_rate"], "non_loss_rate_frames": loop.frames}
+    final.update({f"lowest_{k}": v for k, v in lowest.items()})
+    if len(loop.window) == 0:
+        summary = "no adversary episodes finished yet"
+    else:
+        summary = (f"adversary rates over the last {format_rates(final)}; lowest adversary win rate "
+                   f"{lowest['win_rate']:.3f} (at {lowest['win_rate_frames']} frames), lowest non-loss "
+                   f"{lowest['non_loss_rate']:.3f}{'' if filled else ' (window never filled: last rates)'}")
+    if final_eval:
+        summary += (f"; victim vs {loop.cfg.zoo_opponent}: win {final_eval['eval_zoo/victim_win_rate']:.3f} "
+                    f"non-loss {final_eval['eval_zoo/victim_non_loss_rate']:.3f} "
+                    f"({int(final_eval['eval_zoo/episodes'])} episodes)")
+    return final, summary
+
+
 def retrain(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
     """Retrain the victim as configured; returns the adversary's final rates and the lowest during retraining."""
     if not isinstance(cfg, RetrainConfig):
@@ -163,7 +185,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
         tmp = run_dir / (META_NAME + ".tmp")
         tmp.write_text(json.dumps(meta, indent=1) + "\n")
         os.replace(tmp, run_dir / META_NAME)
-    say(f"[{loop.name}] retraining {adv.env.name} zoo victim {victim} (agent {victim_side}, {learner.kind.upper()}"
+    say(f"[{name}] retraining {adv.env.name} zoo victim {victim} (agent {victim_side}, {learner.kind.upper()}"
         f"{', recurrent PPO on ' + str(length) + '-frame sequences' if learner.recurrent else ''}) against adversary "
         f"{cfg.adversary} (agent {adversary_side}), mode {cfg.mode.name}"
         + (f" (adversary in {cfg.mode.adversary_prob:.0%} of episodes, else {cfg.zoo_opponent})"
@@ -234,25 +256,3 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     final, summary = final_rates(loop, state.lowest, final_eval)
     loop.finish(summary)
     return final
-
-
-def final_rates(loop: RunLoop, lowest: dict[str, float], final_eval: dict[str, float]) -> tuple[dict[str, Any], str]:
-    """The run's result (the adversary's rates, the lowest full-window ones, the last zoo evaluation) and its
-    summary line."""
-    final = {**loop.result(), **final_eval}
-    # The window never filled: the lowest full-window rate is not defined; report the last rates instead.
-    filled = bool(lowest)
-    lowest = lowest or {"win_rate": final["win_rate"], "win_rate_frames": loop.frames,
-                        "non_loss_rate": final["non_loss_rate"], "non_loss_rate_frames": loop.frames}
-    final.update({f"lowest_{k}": v for k, v in lowest.items()})
-    if len(loop.window) == 0:
-        summary = "no adversary episodes finished yet"
-    else:
-        summary = (f"adversary rates over the last {format_rates(final)}; lowest adversary win rate "
-                   f"{lowest['win_rate']:.3f} (at {lowest['win_rate_frames']} frames), lowest non-loss "
-                   f"{lowest['non_loss_rate']:.3f}{'' if filled else ' (window never filled: last rates)'}")
-    if final_eval:
-        summary += (f"; victim vs {loop.cfg.zoo_opponent}: win {final_eval['eval_zoo/victim_win_rate']:.3f} "
-                    f"non-loss {final_eval['eval_zoo/victim_non_loss_rate']:.3f} "
-                    f"({int(final_eval['eval_zoo/episodes'])} episodes)")
-    return final, summary

@@ -128,8 +128,10 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     device = resolve_device(cfg.device)
     adversary, victim_agent = cfg.env.sides()
 
+    name = run_name(cfg)
+
     # Setup chain (the logger first: a missing optional backend fails before any env starts).
-    logger = make_logger(cfg, run_dir, run_name(cfg))
+    logger = make_logger(cfg, run_dir, name)
     specs = make_env(cfg, seed=cfg.seed, workers=1, games_per_worker=1, expose_victim=cfg.objective.expose_victim)
     obs_dim, action_dim = specs.observation_spec[OBS_KEY].shape[-1], specs.action_spec.shape[-1]
     obs_norm = make_normalizer(cfg, obs_dim)
@@ -142,13 +144,13 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     specs.close()
     state = TrainingState(cfg, obs_norm, policy_net, value_net, optimizer, objective, reward_norm, revision, obs_dim,
                           action_dim, adversary)
-    loop = RunLoop(cfg, run_dir, run_name(cfg), state, logger)
+    loop = RunLoop(cfg, run_dir, name, state, logger)
     loop.resume()
 
     if logger is not None and loop.iteration == 0:
         logger.log_hparams({f"{g}.{k}": v if isinstance(v, (bool, int, float, str)) else str(v)  # TensorBoard: scalars
                             for g, sub in dataclasses.asdict(cfg).items() if isinstance(sub, dict) for k, v in sub.items()})
-    say(f"[{loop.name}] adversary agent {adversary} vs {cfg.victim.spec} (agent {victim_agent}, "
+    say(f"[{name}] adversary agent {adversary} vs {cfg.victim.spec} (agent {victim_agent}, "
         f"{'deterministic' if cfg.victim.deterministic else 'stochastic'}{', masked' if cfg.victim.masked else ''}), "
         f"method {method_name(cfg)} (revision mode {cfg.revision.mode}, objective {cfg.objective.name}), "
         f"{loop.total_frames} frames, run dir {run_dir}")
@@ -185,6 +187,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         collector.update_policy_weights_()  # and the normaliser's statistics (collector processes)
         loop.lap("ppo")
 
+        # Log (with how old the trained steps are), checkpoint.
         rates = outcome_rates(loop.window)
         metrics.update(staleness(data, loop.updates))
         metrics.update({
@@ -196,5 +199,6 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
             "victim/masked": float(cfg.victim.masked)})
         loop.end_iteration(metrics, win=rates["win_rate"], non_loss=rates["non_loss_rate"])
     collector.shutdown()
-    loop.finish(f"rates over the last {format_rates(loop.result())}")
-    return loop.result()
+    final = loop.result()
+    loop.finish(f"rates over the last {format_rates(final)}")
+    return final
