@@ -254,5 +254,5 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     if not env.is_closed:
         env.close()
     final, summary = final_rates(loop, state.lowest, final_eval)
-    loop.finish(summary)
+    loop.finish(summary, f"So far: {summary}")
     return final

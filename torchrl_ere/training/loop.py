@@ -200,5 +200,5 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         loop.end_iteration(metrics, win=rates["win_rate"], non_loss=rates["non_loss_rate"])
     collector.shutdown()
     final = loop.result()
-    loop.finish(f"rates over the last {format_rates(final)}")
+    loop.finish(f"rates over the last {format_rates(final)}", f"Rates so far over the last {format_rates(final)}")
     return final

@@ -10,7 +10,7 @@ hands a :class:`RunLoop` what it checkpoints and reads one PPO iteration per bat
     for batch in loop.batches(collector):           # counted; experiment.stop_after ends it
         ...                                         # collect -> ... -> loss -> weights, loop.lap("phase")
         loop.end_iteration(metrics, win=...)        # metrics.jsonl, checkpoint cadence, progress bar
-    loop.finish(summary)                            # the last line of train.log
+    loop.finish(summary, so_far)                    # the last line of train.log
 
 The loop owns the counters (frames, iterations, the rolling window of outcomes), the random
 generators' state, the metric rows and their ``time/*`` entries, the checkpoint cadence
@@ -272,10 +272,11 @@ class RunLoop:
         self._bar.set_postfix({k: f"{v:.2f}" for k, v in postfix.items()}, refresh=False)
         self._bar.update(self.batch_frames)  # after the postfix: the bar shows this batch's rates
 
-    def finish(self, summary: str) -> None:
-        """Say the run's last line: the final ``summary``, or where ``experiment.stop_after`` stopped it."""
+    def finish(self, summary: str, so_far: str) -> None:
+        """Say the run's last line: the final ``summary``, or where ``experiment.stop_after`` stopped it and
+        ``so_far`` (the same rates, worded for an unfinished run)."""
         if self.stopped:
             say(f"[{self.name}] stopped after {self.iterations_here} iterations (experiment.stop_after) at "
-                f"{self.frames} of {self.total_frames} frames; continue with resume=true. So far: {summary}")
+                f"{self.frames} of {self.total_frames} frames; continue with resume=true. {so_far}")
         else:
             say(f"[{self.name}] final {summary}  ({self.frames} frames)")
