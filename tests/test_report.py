@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import collections
 import csv
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -11,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from torchrl_ere.training.reporting import find_runs, summarise, to_markdown, write_report
 
@@ -32,7 +35,7 @@ def test_table_gives_best_and_final_mean_and_std_over_seeds(tmp_path):
     _fake_run(tmp_path, "2", ["revision=none", "seed=0", "experiment=smoke"], [0.0, 0.1, 0.2], [0.5, 0.5, 0.5])
     runs = find_runs(tmp_path)
     assert sorted({r.label for r in runs}) == ["revision=ere", "revision=none"]  # seed and shared overrides dropped
-    rows = {row["config"]: row for row in summarise(runs)}
+    rows = summarise(runs).set_index("config").to_dict("index")
     ere = rows["revision=ere"]
     assert ere["seeds"] == 2
     assert ere["best_win_mean"] == pytest.approx(0.4) and ere["best_win_std"] == pytest.approx(statistics.stdev([0.5, 0.3]))
@@ -45,6 +48,10 @@ def test_table_gives_best_and_final_mean_and_std_over_seeds(tmp_path):
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths.values())
     with open(paths["csv"]) as f:
         assert [r["config"] for r in csv.DictReader(f)] == ["revision=ere", "revision=none"]
+    # the numbers as statistics rounds them (pandas' std ends ...953), the lines as the csv module ends them
+    assert paths["csv"].read_bytes().split(b"\r\n")[1:] == [
+        b"revision=ere,2,0.4,0.1414213562373095,0.30000000000000004,0.1414213562373095,0.75,0.21213203435596428,"
+        b"0.65,0.21213203435596428", b"revision=none,1,0.2,0.0,0.2,0.0,0.5,0.0,0.5,0.0", b""]
 
 
 def _config(run: Path, revision: str, mode: str, objective: str, game: str = "SumoAnts") -> None:
@@ -90,7 +97,7 @@ def test_report_names_methods_as_training_does(tmp_path):
             cfg = compose("config", overrides=overrides)
         path = tmp_path / "config.yaml"
         OmegaConf.save(cfg, path)
-        assert method_of(path) == method_name(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig),
+        assert method_of(yaml.safe_load(path.read_text())) == method_name(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig),
                                                                                   cfg))), overrides
 
 
@@ -195,8 +202,8 @@ def test_paper_tables_rows_are_games_columns_are_methods(tmp_path):
     assert final_nl[6:] == ["| KickAndDefend | 75.0 +- 21.2 [2, 3000] | 20.0 +- 0.0 [1, 3000] |",
                             "| SumoAnts | 70.0 +- 0.0 [1, 3000] | 80.0 +- 0.0 [1, 2000] |"]
     assert paper[6:] == [best_win[6], best_nl[7]]  # win rate, but the non-loss rate in SumoAnts
-    assert (_fmt_frames([2e7, 2e7]), _fmt_frames([16384, 32768]), _fmt_frames([])) == ("20.0M", "16.4k-32.8k",
-                                                                                       "no frames")
+    assert (_fmt_frames(2e7, 2e7), _fmt_frames(16384, 32768), _fmt_frames(math.nan, math.nan)) == (
+        "20.0M", "16.4k-32.8k", "no frames")
     paths = write_report(tmp_path, tmp_path / "out")
     with open(paths["cells_csv"]) as f:
         cells = {(r["game"], r["setting"]): r for r in csv.DictReader(f)}
@@ -241,7 +248,7 @@ def test_evaluations_pool_seeds_with_wilson_intervals_and_spread(tmp_path):
         _game_run(tmp_path, str(job), "YouShallNotPassHumans", [f"method={method}", f"seed={seed}"], [0.1], [0.1])
         _evaluation(tmp_path / str(job) / "eval500.json", wins, ties, 500)
     (tmp_path / "2" / "eval_masking.json").write_text(json.dumps({"repeats": 4, "before": {}, "after": {}}))  # skipped
-    rows = {row["setting"]: row for row in evaluation_rows(find_runs(tmp_path))}
+    rows = {row["setting"]: row for row in evaluation_rows(find_runs(tmp_path)).to_dict("records")}
     assert sorted(rows) == ["method=ere", "method=ppo"]
     ppo = rows["method=ppo"]
     assert (ppo["seeds"], ppo["episodes"], ppo["wins"], ppo["ties"], ppo["losses"], ppo["non_losses"]) == (2, 1000, 40, 5, 955, 45)
@@ -323,3 +330,51 @@ def test_one_report_over_one_sweep_per_game(tmp_path, capsys):
     assert "name its folder with --out" in capsys.readouterr().err
     assert report.main([str(kad), str(sumo), "--out", str(tmp_path / "both")]) == 0
     assert (tmp_path / "both" / "report.md").read_text().startswith(f"# Runs under {kad}, {sumo}\n")
+
+
+def test_overrides_through_hydras_parser(tmp_path):
+    """Added, deleted, escaped and Hydra's own overrides, resume and the seed, as Hydra's parser reads them."""
+    _fake_run(tmp_path, "0", ["+extra.flag=true", "~victim.masked", "hydra.job.chdir=True", "resume=true", "seed=2",
+                              "victim.spec=zoo\\:1", "method=ere"], [0.1], [0.2])
+    _fake_run(tmp_path, "1", ["seed=3", "method=ppo", "victim.spec=zoo\\:1"], [0.1], [0.2])
+    assert [(r.label, r.setting, r.seed) for r in find_runs(tmp_path)] == [
+        ("extra.flag=true,method=ere,~victim.masked", "extra.flag=true,~victim.masked,method=ere", 2),
+        ("method=ppo", "method=ppo", 3)]
+    (tmp_path / "1" / ".hydra" / "overrides.yaml").write_text("- method=[ppo\n")
+    with pytest.raises(ValueError, match=r"1/.hydra/overrides.yaml: not Hydra overrides"):
+        find_runs(tmp_path)
+
+
+def test_each_saved_file_is_read_once_per_run(tmp_path, monkeypatch, capsys):
+    from torchrl_ere import report
+
+    for i in range(2):
+        _game_run(tmp_path, str(i), "SumoAnts", ["method=ppo", f"seed={i}"], [0.1], [0.2])
+    reads = collections.Counter()
+    read_text = Path.read_text
+
+    def counted(path, *args, **kwargs):
+        reads[path.relative_to(tmp_path).as_posix()] += 1
+        return read_text(path, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "read_text", counted)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # no plots: the tables alone
+    assert report.main([str(tmp_path)]) == 0
+    assert reads == {f"{i}/{name}": 1 for i in "01" for name in ("metrics.jsonl", ".hydra/config.yaml",
+                                                                  ".hydra/overrides.yaml")}
+
+
+def test_report_without_pandas_says_how_to_get_it(tmp_path, monkeypatch, capsys):
+    from torchrl_ere import report
+
+    _fake_run(tmp_path, "0", ["seed=0"], [0.1], [0.2])
+    monkeypatch.setitem(sys.modules, "pandas", None)  # import pandas -> ImportError
+    runs = find_runs(tmp_path)  # finding runs needs no pandas (benchmarks read runs with it)
+    with pytest.raises(ImportError, match=r'^the report needs pandas: pip install "torchrl_ere\[report\]"$'):
+        summarise(runs)
+    with pytest.raises(SystemExit) as exit_:
+        report.main([str(tmp_path)])
+    assert exit_.value.code == 2
+    hint = 'the report needs pandas: pip install "torchrl_ere[report]"'
+    assert capsys.readouterr().err == f"torchrl_ere.report: error: {hint}\n"
+    assert not (tmp_path / "report.md").exists()

@@ -10,16 +10,32 @@ Subpackages:
     games:    the four gym_compete games on MuJoCo 4 and their TorchRL / Gymnasium envs; know nothing of ERE.
     victims:  the published zoo agents as PyTorch policies, and other players the games embed.
     training: the pieces the Hydra entry points (train, evaluate, report, match) are built from.
+
+Above the subpackages: the command modules (train, retrain, evaluate, match, report) and
+``gym_adversary`` (the adversary against an embedded victim as a Gymnasium env).
 """
 
 from pathlib import Path
 
-import torchrl_ere.games  # noqa: F401  (registers the Gymnasium ids; MuJoCo loads on first use)
+import torchrl_ere.games  # noqa: F401  (registers the two-agent Gymnasium ids; MuJoCo loads on first use)
+import torchrl_ere.gym_adversary  # noqa: F401  (registers the adversary Gymnasium ids)
 
 __version__ = "0.1.0"
 
-CONFIG_DIR = Path(__file__).resolve().parent / "conf"
-"""The packaged Hydra configs (``torchrl_ere.train``'s ``config_path``); add yours with ``--config-dir``."""
+
+def _config_dir() -> Path:
+    """The Hydra configs: ``torchrl_ere/conf``, where a wheel installs the top-level ``conf/`` as package data
+    (setup.py), else the checkout's ``conf/`` beside this package (a source checkout, an editable install)."""
+    package = Path(__file__).resolve().parent
+    for folder in (package / "conf", package.parent / "conf"):
+        if (folder / "config.yaml").is_file():
+            return folder
+    raise FileNotFoundError(f"torchrl_ere's Hydra configs are missing: no config.yaml in {package / 'conf'} "
+                            f"(a wheel) nor in {package.parent / 'conf'} (a checkout); reinstall torchrl_ere")
+
+
+CONFIG_DIR = _config_dir()
+"""The Hydra configs (``torchrl_ere.train``'s ``config_path``); add yours with ``--config-dir``."""
 
 
 def __getattr__(name: str):

@@ -1,7 +1,7 @@
 """Train an adversary with PPO, with or without ERE: ``python -m torchrl_ere.train [overrides]``.
 
 With no overrides this is the main job: SumoAnts, ERE against zoo victim 1, about ten minutes on a
-2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``torchrl_ere/conf/``; add your own with ``--config-dir <dir>``) map one to one
+2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``conf/``; add your own with ``--config-dir <dir>``) map one to one
 to components: ``env``, ``victim``, ``revision``, ``memory``, ``objective``, ``ppo``, ``logger``, ``experiment``.
 ``method`` picks a revision and an objective together (``ppo``, ``ere``, ``necsa``, ``guo``, ``wu``);
 ``sweep`` holds the paper's multiruns (``-m sweep=table8``; see :mod:`torchrl_ere.training.sweeps`).
@@ -16,13 +16,13 @@ Examples::
     python -m torchrl_ere.train -m sweep=table8 hydra/launcher=joblib   # Table 8: PPO / ERE / NECSA, 60 jobs
     python -m torchrl_ere.train resume=true hydra.run.dir=<run dir of a killed run>
 
-Before Hydra starts (and makes the run folder) a single run's config is composed and validated (:func:`torchrl_ere.cli.command`),
-and its files and run folder checked: a user error is one line on stderr and exit status 2, and
-leaves no folder behind. A multirun (``-m``) is checked the same way, every job of it before the first
-one starts: each bad job is one line (its number, its overrides, what is wrong), exit status 2, no
-folder made. ``resume=true`` does not relaunch Hydra: it continues the run under the
-config stored in its checkpoint (:mod:`torchrl_ere.training.resume`), so the run's ``.hydra/`` stays
-as the first launch wrote it.
+Before Hydra starts (and makes the run folder) a single run's config is composed and validated, and
+its files and run folder checked (:func:`torchrl_ere.hydra_cli.command`, shared with ``retrain``): a
+user error is one line on stderr and exit status 2, and leaves no folder behind. A multirun (``-m``)
+is checked the same way, every job of it before the first one starts: each bad job is one line (its
+number, its overrides, what is wrong), exit status 2, no folder made. ``resume=true`` does not
+relaunch Hydra: it continues the run under the config stored in its checkpoint
+(:mod:`torchrl_ere.training.resume`), so the run's ``.hydra/`` stays as the first launch wrote it.
 """
 
 from __future__ import annotations
@@ -37,7 +37,8 @@ from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 from torchrl_ere import CONFIG_DIR  # noqa: E402
-from torchrl_ere.cli import COMMAND_GROUPS, command, fail, user_errors  # noqa: E402
+from torchrl_ere.cli import COMMAND_GROUPS, fail, user_errors  # noqa: E402
+from torchrl_ere.hydra_cli import command  # noqa: E402
 from torchrl_ere.training.config import TrainConfig, register_configs, to_train_config  # noqa: E402
 
 PROG = "torchrl_ere.train"
@@ -52,8 +53,8 @@ HINTS = {"mode": "mode is retrain's group (python -m torchrl_ere.retrain adversa
 register_configs()
 
 
-# config_path is the packaged folder's absolute path: a relative one would be looked up as the module
-# ``torchrl_ere.conf`` when the function is not in ``__main__`` (the console scripts), and conf/ is no package.
+# config_path is the configs' absolute path (``CONFIG_DIR``): a relative one would be looked up as the module
+# ``torchrl_ere.conf`` when the function is not in ``__main__`` (the console scripts), which a checkout lacks.
 @hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> float:
     """Hydra's task (single runs and sweep jobs): validate, train, return the final win rate (a sweeper's objective)."""

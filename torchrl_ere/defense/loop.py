@@ -39,7 +39,7 @@ from torchrl_ere.training.metrics import format_rates, outcome_rates, rate_metri
 from torchrl_ere.training.normalization import ReturnNormalizer
 from torchrl_ere.training.run import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
                                       seed_everything)
-from torchrl_ere.victims.players import make_player, parse_player_spec
+from torchrl_ere.victims.players import make_player
 
 META_NAME = "retrain.json"
 
@@ -163,7 +163,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     adv = cfg.adversary_config()
     adversary_side, victim_side = adv.env.sides()
     victim = cfg.victim_spec(adv)
-    version = parse_player_spec(victim).version
+    version = victim.version
 
     name = retrain_name(cfg, adv)
     logger = make_logger(cfg, run_dir, name)
@@ -179,7 +179,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     if loop.resume():
         env.set_seed(cfg.seed + loop.frames)
     else:
-        meta = {"game": adv.env.name, "victim": victim, "victim_agent": victim_side, "victim_kind": learner.kind,
+        meta = {"game": adv.env.name, "victim": str(victim), "victim_agent": victim_side, "victim_kind": learner.kind,
                 "adversary": str(cfg.adversary), "adversary_agent": adversary_side, "mode": cfg.mode.name,
                 "adversary_prob": cfg.mode.probs[0], "zoo_opponent": cfg.zoo_opponent, "seed": cfg.seed, "name": name}
         tmp = run_dir / (META_NAME + ".tmp")
