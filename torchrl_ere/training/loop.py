@@ -5,7 +5,8 @@ Read top to bottom: seeding, setup chain, (resume), then one iteration per colle
    collector processes), then complete the batch's normalised observations and merge the batch into
    the observation statistics; tag its steps with the number of policy updates so far;
 2. revise: the ERE transform returns the batch's finished episodes with revised rewards (unfinished
-   fragments wait for a later batch); plain PPO uses the batch as collected;
+   fragments wait for a later batch), or with ``revision.unfinished=train`` the batch as collected with
+   the finished episodes' steps revised; plain PPO uses the batch as collected;
 3. scale rewards VecNormalize-style, then the objective's per-batch step on the revised, scaled
    rewards (GAE; Guo: both critics' GAE; Wu: also fits the victim models and the attention weights);
 4. extend a fresh buffer once with the batch; the objective's loss (ClipPPOLoss and its extra terms)
