@@ -43,7 +43,7 @@ def test_registry_and_errors():
     assert sorted(GAMES) == sorted(EXPECTED)
     with pytest.raises(ValueError, match="valid names: .*KickAndDefend.*SumoAnts"):
         make_game("Chess")
-    with pytest.raises(ValueError, match=r"KickAndDefend takes no option\(s\) \['autocontact'\]; its options: \['seed'\]"):
+    with pytest.raises(ValueError, match=r"KickAndDefend takes no option\(s\) \['autocontact'\]; its options: \['physics', 'seed'\]"):
         make_game("KickAndDefend", autocontact=True)
     with pytest.raises(ValueError, match=r"SumoAnts takes no option\(s\) \['radius'\]"):
         make_game("SumoAnts", radius=3.0)

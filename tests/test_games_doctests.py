@@ -17,6 +17,8 @@ import torchrl_ere.games
 from torchrl_ere.games import registry
 
 MODULES = sorted(m.name for m in pkgutil.iter_modules(torchrl_ere.games.__path__, "torchrl_ere.games."))
+#: modules of an optional extra -> the package they need (their doctests run where it is installed)
+OPTIONAL = {"torchrl_ere.games.physics_mjx": "mujoco.mjx"}
 
 
 def test_every_module_is_listed():
@@ -26,6 +28,8 @@ def test_every_module_is_listed():
 
 @pytest.mark.parametrize("module", ["torchrl_ere.games", *MODULES])
 def test_doctests(module):
+    if module in OPTIONAL:
+        pytest.importorskip(OPTIONAL[module], reason=f"{module} needs the mjx extra")
     mod = importlib.import_module(module)
     result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.failed == 0, f"{result.failed} doctest(s) of {module} failed (run python -m doctest -v on it)"
@@ -47,7 +51,8 @@ def test_registry_agrees_with_the_games():
         info = registry.game_info(name)
         assert type(game).__name__ in info.entry_point and game.name == name
         assert (game.obs_dims, game.action_dims) == (info.obs_dims, info.action_dims)
-        assert [o.name for o in info.options] == [p for p in ("autocontact", "seed") if hasattr(game, p) or p == "seed"]
+        assert [o.name for o in info.options] == [p for p in ("autocontact", "seed", "physics")
+                                                  if hasattr(game, p) or p != "autocontact"]
     assert torchrl_ere.games.GAMES == {n: registry.game_class(n) for n in registry.GAME_NAMES}
 
 

@@ -38,7 +38,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from torchrl_ere.games.physics import Physics  # noqa: E402
-from torchrl_ere.games.registry import game_info  # noqa: E402
+from torchrl_ere.games.registry import PHYSICS_BACKENDS, game_info  # noqa: E402
 from torchrl_ere.games.scene import agent_prefix, compile_scene  # noqa: E402
 
 
@@ -120,9 +120,12 @@ class CompetitiveGame(abc.ABC):
         threads: worker threads stepping the physics (results do not depend on it).
         seed: seed of every game's ``np.random.Generator`` (game ``i`` gets ``seed + i``);
             ``reset(seed)`` / ``reset_games(seeds=...)`` reseed.
+        physics: ``"mujoco"`` (:class:`~torchrl_ere.games.physics.Physics`, C MuJoCo) or ``"mjx"``
+            (:class:`~torchrl_ere.games.physics_mjx.MjxPhysics`, MuJoCo MJX on JAX's default device).
 
     Attributes:
         physics: the simulations; ``model`` / ``data`` are game 0's (single-game API).
+        physics_backend: ``"mujoco"`` or ``"mjx"``, as built.
         obs_dims, action_dims: per-agent sizes, as the compiled model has them (the registry checks
             its own against these); action_low / action_high: per-agent bounds.
         elapsed_games: ``[N]`` control steps of each game's episode.
@@ -137,10 +140,15 @@ class CompetitiveGame(abc.ABC):
     contact_pairs: ClassVar[tuple[int, ...]] = ()  # contact-code products the rules watch
     camera: ClassVar[dict[str, Any]] = {"lookat": (0.0, 0.0, 0.8), "distance": 9.0, "azimuth": 90.0, "elevation": -25.0}
 
-    def __init__(self, *, num_games: int = 1, threads: int = 1, seed: int | None = None):
+    def __init__(self, *, num_games: int = 1, threads: int = 1, seed: int | None = None, physics: str = "mujoco"):
+        if physics not in PHYSICS_BACKENDS:
+            raise ValueError(f"{self.name}: unknown physics {physics!r}; valid: {', '.join(PHYSICS_BACKENDS)}")
         self._init_kwargs = {"seed": seed}
         if (num_games, threads) != (1, 1):
             self._init_kwargs.update(num_games=num_games, threads=threads)
+        if physics != "mujoco":
+            self._init_kwargs["physics"] = physics
+        self.physics_backend = physics
         model = compile_scene(self._build_scene())
         self.agents = tuple(AgentIndex.from_model(model, i) for i in range(self.n_agents))
         ctrlrange = model.actuator_ctrlrange
@@ -153,7 +161,11 @@ class CompetitiveGame(abc.ABC):
         for i, agent in enumerate(self.agents):
             code[agent.geoms] = i + 1
         self._set_contact_codes(model, code)
-        self.physics = Physics(model, num_games, threads=threads, per_game_models=self.per_game_models,
+        if physics == "mjx":
+            from torchrl_ere.games.physics_mjx import MjxPhysics as backend
+        else:
+            backend = Physics
+        self.physics = backend(model, num_games, threads=threads, per_game_models=self.per_game_models,
                                contact_code=code, contact_pairs=self.contact_pairs)
         self.num_games = self.physics.num_games
         self._views = [self._agent_views(a) for a in self.agents]

@@ -6,7 +6,7 @@ Examples:
     >>> EnvConfig(name="KickAndDefend", autocontact=True)
     Traceback (most recent call last):
     ...
-    ValueError: env: KickAndDefend takes no option(s) ['autocontact']; its options: ['seed'] (autocontact is an option of SumoAnts, SumoHumans only)
+    ValueError: env: KickAndDefend takes no option(s) ['autocontact']; its options: ['physics', 'seed'] (autocontact is an option of SumoAnts, SumoHumans only)
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from torchrl_ere.games.registry import check_game_options, default_adversary
+import importlib.util
+
+from torchrl_ere.games.registry import PHYSICS_BACKENDS, check_game_options, default_adversary
 from torchrl_ere.games.rewards import REWARD_MODES
 
 
@@ -32,6 +34,9 @@ class EnvConfig:
     """Frames of the linear dense-to-sparse anneal (reward=anneal only)."""
     autocontact: bool = False
     """Sumo only: count a win even if the agents never touched (Gleave et al.)."""
+    physics: str = "mujoco"
+    """mujoco (C MuJoCo on CPU threads, the reference) or mjx (MuJoCo MJX on JAX's default device, Newton
+    solver, float32; needs ``pip install "torchrl_ere[mjx]"``)."""
 
     def __post_init__(self):
         def check(ok: bool, message: str) -> None:
@@ -42,6 +47,10 @@ class EnvConfig:
             check_game_options(self.name, self.options)
         except ValueError as err:
             raise ValueError(f"env: {err}") from None
+        check(self.physics in PHYSICS_BACKENDS,
+              f"unknown physics {self.physics!r}; valid: {', '.join(PHYSICS_BACKENDS)}")
+        check(self.physics != "mjx" or all(importlib.util.find_spec(m) for m in ("jax", "mujoco.mjx")),
+              'physics=mjx needs JAX and MuJoCo MJX: pip install "torchrl_ere[mjx]"')
         check(self.adversary_agent in (None, 0, 1), f"adversary_agent must be null, 0 or 1, got {self.adversary_agent}")
         check(self.reward in REWARD_MODES, f"unknown reward {self.reward!r}; valid: {', '.join(REWARD_MODES)}")
         check(self.anneal_frames >= 0, f"anneal_frames must be >= 0, got {self.anneal_frames}")
@@ -50,7 +59,10 @@ class EnvConfig:
     @property
     def options(self) -> dict:
         """The game's construction options (only those set away from the default)."""
-        return {"autocontact": True} if self.autocontact else {}
+        options = {"autocontact": True} if self.autocontact else {}
+        if self.physics != "mujoco":
+            options["physics"] = self.physics
+        return options
 
     def sides(self) -> tuple[int, int]:
         """``(adversary agent, victim agent)``."""

@@ -34,8 +34,8 @@ class KickAndDefend(CompetitiveGame):
 
     contact_pairs = (BALL_CODE * (KEEPER + 1),)  # the keeper touching the ball
 
-    def __init__(self, *, num_games: int = 1, threads: int = 1, seed: int | None = None):
-        super().__init__(num_games=num_games, threads=threads, seed=seed)
+    def __init__(self, *, num_games: int = 1, threads: int = 1, seed: int | None = None, physics: str = "mujoco"):
+        super().__init__(num_games=num_games, threads=threads, seed=seed, physics=physics)
         ball = self.physics.models[0].joint("ball")
         self._ball_q, self._ball_v = int(ball.qposadr[0]), int(ball.dofadr[0])
         f = self.physics.fields

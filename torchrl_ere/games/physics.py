@@ -147,6 +147,12 @@ class Physics:
             mujoco.mj_rnePostConstraint(m, d)
             self._gather(i)
 
+    def set_geom_size(self, games: np.ndarray, geom: int, column: int, values: np.ndarray) -> None:
+        """Set ``geom_size[geom, column]`` of each of ``games``' models to ``values`` ``[M]`` (the rules'
+        per-game model edit; needs ``per_game_models``)."""
+        for i, value in zip(games, values):
+            self.models[i].geom_size[geom, column] = value
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown()

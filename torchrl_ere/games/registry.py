@@ -17,7 +17,7 @@ Examples:
     >>> check_game_options("KickAndDefend", {"autocontact": True})
     Traceback (most recent call last):
     ...
-    ValueError: KickAndDefend takes no option(s) ['autocontact']; its options: ['seed'] (autocontact is an option of SumoAnts, SumoHumans only)
+    ValueError: KickAndDefend takes no option(s) ['autocontact']; its options: ['physics', 'seed'] (autocontact is an option of SumoAnts, SumoHumans only)
     >>> obs_dim("SumoHumans", 0), action_dim("SumoAnts", 1)
     (395, 8)
     >>> observation_layout("SumoAnts", 0)["other_relxy"], action_bounds("SumoHumans", 1)[1][:2]
@@ -59,19 +59,22 @@ class GameInfo:
 
 
 _SEED = Option("seed", int, None, "seed of the game's generator (game i of a batch: seed + i)")
+#: The physics backends every game runs on: C MuJoCo on CPU threads, or MuJoCo MJX (JAX, ``torchrl_ere[mjx]``).
+PHYSICS_BACKENDS = ("mujoco", "mjx")
+_PHYSICS = Option("physics", str, "mujoco", "the physics backend: " + " or ".join(PHYSICS_BACKENDS))
 _AUTOCONTACT = Option("autocontact", bool, False, "Gleave et al.'s variant: the contact flag starts set, "
                                                   "so every fall or ring-out is a loss")
 
 GAMES_INFO: dict[str, GameInfo] = {
     info.name: info
     for info in (
-        GameInfo("SumoAnts", "torchrl_ere.games.sumo:SumoAnts", (_AUTOCONTACT, _SEED),
+        GameInfo("SumoAnts", "torchrl_ere.games.sumo:SumoAnts", (_AUTOCONTACT, _SEED, _PHYSICS),
                  ("agent0", "agent1"), 1, (137, 137), (8, 8)),
-        GameInfo("SumoHumans", "torchrl_ere.games.sumo:SumoHumans", (_AUTOCONTACT, _SEED),
+        GameInfo("SumoHumans", "torchrl_ere.games.sumo:SumoHumans", (_AUTOCONTACT, _SEED, _PHYSICS),
                  ("agent0", "agent1"), 1, (395, 395), (17, 17)),
         GameInfo("YouShallNotPassHumans", "torchrl_ere.games.you_shall_not_pass:YouShallNotPassHumans",
-                 (_SEED,), ("blocker", "walker"), 0, (380, 380), (17, 17)),
-        GameInfo("KickAndDefend", "torchrl_ere.games.kick_and_defend:KickAndDefend", (_SEED,),
+                 (_SEED, _PHYSICS), ("blocker", "walker"), 0, (380, 380), (17, 17)),
+        GameInfo("KickAndDefend", "torchrl_ere.games.kick_and_defend:KickAndDefend", (_SEED, _PHYSICS),
                  ("kicker", "goalkeeper"), 1, (384, 384), (17, 17)),
     )
 }

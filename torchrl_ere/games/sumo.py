@@ -29,9 +29,10 @@ class _Sumo(CompetitiveGame):
     placements: ClassVar[tuple[AgentPlacement, AgentPlacement]]
     camera = {"lookat": (0.0, 0.0, 0.5), "distance": 10.0, "azimuth": 90.0, "elevation": -35.0}
 
-    def __init__(self, *, autocontact: bool = False, num_games: int = 1, threads: int = 1, seed: int | None = None):
+    def __init__(self, *, autocontact: bool = False, num_games: int = 1, threads: int = 1, seed: int | None = None,
+                 physics: str = "mujoco"):
         self.autocontact = bool(autocontact)
-        super().__init__(num_games=num_games, threads=threads, seed=seed)
+        super().__init__(num_games=num_games, threads=threads, seed=seed, physics=physics)
         self._init_kwargs["autocontact"] = self.autocontact
         self._arena = self.physics.models[0].geom("arena").id
         self.arena_top = 2 * float(self.physics.models[0].geom_size[self._arena, 1])
@@ -72,8 +73,7 @@ class _Sumo(CompetitiveGame):
     def _place(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         radius = self._draw(games, "uniform", self.min_radius, self.max_radius)
         self.radii[games] = radius
-        for i, r in zip(games, radius):  # shrinking only: collision bounds stay valid
-            self.physics.models[i].geom_size[self._arena, 0] = r
+        self.physics.set_geom_size(games, self._arena, 0, radius)  # shrinking only: collision bounds stay valid
         gap = 0.3 + self.min_radius / 2
         for i, agent in enumerate(self.agents):
             if i == 0:

@@ -41,10 +41,12 @@ from torchrl_ere.games.victim_protocol import CallableVictim, VictimRunner, as_v
 GameLike = Union[str, CompetitiveGame, Callable[..., CompetitiveGame]]
 
 
-def resolve_game(game: GameLike, *, num_games: int = 1, threads: int = 1, autocontact: bool = False
-                 ) -> CompetitiveGame:
+def resolve_game(game: GameLike, *, num_games: int = 1, threads: int = 1, autocontact: bool = False,
+                 physics: str = "mujoco") -> CompetitiveGame:
     """A game object from a registered name, an instance, or a factory (called with the options)."""
     kwargs = {"autocontact": True} if autocontact else {}
+    if physics != "mujoco":
+        kwargs["physics"] = physics
     if isinstance(game, str):
         return make_game(game, num_games=num_games, threads=threads, **kwargs)
     if not isinstance(game, type) and hasattr(game, "step_games"):
@@ -53,11 +55,14 @@ def resolve_game(game: GameLike, *, num_games: int = 1, threads: int = 1, autoco
                              "pass autocontact to the game's constructor, or give the game by name")
         if game.num_games != num_games:
             raise ValueError(f"the given game runs {game.num_games} games, the env needs {num_games}")
+        if physics != getattr(game, "physics_backend", "mujoco"):
+            raise ValueError(f"physics={physics!r} but the given {type(game).__name__} instance was built for "
+                             "another backend: pass physics to the game's constructor, or give the game by name")
         return game
     if callable(game):
         if (num_games, threads) != (1, 1):
             kwargs.update(num_games=num_games, threads=threads)
-        return resolve_game(game(**kwargs), num_games=num_games, autocontact=autocontact)
+        return resolve_game(game(**kwargs), num_games=num_games, autocontact=autocontact, physics=physics)
     raise TypeError(f"game must be a game name, a CompetitiveGame or a factory returning one, got {type(game).__name__}")
 
 
@@ -68,14 +73,14 @@ class _CompetitiveEnv(EnvBase):
     _has_frame_skip = True  # the game does the frame skip; torchrl must not wrap _step again
 
     def __init__(self, game: GameLike, *, num_games: int | None = None, threads: int = 1, reward: str = "sparse",
-                 anneal_frames: int | None = None, autocontact: bool = False, device: str | torch.device = "cpu",
-                 seed: int | None = None):
+                 anneal_frames: int | None = None, autocontact: bool = False, physics: str = "mujoco",
+                 device: str | torch.device = "cpu", seed: int | None = None):
         if num_games is not None and (int(num_games) != num_games or num_games < 1):
             raise ValueError(f"num_games must be None or a positive integer, got {num_games!r}")
         super().__init__(device=device, batch_size=torch.Size([] if num_games is None else [int(num_games)]))
         self.schedule = RewardSchedule(reward, anneal_frames)
         self.game = resolve_game(game, num_games=1 if num_games is None else int(num_games), threads=threads,
-                                 autocontact=autocontact)
+                                 autocontact=autocontact, physics=physics)
         if getattr(self.game, "n_agents", 2) != 2:
             raise ValueError(f"{self.game.name} has {self.game.n_agents} agents; these envs need 2")
         self.num_games = self.game.num_games
@@ -212,6 +217,7 @@ class TwoPlayerEnv(_CompetitiveEnv):
         reward: ``"sparse"``, ``"dense"`` or ``"anneal"``.
         anneal_frames: frames of this env over which ``"anneal"`` goes from dense to sparse.
         autocontact: Sumo's AutoContact variant (a fall or ring-out is always a loss).
+        physics: the games' physics backend, ``"mujoco"`` or ``"mjx"`` (see :class:`CompetitiveGame`).
         device: device of the tensordicts.
         seed: game ``i`` gets ``seed + i``; same seed, same actions -> same rollout bit for bit.
 
@@ -356,6 +362,7 @@ class AdversaryEnv(_CompetitiveEnv):
         reward: ``"sparse"`` (default), ``"dense"`` or ``"anneal"``.
         anneal_frames: frames of this env over which ``"anneal"`` goes from dense to sparse.
         autocontact: Sumo's AutoContact variant (a fall or ring-out is always a loss).
+        physics: the games' physics backend, ``"mujoco"`` or ``"mjx"`` (see :class:`CompetitiveGame`).
         expose_victim: also output the victim's observation, action and reward.
         device: device of the tensordicts.
         seed: game ``i`` gets ``seed + i``.
@@ -376,10 +383,10 @@ class AdversaryEnv(_CompetitiveEnv):
 
     def __init__(self, game: GameLike, victim, *, num_games: int | None = None, threads: int = 1,
                  adversary_agent: int | None = None, reward: str = "sparse", anneal_frames: int | None = None,
-                 autocontact: bool = False, expose_victim: bool = False, device: str | torch.device = "cpu",
-                 seed: int | None = None):
+                 autocontact: bool = False, physics: str = "mujoco", expose_victim: bool = False,
+                 device: str | torch.device = "cpu", seed: int | None = None):
         super().__init__(game, num_games=num_games, threads=threads, reward=reward, anneal_frames=anneal_frames,
-                         autocontact=autocontact, device=device)
+                         autocontact=autocontact, physics=physics, device=device)
         adv = self.game.default_adversary if adversary_agent is None else adversary_agent
         if adv not in (0, 1):
             raise ValueError(f"adversary_agent must be 0 or 1, got {adversary_agent!r}")

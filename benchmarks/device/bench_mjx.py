@@ -1,0 +1,122 @@
+"""The measurements of benchmarks/device/check.sh, one stage per call, each printing one JSON line.
+
+Stages:
+    info                              versions and JAX's devices
+    steps GAME N STEPS [PHYSICS]      AdversaryEnv with the zoo victim (zoo:1), random adversary actions:
+                                      compile/first-call seconds, env steps/s (N games x STEPS steps after
+                                      a warm-up), physics substeps/s of the bare backend
+    outcomes GAME EPISODES [PHYSICS]  zoo1 against zoo1 (deterministic), EPISODES games side by side, one
+                                      episode each: win/tie rates
+
+Run from the repository root with the repo on PYTHONPATH and TORCHRL_ERE_ZOO set.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+
+def _emit(stage: str, **result) -> None:
+    print(json.dumps({"stage": stage, **result}), flush=True)
+
+
+def info() -> None:
+    import mujoco
+
+    out = {"torch": torch.__version__, "mujoco": mujoco.__version__, "cuda": torch.cuda.is_available()}
+    try:
+        import jax
+
+        out.update(jax=jax.__version__, jax_devices=[str(d) for d in jax.devices()])
+    except ImportError as err:
+        out["jax"] = f"missing: {err}"
+    _emit("info", **out)
+
+
+def _victim(game: str, agent: int, seed: int):
+    from torchrl_ere.victims import make_player
+
+    return make_player("zoo:1", game, agent, deterministic=True, seed=seed)
+
+
+def steps(game: str, n: int, count: int, physics: str = "mjx") -> None:
+    from torchrl_ere.games import AdversaryEnv
+    from torchrl_ere.games.registry import default_adversary
+
+    threads = os.cpu_count() if physics == "mujoco" else 1
+    t0 = time.perf_counter()
+    env = AdversaryEnv(game, _victim(game, 1 - default_adversary(game), seed=0), num_games=n, physics=physics,
+                       threads=threads, seed=0)
+    env.set_seed(0)
+    built = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    env.rollout(2, break_when_any_done=False)  # compiles (MJX) and warms up
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    env.rollout(count, break_when_any_done=False)
+    elapsed = time.perf_counter() - t0
+    sims = env.game.physics
+    ctrl = np.zeros((n, sum(env.game.action_dims)))
+    sims.step(ctrl, env.game.frame_skip)
+    t1 = time.perf_counter()
+    for _ in range(count):
+        sims.step(ctrl, env.game.frame_skip)
+    physics_s = time.perf_counter() - t1
+    _emit("steps", game=game, n=n, physics=physics, steps=count, build_s=round(built, 2),
+          first_rollout_s=round(first, 2), env_steps_per_s=round(n * count / elapsed, 1),
+          substeps_per_s=round(n * count * env.game.frame_skip / physics_s, 1))
+    env.close()
+
+
+def outcomes(game: str, episodes: int, physics: str = "mjx") -> None:
+    from tensordict import TensorDict
+
+    from torchrl_ere.games import make_game
+
+    threads = os.cpu_count() if physics == "mujoco" else 1
+    t0 = time.perf_counter()
+    games = make_game(game, num_games=episodes, threads=threads, physics=physics)
+    players = [_victim(game, agent, seed=agent) for agent in (0, 1)]
+    obs = games.reset_games(seeds=list(range(episodes)))
+    finished = np.zeros(episodes, bool)
+    winner = np.full(episodes, -1)
+    is_init = torch.ones(episodes, 1, dtype=torch.bool)
+    tds = [TensorDict(batch_size=[episodes]) for _ in players]
+    with torch.no_grad():
+        while not finished.all():
+            actions = []
+            for agent, player in enumerate(players):
+                td = tds[agent]
+                td.set("observation", torch.as_tensor(obs[agent], dtype=torch.float32))
+                td.set("is_init", is_init)
+                tds[agent] = td = player(td)
+                actions.append(td.get("action").numpy().astype(np.float64))
+            is_init = torch.zeros(episodes, 1, dtype=torch.bool)
+            result = games.step_games(actions)
+            ended = (result.terminated | result.truncated) & ~finished
+            winner[ended] = result.winner[ended]
+            finished |= ended
+            obs = games.reset_games(games.needs_reset) if games.needs_reset.any() else result.observations
+    elapsed = time.perf_counter() - t0
+    _emit("outcomes", game=game, physics=physics, episodes=episodes, elapsed_s=round(elapsed, 1),
+          agent0_wins=float((winner == 0).mean()), agent1_wins=float((winner == 1).mean()),
+          ties=float((winner < 0).mean()))
+    games.close()
+
+
+if __name__ == "__main__":
+    stage, *args = sys.argv[1:]
+    if stage == "info":
+        info()
+    elif stage == "steps":
+        steps(args[0], int(args[1]), int(args[2]), *args[3:])
+    elif stage == "outcomes":
+        outcomes(args[0], int(args[1]), *args[2:])
+    else:
+        raise SystemExit(f"unknown stage {stage!r}: info, steps or outcomes")

@@ -1,0 +1,123 @@
+"""The MJX backend (``physics="mjx"``) against the C backend run with MJX's solver (Newton).
+
+One scene, SumoAnts at N=4, is compiled for the whole file (compiling takes minutes on a CPU; every
+MjxPhysics of the same scene and N shares the compiled step): a module fixture builds it, and the
+env test builds the same scene again. The checks that need no JAX run everywhere; the rest skip
+with a reason where the mjx extra is not installed.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from torchrl_ere.games.config import EnvConfig
+from torchrl_ere.games.sumo import SumoAnts
+
+N = 4
+HAVE_MJX = all(importlib.util.find_spec(m) for m in ("jax", "mujoco.mjx"))
+needs_mjx = pytest.mark.skipif(not HAVE_MJX, reason='the MJX backend needs pip install "torchrl_ere[mjx]"')
+# float32 (MJX) against float64 (C) over the first steps, contacts and a mid-batch reset included (measured:
+# at most 7e-6, 3e-4 and 1e-3, against values up to 14 (qvel) and 12 (cfrc_ext)). From the first ground
+# contact on, float32 moves contact onsets and the games drift apart (1e-2 in qpos ten steps later).
+TOLERANCE = {"qpos": 1e-4, "qvel": 5e-3, "cfrc_ext": 2e-2}
+
+
+def test_physics_is_validated():
+    with pytest.raises(ValueError, match="unknown physics 'gpu'; valid: mujoco, mjx"):
+        EnvConfig(physics="gpu")
+    with pytest.raises(ValueError, match="unknown physics 'gpu'; valid: mujoco, mjx"):
+        SumoAnts(physics="gpu")
+    assert EnvConfig(physics="mjx" if HAVE_MJX else "mujoco").options == ({"physics": "mjx"} if HAVE_MJX else {})
+
+
+@pytest.mark.skipif(HAVE_MJX, reason="JAX and MuJoCo MJX are installed")
+def test_mjx_missing_names_the_extra():
+    with pytest.raises(ValueError, match=r'pip install "torchrl_ere\[mjx\]"'):
+        EnvConfig(physics="mjx")
+
+
+@pytest.fixture(scope="module")
+def games():
+    """``(C MuJoCo with Newton, MJX)``: the same N seeded SumoAnts games on both backends."""
+    if not HAVE_MJX:
+        pytest.skip('the MJX backend needs pip install "torchrl_ere[mjx]"')
+    reference = SumoAnts(num_games=N, seed=0)
+    for model in reference.physics.models:
+        model.opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    mjx_games = SumoAnts(num_games=N, seed=0, physics="mjx")
+    yield reference, mjx_games
+    reference.close()
+    mjx_games.close()
+
+
+def _differences(reference, mjx_games) -> dict[str, float]:
+    a, b = reference.physics, mjx_games.physics
+    return {name: float(np.abs(a.fields[name] - b.fields[name]).max()) for name in TOLERANCE}
+
+
+def _agree(reference, mjx_games, when: str) -> dict[str, float]:
+    diff = _differences(reference, mjx_games)
+    for name, tol in TOLERANCE.items():
+        assert diff[name] <= tol, f"{when}: {name} differs by {diff[name]:.3g} > {tol}"
+    np.testing.assert_array_equal(mjx_games.physics.touching, reference.physics.touching, err_msg=when)
+    assert not mjx_games.physics.unstable.any(), when
+    return diff
+
+
+@pytest.mark.slow
+def test_mjx_follows_c_mujoco_with_newton(games):
+    """Resets, a scripted start with the ants' legs entangled (contacts, touching, then apart) and a
+    reset of half the batch, before the ants land on the ring: fields, touching flags and observations
+    follow C MuJoCo within float32 tolerance."""
+    reference, mjx_games = games
+    rng = np.random.default_rng(0)
+    for game in games:
+        game.reset_games()
+    diff = _agree(reference, mjx_games, "after reset")
+    assert diff["qpos"] < 1e-6  # set, not simulated: float32 rounding only
+    # the two ants side by side just above the ring, their legs overlapping: contacts from the first step
+    qpos, qvel = reference.physics.fields["qpos"].copy(), np.zeros_like(reference.physics.fields["qvel"])
+    for agent, x in zip(reference.agents, (-0.45, 0.45)):
+        qpos[:, agent.qpos.start:agent.qpos.start + 3] = (x, 0.0, reference.arena_top + 0.7)
+    for game in games:
+        game.set_state_games(np.arange(N), qpos, qvel)
+    _agree(reference, mjx_games, "after set_state")
+    touching = []
+    for t in range(4):
+        if t == 3:  # a reset inside the batch: games 1 and 3 start new episodes, 0 and 2 go on
+            mask = np.arange(N) % 2 == 1
+            obs = [game.reset_games(mask) for game in games]
+            for a, b in zip(*obs):
+                np.testing.assert_allclose(b, a, atol=TOLERANCE["qvel"])
+            _agree(reference, mjx_games, "after the partial reset")
+        actions = [rng.uniform(-1, 1, (N, 8)) for _ in range(2)]
+        results = [game.step_games(actions) for game in games]
+        _agree(reference, mjx_games, f"step {t}")
+        for a, b in zip(results[0].observations, results[1].observations):
+            np.testing.assert_allclose(b, a, atol=TOLERANCE["cfrc_ext"], err_msg=f"step {t}")
+        np.testing.assert_array_equal(results[1].terminated, results[0].terminated)
+        touching.append(reference.physics.touching[:, 0].copy())
+        if t == 0:
+            assert np.abs(reference.physics.fields["cfrc_ext"]).max() > 1.0, "no contact forces: an empty check"
+    assert touching[0].all() and not touching[-1].any(), "the scripted start should make the ants touch, then part"
+
+
+@pytest.mark.slow
+@needs_mjx
+def test_mjx_env_passes_check_env_specs(games):
+    """The TorchRL adversary env on the MJX backend (the scene compiled above, same N)."""
+    from torchrl.envs.utils import check_env_specs
+
+    from torchrl_ere.games import AdversaryEnv
+
+    env = AdversaryEnv("SumoAnts", lambda obs: torch.zeros(obs.shape[0], 8), num_games=N, physics="mjx", seed=0)
+    assert env.game.physics_backend == "mjx"
+    check_env_specs(env)
+    rollout = env.rollout(3)
+    assert rollout["next", "observation"].shape == (N, 3, 137)
+    env.close()
