@@ -21,9 +21,11 @@ from torchrl_ere.games.sumo import SumoAnts
 N = 4
 HAVE_MJX = all(importlib.util.find_spec(m) for m in ("jax", "mujoco.mjx"))
 needs_mjx = pytest.mark.skipif(not HAVE_MJX, reason='the MJX backend needs pip install "torchrl_ere[mjx]"')
-# float32 (MJX) against float64 (C) over the first steps, contacts and a mid-batch reset included (measured:
-# at most 7e-6, 3e-4 and 1e-3, against values up to 14 (qvel) and 12 (cfrc_ext)). From the first ground
-# contact on, float32 moves contact onsets and the games drift apart (1e-2 in qpos ten steps later).
+# float32 (MJX) against float64 (C) over the first steps, contacts between the ants and a mid-batch reset
+# included (measured: at most 7e-6, 3e-4 and 1e-3, against values up to 14 (qvel) and 12 (cfrc_ext)). The
+# check ends before the ants land: MJX's capsule-cylinder collision gives two contacts where C MuJoCo's
+# convex collider gives one (a foot on the ring), so from the landing on the backends part (2e-4 in qpos
+# at once, 1e-2 ten steps later, the same with JAX in float64).
 TOLERANCE = {"qpos": 1e-4, "qvel": 5e-3, "cfrc_ext": 2e-2}
 
 

@@ -5,7 +5,7 @@
 # machine's torch and JAX), then runs the stages of bench_mjx.py in order of importance, each under its
 # own time limit and only while the whole budget lasts; every stage's JSON line is appended to
 # $OUT/results.jsonl and its log to $OUT/log.txt. Try it on a CPU with small sizes:
-#   OUT=/tmp/out SIZES="4 8" EPISODES=8 STEPS=3 WHEELS=none bash benchmarks/device/check.sh
+#   OUT=/tmp/out SIZES=4 STEPS=3 EPISODES=4 WHEELS=none SCALE=4 BUDGET=2000 bash benchmarks/device/check.sh
 set -uo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
@@ -15,22 +15,22 @@ SIZES="${SIZES:-1024 4096 16384}"
 STEPS="${STEPS:-50}"             # timed env steps per size
 EPISODES="${EPISODES:-500}"      # outcome-rate episodes per game and backend
 WHEELS="${WHEELS:-$here/wheels}" # "none": use what is installed
+SCALE="${SCALE:-1}"              # multiplies every stage's time limit (a slow CPU try)
 mkdir -p "$OUT"
 start=$(date +%s)
 export PYTHONUNBUFFERED=1 MUJOCO_GL=egl TORCHRL_ERE_ZOO="${TORCHRL_ERE_ZOO:-$here/zoo}"
-export TORCHRL_ERE_JAX_CACHE="${TORCHRL_ERE_JAX_CACHE:-$OUT/jax_cache_unused}"
+export TORCHRL_ERE_JAX_CACHE="${TORCHRL_ERE_JAX_CACHE:-/tmp/jax_cache}"  # shared by the stages' processes
 if [ "$WHEELS" != none ]; then
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
     "$WHEELS"/*.whl >>"$OUT/log.txt" 2>&1 || { echo '{"stage": "install", "error": "pip failed"}' >>"$OUT/results.jsonl"; exit 1; }
   export PYTHONPATH="/tmp/site:$repo"
-  export TORCHRL_ERE_JAX_CACHE=/tmp/jax_cache
 else
   export PYTHONPATH="$repo${PYTHONPATH:+:$PYTHONPATH}"
 fi
 
 # stage LIMIT ARGS...: one bench_mjx.py stage under LIMIT seconds, skipped when the budget is short
 stage() {
-  local limit=$1; shift
+  local limit=$(( $1 * SCALE )); shift
   local left=$(( BUDGET - ($(date +%s) - start) ))
   if (( left < 20 )); then
     echo "{\"stage\": \"$1\", \"args\": \"$*\", \"skipped\": \"budget spent\"}" >>"$OUT/results.jsonl"; return
