@@ -9,6 +9,10 @@ with a reason where the mjx extra is not installed.
 from __future__ import annotations
 
 import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -18,6 +22,7 @@ import torch
 from torchrl_ere.games.config import EnvConfig
 from torchrl_ere.games.sumo import SumoAnts
 
+REPO = Path(__file__).resolve().parents[1]
 N = 4
 HAVE_MJX = all(importlib.util.find_spec(m) for m in ("jax", "mujoco.mjx"))
 needs_mjx = pytest.mark.skipif(not HAVE_MJX, reason='the MJX backend needs pip install "torchrl_ere[mjx]"')
@@ -107,6 +112,12 @@ def test_mjx_follows_c_mujoco_with_newton(games):
         if t == 0:
             assert np.abs(reference.physics.fields["cfrc_ext"]).max() > 1.0, "no contact forces: an empty check"
     assert touching[0].all() and not touching[-1].any(), "the scripted start should make the ants touch, then part"
+    # the host views: each game's ring radius in its model, its state in a rebuilt MjData
+    arena = reference._arena
+    radii = [mjx_games.physics.models[i].geom_size[arena, 0] for i in range(N)]
+    np.testing.assert_allclose(radii, mjx_games.radii, rtol=1e-6)
+    np.testing.assert_array_equal(mjx_games.radii, reference.radii)
+    np.testing.assert_array_equal(mjx_games.physics.datas[2].qpos, mjx_games.physics.fields["qpos"][2])
 
 
 @pytest.mark.slow
@@ -123,3 +134,24 @@ def test_mjx_env_passes_check_env_specs(games):
     rollout = env.rollout(3)
     assert rollout["next", "observation"].shape == (N, 3, 137)
     env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.zoo
+@needs_mjx
+def test_smoke_training_on_mjx_writes_a_checkpoint_and_resumes(games, zoo_dir, tmp_path):
+    """ERE against zoo:1 on the MJX backend (the same scene and N, from JAX's persistent cache): one
+    batch, then a resume to a second."""
+    from torchrl_ere.training.checkpoint import load_checkpoint
+    from torchrl_ere.training.metrics import read_metrics
+
+    env = {**os.environ, "PYTHONPATH": str(REPO), "TORCHRL_ERE_ZOO": str(zoo_dir), "MUJOCO_GL": "egl"}
+    base = [sys.executable, "-m", "torchrl_ere.train", "experiment=smoke", "env.physics=mjx",
+            f"experiment.games_per_worker={N}", "experiment.frames_per_batch=200", f"hydra.run.dir={tmp_path}"]
+    for frames, extra in ((200, []), (400, ["resume=true"])):
+        res = subprocess.run([*base, f"experiment.total_frames={frames}", *extra], cwd=tmp_path, env=env,
+                             capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        assert load_checkpoint(tmp_path)["frames"] == frames
+    assert [r["train/frames"] for r in read_metrics(tmp_path / "metrics.jsonl")] == [200.0, 400.0]
+    assert load_checkpoint(tmp_path)["config"]["env"]["physics"] == "mjx"

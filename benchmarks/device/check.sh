@@ -13,7 +13,8 @@ OUT="${OUT:?set OUT to the folder the results go to}"
 BUDGET="${BUDGET:-520}"          # seconds for everything (the device allows 10 minutes a command)
 SIZES="${SIZES:-1024 4096 16384}"
 STEPS="${STEPS:-50}"             # timed env steps per size
-EPISODES="${EPISODES:-500}"      # outcome-rate episodes per game and backend
+FIRST="${SIZES%% *}"
+EPISODES="${EPISODES:-$FIRST}"   # outcome-rate episodes per game and backend (>= 500; the first size reuses its compile)
 WHEELS="${WHEELS:-$here/wheels}" # "none": use what is installed
 SCALE="${SCALE:-1}"              # multiplies every stage's time limit (a slow CPU try)
 mkdir -p "$OUT"
@@ -51,6 +52,6 @@ stage 60 outcomes SumoAnts "$EPISODES" mujoco
 for n in $SIZES; do stage 150 steps SumoHumans "$n" "$STEPS" mjx; done
 stage 150 outcomes YouShallNotPassHumans "$EPISODES" mjx
 stage 90 outcomes YouShallNotPassHumans "$EPISODES" mujoco
-stage 60 steps SumoAnts "$(echo $SIZES | awk '{print $1}')" "$STEPS" mujoco
+stage 60 steps SumoAnts "$FIRST" "$STEPS" mujoco
 echo "{\"stage\": \"done\", \"elapsed_s\": $(( $(date +%s) - start ))}" >>"$OUT/results.jsonl"
 cat "$OUT/results.jsonl"

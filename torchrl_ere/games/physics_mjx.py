@@ -78,8 +78,8 @@ class MjxPhysics:
         device: the JAX device (default: JAX's default device).
 
     Attributes:
-        models: per game, host ``MjModel``s with that game's :meth:`set_geom_size` edits (copies
-            made on access once a game's model was edited; the shared template before).
+        models: per game, a host ``MjModel`` with that game's :meth:`set_geom_size` edits (a copy
+            made on access once its model differs from the shared template); read them, do not edit.
         datas: per game, a host ``MjData`` rebuilt from its current state on access.
         fields, touching, unstable: as :class:`~torchrl_ere.games.physics.Physics` has them.
     """
@@ -105,7 +105,7 @@ class MjxPhysics:
         # per-game geom sizes [N, ngeom, 3] (host copy, the device copy is refreshed when edited)
         self._geom_size = np.repeat(model.geom_size[None], self.num_games, 0) if per_game_models else None
         self._geom_size_dev = None if self._geom_size is None else jax.device_put(self._geom_size, self.device)
-        self._edited = np.zeros(self.num_games, bool)
+        self._host_models: dict[int, mujoco.MjModel] = {}  # per edited game, made on first access
         self._data0 = mjx.make_data(self._mx, device=self.device)
         self._float = np.dtype(self._data0.qpos.dtype)  # float32 unless JAX runs with jax_enable_x64
         self._data = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (self.num_games, *x.shape)), self._data0)
@@ -144,7 +144,8 @@ class MjxPhysics:
             raise RuntimeError("set_geom_size needs per_game_models=True")
         games = np.asarray(games, np.int64)
         self._geom_size[games, geom, column] = values
-        self._edited[games] = True
+        for i in games.tolist():
+            self._host_models.pop(i, None)
         self._geom_size_dev = jax.device_put(self._geom_size, self.device)
 
     def close(self) -> None:
@@ -161,8 +162,8 @@ class MjxPhysics:
         full_qpos[games], full_qvel[games] = qpos, qvel
         put = partial(jax.device_put, device=self.device)
         self._data, out, _ = _set_games(self._mx, self._geom_size_dev, self._data0, self._code, self._pairs,
-                                               put(np.asarray(fresh)), self._data, put(selected), put(full_qpos),
-                                               put(full_qvel))
+                                        put(np.asarray(fresh)), self._data, put(selected), put(full_qpos),
+                                        put(full_qvel))
         self._gather(games, out)  # touching stays the last step's, as on the C backend
 
     def _gather(self, games: np.ndarray, out: dict) -> None:
@@ -172,11 +173,12 @@ class MjxPhysics:
             buf[games] = np.asarray(out[name][games], np.float64).reshape(len(games), *buf.shape[1:])
 
     def _host_model(self, game: int) -> mujoco.MjModel:
-        if self._geom_size is None or not self._edited[game]:
+        if self._geom_size is None or np.array_equal(self._geom_size[game], self.model.geom_size):
             return self.model
-        m = copy.copy(self.model)
-        m.geom_size[:] = self._geom_size[game]
-        return m
+        if game not in self._host_models:
+            m = self._host_models[game] = copy.copy(self.model)
+            m.geom_size[:] = self._geom_size[game]
+        return self._host_models[game]
 
     def _host_data(self, game: int) -> mujoco.MjData:
         m = self._host_model(game)
