@@ -188,7 +188,7 @@ def test_help_works_for_every_command(command, tmp_path):
         if command == "torchrl_ere.train":
             assert list(listed) == ["env", "victim", "revision", "memory", "objective", "ppo", "logger", "experiment",
                                     "method", "sweep"]
-            assert listed["method"] == "ere, guo, necsa, ppo, wu" and "jsonl" in listed["logger"]
+            assert listed["method"] == "ere, ere_fresh, guo, necsa, ppo, wu" and "jsonl" in listed["logger"]
         else:
             assert listed == {"mode": "dual, single", "objective": "ppo", "ppo": "default",
                               "logger": "csv, jsonl, tensorboard, wandb", "experiment": "default, paper, smoke"}

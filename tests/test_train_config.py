@@ -116,6 +116,8 @@ def test_revision_configs_map_to_modes_and_compose_with_the_objective(fake_zoo):
     assert cfgs["ere_fresh"].revision.make(4, cfgs["ere_fresh"].memory).unfinished == "train"
     assert [method_name(c) for c in cfgs.values()] == ["ppo", "ere", "ere_all_case", "ere_historical_score", "ere_state",
                                                        "ere_fresh"]
+    fresh = to_train_config(composed("method=ere_fresh"))
+    assert (fresh.revision.unfinished, fresh.objective.name, method_name(fresh)) == ("train", "ppo", "ere_fresh")
 
 
 @pytest.mark.parametrize("override, message", [
