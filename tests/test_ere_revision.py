@@ -310,7 +310,13 @@ def test_state_dict_round_trip_mid_episode():
         assert torch.equal(p, q)
     original(batch[:, :3])
     held = original.held_steps
-    assert held > 0 and original.drop_held() == held and original.held_steps == 0
+    resumable = original.resumable_state_dict()
+    assert resumable["episodes._extra_state"] == {"held": None} and original.held_steps == held  # nothing dropped
+    fresh = make(5)
+    fresh.load_state_dict(resumable)
+    assert fresh.held_steps == 0 and all(torch.equal(p, q) for p, q in zip(original.memory.parameters(),
+                                                                           fresh.memory.parameters()))
+    assert original.drop_held() == held > 0 and original.held_steps == 0
     assert original.state_dict()["episodes._extra_state"]["held"] is None
 
 

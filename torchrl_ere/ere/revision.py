@@ -438,6 +438,14 @@ class EpisodicRewardRevision(Transform):
         """Forget the unfinished fragments (see :meth:`EpisodeAssembler.drop_held`)."""
         return self.episodes.drop_held()
 
+    def resumable_state_dict(self) -> dict:
+        """``state_dict()`` without the held fragments of unfinished episodes: what a resumed run can use.
+        A new collector numbers trajectories afresh, so those fragments could never finish (and they are
+        most of the state: 26 of 36 MB for 128 SumoHumans games)."""
+        state = self.state_dict()
+        state["episodes._extra_state"] = {"held": None}
+        return state
+
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(k={self.k}, group_size={self.group.group_size}, eps={self.eps}, "

@@ -95,7 +95,7 @@ class TrainingState:
             "optimizer_state_dict": self.optimizer.state_dict(),
             "obs_norm_state": self.obs_norm.state_dict(),
             "reward_norm_state": None if self.reward_norm is None else self.reward_norm.state_dict(),
-            "revision_state": None if self.revision is None else self.revision.state_dict(),
+            "revision_state": None if self.revision is None else self.revision.resumable_state_dict(),
             "objective_state": self.objective.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
