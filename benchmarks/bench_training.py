@@ -82,7 +82,7 @@ def main() -> None:
                              "physics of the first steps after a reset costs differently from the rest)")
     parser.add_argument("--layouts", nargs="+", default=["single", "multi_sync"], choices=["single", "multi_sync"])
     parser.add_argument("--games", type=int, nargs="+", default=[32], help="games in all (multi_sync: split over the workers)")
-    parser.add_argument("--methods", nargs="+", default=["ppo", "ere"], choices=["ppo", "ere"])
+    parser.add_argument("--methods", nargs="+", default=["ppo", "ere"], choices=["ppo", "ere", "ere_fresh"])
     parser.add_argument("--physics-threads", type=int, default=2, help="single: physics threads")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="multi_sync: collector processes")
     parser.add_argument("--torch-threads", type=int, default=2, help="threads of the memory / PPO updates")
@@ -146,10 +146,12 @@ def main() -> None:
     summary = {}
     for games in args.games:
         for name in checkouts:
-            if all(f"{name}/{m}/N{games}" in results for m in ("ppo", "ere")):
-                ppo, ere = results[f"{name}/ppo/N{games}"], results[f"{name}/ere/N{games}"]
-                summary[f"ere_overhead_{name}_N{games}"] = ere["iteration_s"] / ppo["iteration_s"] - 1
-                summary[f"ere_step_share_{name}_N{games}"] = (ere["revise_s"] + ere["gae_s"] - ppo["gae_s"]) / ppo["iteration_s"]
+            for m in ("ere", "ere_fresh"):
+                if all(f"{name}/{x}/N{games}" in results for x in ("ppo", m)):
+                    ppo, ere = results[f"{name}/ppo/N{games}"], results[f"{name}/{m}/N{games}"]
+                    summary[f"{m}_overhead_{name}_N{games}"] = ere["iteration_s"] / ppo["iteration_s"] - 1
+                    summary[f"{m}_step_share_{name}_N{games}"] = ((ere["revise_s"] + ere["gae_s"] - ppo["gae_s"])
+                                                                   / ppo["iteration_s"])
             if name != "baseline" and f"baseline/{args.methods[0]}/N{games}" in results:
                 for m in args.methods:
                     summary[f"{m}_speedup_{name}_vs_baseline_N{games}"] = (results[f"{name}/{m}/N{games}"]["fps"]
