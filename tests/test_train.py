@@ -51,8 +51,9 @@ def test_smoke_ere_command_against_a_zoo_victim(zoo_dir, tmp_path):
     state = load_checkpoint(tmp_path)
     assert state["frames"] == 2000 and state["config"]["victim"]["spec"] == "zoo:1"
     assert state["revision_state"]["group.episodes"].item() == sum(r["ere/episodes"] for r in rows)
-    # Unfinished episodes' fragments stay out of the checkpoint: a resumed run could never finish them.
-    assert rows[-1]["ere/held_steps"] > 0 and state["revision_state"]["episodes._extra_state"] == {"held": None}
+    # Unfinished episodes' fragments stay out of the checkpoint: a resumed run could never finish them
+    # (whether this run ended with some held depends on its episodes; test_ere_revision holds some for sure).
+    assert state["revision_state"]["episodes._extra_state"] == {"held": None}
     assert set(state["rng"]) == {"python", "numpy", "torch"}
 
 

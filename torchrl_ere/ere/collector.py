@@ -94,23 +94,27 @@ class RevisedCollector(Collector):
         return 0 if self._queue is None else self._queue.shape[0]
 
     def iterator(self) -> Iterator[TensorDictBase]:
-        size, yielded = self.revised_frames_per_batch, 0
+        yielded = 0
         if self.num_batches == 0:
             return
         for batch in super().iterator():
             self.env_frames += batch.numel()
             batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, yielded))  # one policy update per yielded batch
-            revised = self.revision.revise(batch)
-            if getattr(self.revision, "unfinished", "hold") == "train":  # the batch itself, nothing held
-                yielded += 1
-                yield revised
-                if yielded == self.num_batches:
-                    return
-                continue
-            self._queue = revised if self._queue is None else torch.cat([self._queue, revised])
-            while self._queue.shape[0] >= size:
-                out, self._queue = self._queue[:size].clone(), self._queue[size:]
+            for out in self._ready(self.revision.revise(batch)):
                 yielded += 1
                 yield out
                 if yielded == self.num_batches:
                     return
+
+    def _ready(self, revised: TensorDictBase) -> Iterator[TensorDictBase]:
+        """The batches ``revised`` completes: itself when the revision holds nothing back for training
+        (``unfinished="train"``: the collected batch, its ``[B, T]`` layout kept for GAE), else every full
+        ``frames_per_batch`` of the queue of finished episodes."""
+        if getattr(self.revision, "unfinished", "hold") == "train":
+            yield revised
+            return
+        size = self.revised_frames_per_batch
+        self._queue = revised if self._queue is None else torch.cat([self._queue, revised])
+        while self._queue.shape[0] >= size:
+            out, self._queue = self._queue[:size].clone(), self._queue[size:]
+            yield out

@@ -262,7 +262,10 @@ class EpisodicRewardRevision(Transform):
                 out.set(key, torch.zeros_like(reward_env, dtype=torch.bool if key[-1] == "revised" else None))
             self._stats = {"ere/episodes": 0.0, "ere/held_steps": float(held_steps)}
             self.episodes.hold(held)
-            return self._as_batch(td, out, rows) if self.unfinished == "train" else out
+            if self.unfinished == "hold":
+                return out
+            self._stats["ere/trained_revised_frac"] = 0.0
+            return self._as_batch(td, out, rows)
 
         end = episodes.get(self.done_key).reshape(-1).to(torch.bool)
         idx = self._pattern_index(episodes, end)
