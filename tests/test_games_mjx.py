@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 
+from torchrl_ere.games.arrays import to_numpy
 from torchrl_ere.games.config import EnvConfig
 from torchrl_ere.games.sumo import SumoAnts
 
@@ -64,14 +65,14 @@ def games():
 
 def _differences(reference, mjx_games) -> dict[str, float]:
     a, b = reference.physics, mjx_games.physics
-    return {name: float(np.abs(a.fields[name] - b.fields[name]).max()) for name in TOLERANCE}
+    return {name: float(np.abs(a.fields[name] - to_numpy(b.fields[name])).max()) for name in TOLERANCE}
 
 
 def _agree(reference, mjx_games, when: str) -> dict[str, float]:
     diff = _differences(reference, mjx_games)
     for name, tol in TOLERANCE.items():
         assert diff[name] <= tol, f"{when}: {name} differs by {diff[name]:.3g} > {tol}"
-    np.testing.assert_array_equal(mjx_games.physics.touching, reference.physics.touching, err_msg=when)
+    np.testing.assert_array_equal(to_numpy(mjx_games.physics.touching), reference.physics.touching, err_msg=when)
     assert not mjx_games.physics.unstable.any(), when
     return diff
 
@@ -115,9 +116,12 @@ def test_mjx_follows_c_mujoco_with_newton(games):
     # the host views: each game's ring radius in its model, its state in a rebuilt MjData
     arena = reference._arena
     radii = [mjx_games.physics.models[i].geom_size[arena, 0] for i in range(N)]
-    np.testing.assert_allclose(radii, mjx_games.radii, rtol=1e-6)
-    np.testing.assert_array_equal(mjx_games.radii, reference.radii)
-    np.testing.assert_array_equal(mjx_games.physics.datas[2].qpos, mjx_games.physics.fields["qpos"][2])
+    np.testing.assert_allclose(radii, to_numpy(mjx_games.radii), rtol=1e-6)
+    np.testing.assert_allclose(to_numpy(mjx_games.radii), reference.radii, rtol=1e-7)  # float32 of the same draws
+    np.testing.assert_array_equal(mjx_games.physics.datas[2].qpos, to_numpy(mjx_games.physics.fields["qpos"][2]))
+    # the rules ran on torch, on the simulation's device, in MJX's float32: nothing came back to numpy
+    assert isinstance(results[1].observations[0], torch.Tensor) and results[1].observations[0].dtype == torch.float32
+    assert isinstance(results[1].reward_remaining, torch.Tensor) and isinstance(results[1].winner, torch.Tensor)
 
 
 @pytest.mark.slow
@@ -139,14 +143,15 @@ def test_mjx_env_passes_check_env_specs(games):
 @pytest.mark.slow
 @pytest.mark.zoo
 @needs_mjx
-def test_smoke_training_on_mjx_writes_a_checkpoint_and_resumes(games, zoo_dir, tmp_path):
-    """ERE against zoo:1 on the MJX backend (the same scene and N, from JAX's persistent cache): one
-    batch, then a resume to a second."""
+@pytest.mark.parametrize("method", ["ppo", "ere"])
+def test_smoke_training_on_mjx_writes_a_checkpoint_and_resumes(games, zoo_dir, tmp_path, method):
+    """PPO and ERE against zoo:1 on the MJX backend, the env's arrays in torch (the same scene and N,
+    from JAX's persistent cache): one batch, then a resume to a second."""
     from torchrl_ere.training.checkpoint import load_checkpoint
     from torchrl_ere.training.metrics import read_metrics
 
     env = {**os.environ, "PYTHONPATH": str(REPO), "TORCHRL_ERE_ZOO": str(zoo_dir), "MUJOCO_GL": "egl"}
-    base = [sys.executable, "-m", "torchrl_ere.train", "experiment=smoke", "env.physics=mjx",
+    base = [sys.executable, "-m", "torchrl_ere.train", "experiment=smoke", "env.physics=mjx", f"method={method}",
             f"experiment.games_per_worker={N}", "experiment.frames_per_batch=200", f"hydra.run.dir={tmp_path}"]
     for frames, extra in ((200, []), (400, ["resume=true"])):
         res = subprocess.run([*base, f"experiment.total_frames={frames}", *extra], cwd=tmp_path, env=env,
@@ -155,3 +160,5 @@ def test_smoke_training_on_mjx_writes_a_checkpoint_and_resumes(games, zoo_dir, t
         assert load_checkpoint(tmp_path)["frames"] == frames
     assert [r["train/frames"] for r in read_metrics(tmp_path / "metrics.jsonl")] == [200.0, 400.0]
     assert load_checkpoint(tmp_path)["config"]["env"]["physics"] == "mjx"
+    if method == "ere":  # the revision saw the MJX batches (its episodes are held until they end)
+        assert read_metrics(tmp_path / "metrics.jsonl")[-1]["ere/held_steps"] > 0

@@ -7,6 +7,9 @@ Stages:
                                       a warm-up), physics substeps/s of the bare backend
     outcomes GAME EPISODES [PHYSICS]  zoo1 against zoo1 (deterministic), EPISODES games side by side, one
                                       episode each: win/tie rates
+    train GAME N METHOD [BATCHES]     python -m torchrl_ere.train experiment=gpu (MJX, everything on the GPU;
+                                      on the CPU when no GPU is there) with N games x 32 steps per batch:
+                                      training frames/s after the first batch (which compiles)
 
 Run from the repository root with the repo on PYTHONPATH and TORCHRL_ERE_ZOO set.
 """
@@ -79,28 +82,31 @@ def outcomes(game: str, episodes: int, physics: str = "mjx") -> None:
 
     from torchrl_ere.games import make_game
 
+    from torchrl_ere.games.arrays import to_numpy
+
     threads = os.cpu_count() if physics == "mujoco" else 1
     t0 = time.perf_counter()
     games = make_game(game, num_games=episodes, threads=threads, physics=physics)
-    players = [_victim(game, agent, seed=agent) for agent in (0, 1)]
+    device = torch.device(games.device)
+    players = [_victim(game, agent, seed=agent).to(device) for agent in (0, 1)]
     obs = games.reset_games(seeds=list(range(episodes)))
     finished = np.zeros(episodes, bool)
     winner = np.full(episodes, -1)
-    is_init = torch.ones(episodes, 1, dtype=torch.bool)
-    tds = [TensorDict(batch_size=[episodes]) for _ in players]
+    is_init = torch.ones(episodes, 1, dtype=torch.bool, device=device)
+    tds = [TensorDict(batch_size=[episodes], device=device) for _ in players]
     with torch.no_grad():
         while not finished.all():
             actions = []
             for agent, player in enumerate(players):
                 td = tds[agent]
-                td.set("observation", torch.as_tensor(obs[agent], dtype=torch.float32))
+                td.set("observation", torch.as_tensor(obs[agent], dtype=torch.float32, device=device))
                 td.set("is_init", is_init)
                 tds[agent] = td = player(td)
-                actions.append(td.get("action").numpy().astype(np.float64))
-            is_init = torch.zeros(episodes, 1, dtype=torch.bool)
+                actions.append(games.asarray(td.get("action")))
+            is_init = torch.zeros(episodes, 1, dtype=torch.bool, device=device)
             result = games.step_games(actions)
-            ended = (result.terminated | result.truncated) & ~finished
-            winner[ended] = result.winner[ended]
+            ended = to_numpy(result.terminated | result.truncated) & ~finished
+            winner[ended] = to_numpy(result.winner)[ended]
             finished |= ended
             obs = games.reset_games(games.needs_reset) if games.needs_reset.any() else result.observations
     elapsed = time.perf_counter() - t0
@@ -108,6 +114,36 @@ def outcomes(game: str, episodes: int, physics: str = "mjx") -> None:
           agent0_wins=float((winner == 0).mean()), agent1_wins=float((winner == 1).mean()),
           ties=float((winner < 0).mean()))
     games.close()
+
+
+def train(game: str, n: int, method: str, batches: int = 3) -> None:
+    import subprocess
+    import tempfile
+
+    from torchrl_ere.training.metrics import read_metrics
+
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    batch = n * 32
+    with tempfile.TemporaryDirectory() as run_dir:
+        command = [sys.executable, "-m", "torchrl_ere.train", "experiment=gpu", f"env={game}", f"method={method}",
+                   f"device={device}", f"experiment.total_games={n}", f"experiment.frames_per_batch={batch}",
+                   f"experiment.total_frames={batches * batch}", "experiment.progress_bar=false",
+                   f"hydra.run.dir={run_dir}"]
+        t0 = time.perf_counter()
+        done = subprocess.run(command, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if done.returncode != 0:
+            _emit("train", game=game, n=n, method=method, rc=done.returncode, error=done.stderr[-2000:])
+            return
+        rows = read_metrics(os.path.join(run_dir, "metrics.jsonl"))
+    later = rows[1:]
+    fps = batch * len(later) / sum(r["time/iteration"] for r in later)
+    _emit("train", game=game, n=n, method=method, device=device, batch=batch, batches=len(rows),
+          wall_s=round(wall, 1), first_iteration_s=round(rows[0]["time/iteration"], 1), frames_per_s=round(fps, 1),
+          collect_s=round(sum(r["time/collect"] for r in later) / len(later), 3),
+          ppo_s=round(sum(r["time/ppo"] for r in later) / len(later), 3),
+          revise_s=round(sum(r["time/revise"] for r in later) / len(later), 3),
+          minutes_for_20M_frames=round(20e6 / fps / 60, 1))
 
 
 if __name__ == "__main__":
@@ -118,5 +154,7 @@ if __name__ == "__main__":
         steps(args[0], int(args[1]), int(args[2]), *args[3:])
     elif stage == "outcomes":
         outcomes(args[0], int(args[1]), *args[2:])
+    elif stage == "train":
+        train(args[0], int(args[1]), args[2], *map(int, args[3:]))
     else:
-        raise SystemExit(f"unknown stage {stage!r}: info, steps or outcomes")
+        raise SystemExit(f"unknown stage {stage!r}: info, steps, outcomes or train")

@@ -47,6 +47,9 @@ stage() {
 
 stage 60 info
 for n in $SIZES; do stage 150 steps SumoAnts "$n" "$STEPS" mjx; done
+LAST="${SIZES##* }"
+stage 150 train SumoAnts "$LAST" ppo
+stage 150 train SumoAnts "$LAST" ere
 stage 120 outcomes SumoAnts "$EPISODES" mjx
 stage 60 outcomes SumoAnts "$EPISODES" mujoco
 for n in $SIZES; do stage 150 steps SumoHumans "$n" "$STEPS" mjx; done

@@ -1,4 +1,4 @@
-"""The four gym_compete games on MuJoCo 4 (numpy core), and their TorchRL / Gymnasium envs.
+"""The four gym_compete games on MuJoCo 4 (rules on numpy or torch arrays), and their TorchRL / Gymnasium envs.
 
 Importing the package is cheap: it loads the name registry (:mod:`torchrl_ere.games.registry`) and
 registers the Gymnasium ids; the games (MuJoCo) and the TorchRL envs (torch) load on first use of

@@ -1,11 +1,13 @@
-"""CompetitiveGame: the template every gym_compete game follows (numpy and MuJoCo only, no torch).
+"""CompetitiveGame: the template every gym_compete game follows.
 
 A game object runs ``num_games`` independent games of one kind at once (default 1): one MuJoCo
 simulation each (:class:`~torchrl_ere.games.physics.Physics`), one ``np.random.Generator`` each and
 ``[N]``-shaped episode bookkeeping. The rules are written once, vectorised over the games:
 subclasses say what the scene is (:meth:`_build_scene`), where the agents start (:meth:`_place`),
 what each agent observes (:meth:`_layout`, :meth:`_observe`) and who won (:meth:`_judge`), each on
-``[N, ...]`` arrays. The base class does what all four games share with gym_compete: reset noise
+``[N, ...]`` arrays of the physics backend's array module ``xp`` (:mod:`torchrl_ere.games.arrays`):
+numpy on the host for C MuJoCo, torch on the simulation's device for MJX; one copy of the rules
+serves both. The base class does what all four games share with gym_compete: reset noise
 ``qpos0 + U(-0.1, 0.1)`` and ``0.1 * N(0, 1)`` velocities, frame skip 5, ``mj_rnePostConstraint``
 so ``cfrc_ext`` holds the contact forces, action clipping, the 500-step limit and rendering.
 
@@ -22,6 +24,9 @@ ends its episode as a tie: ``truncated``, winner -1, no reward, its last finite 
 ``info["unstable"]`` True; the other games of the batch are not affected. Control costs are charged on the clipped action: the
 original charged the raw one in SumoAnts and YouShallNotPass, which only differs for out-of-range
 actions (the papers' PPO clipped actions before the env, so there the two agree).
+
+Resets draw from per-game numpy generators on the host (the reset noise and a game's placement), so
+each reset moves its games' new states to the device; steps stay on the device.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from torchrl_ere.games import arrays  # noqa: E402
 from torchrl_ere.games.physics import Physics  # noqa: E402
 from torchrl_ere.games.registry import PHYSICS_BACKENDS, game_info  # noqa: E402
 from torchrl_ere.games.scene import agent_prefix, compile_scene  # noqa: E402
@@ -72,7 +78,7 @@ class BatchStep(NamedTuple):
 
     def game(self, i: int) -> StepResult:
         """Game ``i``'s result as a single game reports it (info entries as Python scalars)."""
-        info = {k: (v[i].item() if np.ndim(v[i]) == 0 else v[i]) for k, v in self.info.items()}
+        info = {k: (v[i].item() if v[i].ndim == 0 else v[i]) for k, v in self.info.items()}
         return StepResult([o[i] for o in self.observations], self.reward_remaining[i], self.reward_move[i],
                           bool(self.terminated[i]), bool(self.truncated[i]), int(self.winner[i]), info)
 @dataclass(frozen=True)
@@ -125,6 +131,9 @@ class CompetitiveGame(abc.ABC):
 
     Attributes:
         physics: the simulations; ``model`` / ``data`` are game 0's (single-game API).
+        xp, device, dtype: the array module, device and float dtype of every ``[N, ...]`` array the
+            game returns and keeps (numpy, ``"cpu"``, float64 on C MuJoCo; torch, JAX's device,
+            float32 on MJX).
         physics_backend: ``"mujoco"`` or ``"mjx"``, as built.
         obs_dims, action_dims: per-agent sizes, as the compiled model has them (the registry checks
             its own against these); action_low / action_high: per-agent bounds.
@@ -168,11 +177,14 @@ class CompetitiveGame(abc.ABC):
         self.physics = backend(model, num_games, threads=threads, per_game_models=self.per_game_models,
                                contact_code=code, contact_pairs=self.contact_pairs)
         self.num_games = self.physics.num_games
-        self._views = [self._agent_views(a) for a in self.agents]
+        self.xp, self.device, self.dtype = self.physics.xp, self.physics.device, self.physics.dtype
+        self._low = [self.asarray(low) for low in self.action_low]
+        self._high = [self.asarray(high) for high in self.action_high]
+        self._views_of, self._views_cache = None, []
         self._rngs = [np.random.default_rng(None if seed is None else seed + i) for i in range(self.num_games)]
-        self.elapsed_games = np.zeros(self.num_games, dtype=np.int64)
-        self._started = np.zeros(self.num_games, dtype=bool)
-        self._done = np.zeros(self.num_games, dtype=bool)
+        self.elapsed_games = self.full(0, self.xp.int64)
+        self._started = self.full(False, self.xp.bool)
+        self._done = self.full(False, self.xp.bool)
         self._checked_layout = False
         self._last_obs: list[np.ndarray] = []  # each agent's last finite observations [N, D]
         self._renderer: mujoco.Renderer | None = None
@@ -218,7 +230,7 @@ class CompetitiveGame(abc.ABC):
         """Start new episodes in the games where ``mask`` ``[N]`` is True (all if None); ``seeds[i]``
         (a length-N sequence, entries of unmasked games ignored, None keeps the generator) reseeds
         game ``i`` first. Returns every game's observations, per agent ``[N, D]``."""
-        games = self._games(mask)
+        games = self._games(mask)  # host indices: the draws below are per-game host generators
         if seeds is not None:
             if len(seeds) != self.num_games:
                 raise ValueError(f"{self.name}: seeds needs {self.num_games} entries, got {len(seeds)}")
@@ -231,11 +243,12 @@ class CompetitiveGame(abc.ABC):
             qvel = 0.1 * np.stack([self._rngs[i].standard_normal(m.nv) for i in games])
             self._place(games, qpos, qvel)
             self.physics.reset_state(games, qpos, qvel)
-            self.elapsed_games[games] = 0
-            self._started[games] = True
-            self._done[games] = False
+            at = self._at(games)
+            self.elapsed_games[at] = 0
+            self._started[at] = True
+            self._done[at] = False
         obs = self._observations()
-        self._last_obs = [o.copy() for o in obs]
+        self._last_obs = [arrays.copy(o) for o in obs]
         if not self._checked_layout:
             for i in range(self.n_agents):
                 sizes = [block.shape[1] for block in self._observe(i)]
@@ -248,40 +261,44 @@ class CompetitiveGame(abc.ABC):
     def step_games(self, actions: Sequence[np.ndarray]) -> BatchStep:
         """Apply one action per agent and game (``actions[agent]`` ``[N, A]``, clipped to the agent's
         range) for ``frame_skip`` physics steps. Every game must be in a running episode."""
+        xp = self.xp
         if not self._started.all():
-            raise RuntimeError(f"{self.name}: call reset() before step() (games {np.flatnonzero(~self._started)})")
+            raise RuntimeError(f"{self.name}: call reset() before step() (games {arrays.flatnonzero(~self._started)})")
         if self._done.any():
-            raise RuntimeError(f"{self.name}: the episode is over, call reset() (games {np.flatnonzero(self._done)})")
+            raise RuntimeError(f"{self.name}: the episode is over, call reset() (games {arrays.flatnonzero(self._done)})")
         if len(actions) != self.n_agents:
             raise ValueError(f"{self.name}: expected {self.n_agents} actions, got {len(actions)}")
         n = self.num_games
         clipped = []
         for i, action in enumerate(actions):
-            action = np.asarray(action, dtype=np.float64)
-            if action.shape != (n, self.action_dims[i]):
-                shape = action.shape[1:] if n == 1 and action.shape[:1] == (1,) else action.shape
+            action = self.asarray(action)
+            if tuple(action.shape) != (n, self.action_dims[i]):
+                shape = tuple(action.shape[1:] if n == 1 and action.shape[:1] == (1,) else action.shape)
                 raise ValueError(f"{self.name}: agent {i} action has shape {shape}, "
                                  f"expected {(n, self.action_dims[i]) if n > 1 else (self.action_dims[i],)}")
-            if not np.isfinite(action).all():
+            finite = xp.all(xp.isfinite(action), axis=1)
+            if not finite.all():
                 raise ValueError(f"{self.name}: agent {i} action is not finite (games "
-                                 f"{np.flatnonzero(~np.isfinite(action).all(1))}): {action}")
-            clipped.append(np.minimum(np.maximum(action, self.action_low[i]), self.action_high[i]))
+                                 f"{arrays.flatnonzero(~finite)}): {action}")
+            clipped.append(xp.minimum(xp.maximum(action, self._low[i]), self._high[i]))
         self._before_step()
-        self.physics.step(np.concatenate(clipped, axis=1), self.frame_skip)
+        self.physics.step(xp.concatenate(clipped, axis=1), self.frame_skip)
         self.elapsed_games += 1
-        obs = [np.concatenate(self._observe(i), axis=1) for i in range(self.n_agents)]
-        unstable = self.physics.unstable | ~np.logical_and.reduce([np.isfinite(o).all(axis=1) for o in obs])
-        with np.errstate(all="ignore") if unstable.any() else contextlib.nullcontext():
+        obs = [xp.concatenate(self._observe(i), axis=1) for i in range(self.n_agents)]
+        finite = [xp.all(xp.isfinite(o), axis=1) for o in obs]
+        unstable = self.physics.unstable | ~(finite[0] & finite[1])
+        diverged = bool(unstable.any())
+        with np.errstate(all="ignore") if diverged else contextlib.nullcontext():
             remaining, move, ended, winner, info = self._judge(clipped)
-        if unstable.any():  # diverged games end as ties: truncated, no reward, their last finite observation
-            ended, winner = ended & ~unstable, np.where(unstable, -1, winner)
+        if diverged:  # diverged games end as ties: truncated, no reward, their last finite observation
+            ended, winner = ended & ~unstable, xp.where(unstable, -1, winner)
             remaining[unstable], move[unstable] = 0.0, 0.0
             for o, last in zip(obs, self._last_obs):
                 o[unstable] = last[unstable]
         truncated = (self.time_up_games & ~ended) | unstable
         self._done = ended | truncated
         self._last_obs = obs
-        return BatchStep(obs, remaining, move, ended.copy(), truncated, winner, {**info, "unstable": unstable})
+        return BatchStep(obs, remaining, move, arrays.copy(ended), truncated, winner, {**info, "unstable": unstable})
 
     def observe_games(self) -> list[np.ndarray]:
         """Every game's observations of its current state, per agent ``[N, D]``."""
@@ -312,7 +329,7 @@ class CompetitiveGame(abc.ABC):
     @property
     def started_games(self) -> np.ndarray:
         """``[N]`` bool: games reset at least once."""
-        return self._started.copy()
+        return arrays.copy(self._started)
 
     @property
     def needs_reset(self) -> np.ndarray:
@@ -425,8 +442,30 @@ class CompetitiveGame(abc.ABC):
         return np.array([getattr(self._rngs[i], method)(*(a[k] for a in rows)) for k, i in enumerate(games)],
                         dtype=np.float64)
 
+    # -- arrays of the backend ----------------------------------------------------------------------
+    def asarray(self, x, dtype=None):
+        """``x`` (numpy, torch or a scalar sequence) as this game's array (``dtype`` default: its float)."""
+        return arrays.asarray(self.xp, x, dtype=self.dtype if dtype is None else dtype, device=self.device)
+
+    def full(self, value, dtype) -> np.ndarray:
+        """``[N]`` array of ``value``."""
+        return self.xp.full((self.num_games,), value, dtype=dtype, device=self.device)
+
+    def _at(self, games: np.ndarray):
+        """Host game indices as an index into this game's arrays."""
+        return games if self.xp is np else self.xp.as_tensor(games, device=self.device)
+
+    @property
+    def _views(self) -> list[dict[str, np.ndarray]]:
+        """Per agent, the ``[N, ...]`` blocks of the current physics fields (rebuilt when the backend
+        replaces its fields, as MJX does every step; C MuJoCo's stay the same live buffers)."""
+        if self._views_of is not self.physics.fields:
+            self._views_cache = [self._agent_views(a) for a in self.agents]
+            self._views_of = self.physics.fields
+        return self._views_cache
+
     def _agent_views(self, a: AgentIndex) -> dict[str, np.ndarray]:
-        """Live ``[N, ...]`` views into the physics buffers for the common blocks of one agent."""
+        """``[N, ...]`` views into the physics fields for the common blocks of one agent."""
         f, n = self.physics.fields, self.num_games
         return {
             "qpos": f["qpos"][:, a.qpos],
@@ -468,35 +507,34 @@ class CompetitiveGame(abc.ABC):
     def _games(self, mask: np.ndarray | None) -> np.ndarray:
         if mask is None:
             return np.arange(self.num_games)
-        mask = np.asarray(mask)
+        mask = arrays.to_numpy(mask)
         if mask.dtype != bool or mask.shape != (self.num_games,):
             raise ValueError(f"{self.name}: mask must be bool of shape ({self.num_games},), "
                              f"got {mask.dtype} {mask.shape}")
         return np.flatnonzero(mask)
 
     def _observations(self) -> list[np.ndarray]:
-        obs = [np.concatenate(self._observe(i), axis=1) for i in range(self.n_agents)]
+        xp = self.xp
+        obs = [xp.concatenate(self._observe(i), axis=1) for i in range(self.n_agents)]
         for i, o in enumerate(obs):
-            bad = ~np.isfinite(o).all(axis=1)
+            bad = ~xp.all(xp.isfinite(o), axis=1)
             if bad.any():
                 raise FloatingPointError(f"{self.name}: agent {i} observation is not finite in games "
-                                         f"{np.flatnonzero(bad)} (physics diverged)")
+                                         f"{arrays.flatnonzero(bad)} (physics diverged)")
         return obs
 
     def _clipped_cfrc_ext(self, agent: int) -> np.ndarray:
-        return np.minimum(np.maximum(self._views[agent]["cfrc_ext"], -1.0), 1.0)
+        return self.xp.clip(self._views[agent]["cfrc_ext"], -1.0, 1.0)
 
-    @staticmethod
-    def _control_cost(action: np.ndarray) -> np.ndarray:
-        return 0.1 * np.square(action).sum(axis=1)
+    def _control_cost(self, action: np.ndarray) -> np.ndarray:
+        return 0.1 * self.xp.sum(self.xp.square(action), axis=1)
 
     def _contact_cost(self, agent: int) -> np.ndarray:
         cfrc = self._views[agent]["cfrc_ext"]
-        return np.minimum(0.5e-6 * np.square(cfrc).sum(axis=1), 10.0)
+        return self.xp.clip(0.5e-6 * self.xp.sum(self.xp.square(cfrc), axis=1), None, 10.0)
 
-    @staticmethod
-    def _standing_bonus(standing: np.ndarray) -> np.ndarray:
-        return np.where(standing, 5.0, -5.0)
+    def _standing_bonus(self, standing: np.ndarray) -> np.ndarray:
+        return self.asarray(self.xp.where(standing, 5.0, -5.0))  # torch's where makes its default float
 
 
 def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:

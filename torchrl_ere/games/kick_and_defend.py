@@ -15,6 +15,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from torchrl_ere.games import arrays
 from torchrl_ere.games.base import CompetitiveGame
 from torchrl_ere.games.scene import GOAL_X, AgentPlacement, build_scene
 
@@ -38,11 +39,16 @@ class KickAndDefend(CompetitiveGame):
         super().__init__(num_games=num_games, threads=threads, seed=seed, physics=physics)
         ball = self.physics.models[0].joint("ball")
         self._ball_q, self._ball_v = int(ball.qposadr[0]), int(ball.dofadr[0])
-        f = self.physics.fields
-        self._ball_qpos = f["qpos"][:, self._ball_q:self._ball_q + 3]
-        self._ball_qvel = f["qvel"][:, self._ball_v:self._ball_v + 3]
-        self.keeper_touched_ball_games = np.zeros(self.num_games, dtype=bool)
-        self._kicker_com_x = np.zeros(self.num_games)
+        self.keeper_touched_ball_games = self.full(False, self.xp.bool)
+        self._kicker_com_x = self.full(0.0, self.dtype)
+
+    @property
+    def _ball_qpos(self) -> np.ndarray:
+        return self.physics.fields["qpos"][:, self._ball_q:self._ball_q + 3]
+
+    @property
+    def _ball_qvel(self) -> np.ndarray:
+        return self.physics.fields["qvel"][:, self._ball_v:self._ball_v + 3]
 
     @property
     def keeper_touched_ball(self) -> bool:
@@ -63,9 +69,9 @@ class KickAndDefend(CompetitiveGame):
     def _observe(self, agent: int) -> list[np.ndarray]:
         own, other = self._views[agent], self._views[1 - agent]
         xy, ball = own["qpos"][:, :2], self._ball_qpos
-        other_qpos = other["qpos"].copy()
+        other_qpos = arrays.copy(other["qpos"])
         other_qpos[:, :2] -= xy
-        ball_goal = np.stack([GOAL_X - ball[:, 0], self.goal_half_width - ball[:, 1],
+        ball_goal = self.xp.stack([GOAL_X - ball[:, 0], self.goal_half_width - ball[:, 1],
                               -self.goal_half_width - ball[:, 1]], axis=1)
         return [own["qpos"][:, 2:], *self._humanoid_observe(agent), other_qpos, ball[:, :2] - xy, ball[:, 2:3],
                 ball_goal]
@@ -79,51 +85,52 @@ class KickAndDefend(CompetitiveGame):
         qpos[:, q + 1] = self._draw(games, "uniform", *self.ball_y)
         qpos[:, q + 2] = self.ball_z
         qvel[qvel[:, v] < 0, v:v + 3] = 0.1
-        self.keeper_touched_ball_games[games] = False
+        self.keeper_touched_ball_games[self._at(games)] = False
 
     def _before_step(self) -> None:
-        self._kicker_com_x = self._views[KICKER]["torso_com"][:, 0].copy()
+        self._kicker_com_x = arrays.copy(self._views[KICKER]["torso_com"][:, 0])
 
     def fallen_games(self) -> np.ndarray:
         """The "both down" heights: kicker torso below 0.8, keeper at or below 0.5."""
         kicker, keeper = self._views[KICKER]["qpos"], self._views[KEEPER]["qpos"]
-        return np.stack([kicker[:, 2] < 0.8, keeper[:, 2] <= 0.5], axis=1)
+        return self.xp.stack([kicker[:, 2] < 0.8, keeper[:, 2] <= 0.5], axis=1)
 
     def _judge(self, actions: list[np.ndarray]):
+        xp = self.xp
         self.keeper_touched_ball_games = self.keeper_touched_ball_games | self.physics.touching[:, 0]
         kicker, keeper = self._views[KICKER]["qpos"], self._views[KEEPER]["qpos"]
         bx, by = self._ball_qpos[:, 0], self._ball_qpos[:, 1]
         vel = self._ball_qvel
         past_line = bx > GOAL_X
-        goal = past_line & (np.abs(by) <= self.goal_half_width)
-        ball_back = (vel[:, 0] < 0) & (np.linalg.norm(vel, axis=1) > 1)
-        both_down = self.fallen_games().all(axis=1)
-        foul = np.abs(GOAL_X - keeper[:, 0]) > 2.5
+        goal = past_line & (xp.abs(by) <= self.goal_half_width)
+        ball_back = (vel[:, 0] < 0) & (arrays.vector_norm(xp, vel, axis=1) > 1)
+        both_down = xp.all(self.fallen_games(), axis=1)
+        foul = xp.abs(GOAL_X - keeper[:, 0]) > 2.5
 
         com_x = self._views[KICKER]["torso_com"][:, 0]
-        move = np.zeros((self.num_games, 2))
+        move = xp.zeros((self.num_games, 2), dtype=self.dtype, device=self.device)
         move[:, KICKER] = (0.25 * (com_x - self._kicker_com_x) / self.physics.models[0].opt.timestep
                            - self._control_cost(actions[KICKER]) - self._contact_cost(KICKER)
                            + self._standing_bonus(kicker[:, 2] >= 1.0)
-                           - np.hypot(kicker[:, 0] - bx, kicker[:, 1] - by))
-        keeper_home = (keeper[:, 0] <= GOAL_X + 0.05) & (np.abs(keeper[:, 1]) <= self.goal_half_width)
+                           - xp.hypot(kicker[:, 0] - bx, kicker[:, 1] - by))
+        keeper_home = (keeper[:, 0] <= GOAL_X + 0.05) & (xp.abs(keeper[:, 1]) <= self.goal_half_width)
         move[:, KEEPER] = (-self._control_cost(actions[KEEPER]) - self._contact_cost(KEEPER)
                            + self._standing_bonus((keeper[:, 2] >= 1.0) & keeper_home))
 
         saved = ~goal & (self.time_up_games | past_line | ball_back | both_down)
         fouled = ~goal & ~saved & foul
         playing = ~(goal | saved | fouled)
-        remaining = np.zeros((self.num_games, 2))
-        remaining[goal] = (self.GOAL_REWARD, -self.GOAL_REWARD)
+        remaining = xp.zeros((self.num_games, 2), dtype=self.dtype, device=self.device)
+        remaining[goal] = self.asarray((self.GOAL_REWARD, -self.GOAL_REWARD))
         remaining[saved, KICKER] = -self.GOAL_REWARD
-        remaining[saved, KEEPER] = (self.GOAL_REWARD * (1.0 + 0.5 * self.keeper_touched_ball_games
-                                                        + 0.5 * (keeper[:, 2] > 0.8)))[saved]
+        remaining[saved, KEEPER] = (self.GOAL_REWARD * (1.0 + 0.5 * self.asarray(self.keeper_touched_ball_games)
+                                                        + 0.5 * self.asarray(keeper[:, 2] > 0.8)))[saved]
         remaining[fouled, KEEPER] = -self.GOAL_REWARD
-        winner = np.where(goal, KICKER, np.where(saved, KEEPER, -1))
+        winner = xp.where(goal, KICKER, xp.where(saved, KEEPER, -1))
         ended = goal | fouled | (saved & (past_line | ball_back | both_down))
-        gap = np.abs(bx - GOAL_X)
+        gap = xp.abs(bx - GOAL_X)
         move[playing, KICKER] -= gap[playing]
         move[playing, KEEPER] += gap[playing]
         info = {"goal": goal, "ball_out": past_line & ~goal, "ball_back": ball_back, "both_down": both_down,
-                "keeper_foul": fouled, "keeper_touched_ball": self.keeper_touched_ball_games.copy()}
+                "keeper_foul": fouled, "keeper_touched_ball": arrays.copy(self.keeper_touched_ball_games)}
         return remaining, move, ended, winner, info

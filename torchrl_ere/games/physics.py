@@ -56,6 +56,8 @@ class Physics:
             contact with ``dist < 0`` joins two geoms whose codes multiply to ``contact_pairs[j]``.
 
     Attributes:
+        xp, device, dtype: the array module of ``fields`` (numpy), their device and float dtype: what
+            the rules compute with (:mod:`torchrl_ere.games.arrays`).
         models, datas: per game (``models`` entries are one shared object unless ``per_game_models``).
         fields: name -> ``[N, ...]`` float64 copy of that MjData field (names in :data:`FIELDS`).
         touching: ``[N, len(contact_pairs)]`` bool, from the last :meth:`step`.
@@ -63,6 +65,8 @@ class Physics:
             :data:`UNSTABLE_WARNINGS` warning, after which MuJoCo has reset its data, or a non-finite
             field). The game's rules decide what that does to the episode.
     """
+
+    xp, device, dtype = np, "cpu", np.float64
 
     def __init__(self, model: mujoco.MjModel, num_games: int, *, threads: int = 1, per_game_models: bool = False,
                  contact_code: np.ndarray | None = None, contact_pairs: tuple[int, ...] = ()):

@@ -15,9 +15,12 @@ How it differs from the C backend:
   but, unlike C MuJoCo, not reset on the spot: it keeps its state until the rules reset the game;
 - per-game model edits go through :meth:`set_geom_size`, which batches ``geom_size`` over the games
   (a vmapped model axis) instead of keeping N models;
-- ``fields`` come back to the host as float64 numpy after every step and state change (the rules
-  are numpy); ``datas[i]`` is a host ``MjData`` rebuilt from game ``i``'s state (rendering, the
-  single-game API): writing to it does not reach the simulation.
+- ``fields``, ``touching`` and ``unstable`` are torch tensors on the simulation's device, shared
+  with JAX's output buffers through DLPack (no copy, no host round trip), replaced by new ones after
+  every step and state change; controls come in the same way. The rules run on them as they are
+  (``xp`` is torch, :mod:`torchrl_ere.games.arrays`), in MJX's float32;
+- ``datas[i]`` is a host ``MjData`` rebuilt from game ``i``'s state (rendering, the single-game
+  API): writing to it does not reach the simulation.
 
 JAX is told not to preallocate GPU memory (``XLA_PYTHON_CLIENT_PREALLOCATE=false``, unless set
 already) so that torch keeps what it needs, which only works when this module is the first to
@@ -37,6 +40,7 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 try:
     import jax  # noqa: E402
@@ -81,8 +85,13 @@ class MjxPhysics:
         models: per game, a host ``MjModel`` with that game's :meth:`set_geom_size` edits (a copy
             made on access once its model differs from the shared template); read them, do not edit.
         datas: per game, a host ``MjData`` rebuilt from its current state on access.
-        fields, touching, unstable: as :class:`~torchrl_ere.games.physics.Physics` has them.
+        fields, touching, unstable: as :class:`~torchrl_ere.games.physics.Physics` has them, as
+            torch tensors on ``device`` (see the module's notes).
+        jax_device: the JAX device the games run on.
+        xp, device, dtype: torch, the torch device of ``jax_device``, and MJX's float dtype.
     """
+
+    xp = torch
 
     def __init__(self, model: mujoco.MjModel, num_games: int, *, threads: int = 1, per_game_models: bool = False,
                  contact_code: np.ndarray | None = None, contact_pairs: tuple[int, ...] = (),
@@ -95,39 +104,44 @@ class MjxPhysics:
         self.num_games, self.threads = int(num_games), 1
         self.model = copy.copy(model)
         self.model.opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
-        self.device = device or jax.devices()[0]
-        self._mx = mjx.put_model(self.model, device=self.device, impl="jax")
+        self.jax_device = device or jax.devices()[0]
+        self._mx = mjx.put_model(self.model, device=self.jax_device, impl="jax")
         code = np.zeros(model.ngeom, np.int64) if contact_code is None else np.asarray(contact_code, np.int64)
         if code.shape != (model.ngeom,):
             raise ValueError(f"contact_code must have shape ({model.ngeom},), got {code.shape}")
-        self._code = jax.device_put(code.astype(np.int32), self.device)
-        self._pairs = jax.device_put(np.asarray(contact_pairs, np.int32), self.device)
+        self._code = jax.device_put(code.astype(np.int32), self.jax_device)
+        self._pairs = jax.device_put(np.asarray(contact_pairs, np.int32), self.jax_device)
         # per-game geom sizes [N, ngeom, 3] (host copy, the device copy is refreshed when edited)
         self._geom_size = np.repeat(model.geom_size[None], self.num_games, 0) if per_game_models else None
-        self._geom_size_dev = None if self._geom_size is None else jax.device_put(self._geom_size, self.device)
+        self._geom_size_dev = None if self._geom_size is None else jax.device_put(self._geom_size, self.jax_device)
         self._host_models: dict[int, mujoco.MjModel] = {}  # per edited game, made on first access
-        self._data0 = mjx.make_data(self._mx, device=self.device)
+        self._data0 = mjx.make_data(self._mx, device=self.jax_device)
         self._float = np.dtype(self._data0.qpos.dtype)  # float32 unless JAX runs with jax_enable_x64
+        self.dtype = getattr(torch, self._float.name)
+        self.device = torch.device("cpu") if self.jax_device.platform == "cpu" else torch.device("cuda", self.jax_device.id)
         self._data = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (self.num_games, *x.shape)), self._data0)
-        self.fields = {name: np.zeros((self.num_games, *getattr(mujoco.MjData(model), name).shape))
-                       for name in FIELDS}
-        self.touching = np.zeros((self.num_games, len(contact_pairs)), bool)
-        self.unstable = np.zeros(self.num_games, bool)
-        self._donate = self.device.platform != "cpu"  # XLA on CPU cannot reuse donated buffers
+        host = mujoco.MjData(model)
+        self._shapes = {name: getattr(host, name).shape for name in FIELDS}
+        self.fields = {name: torch.zeros((self.num_games, *shape), dtype=self.dtype, device=self.device)
+                       for name, shape in self._shapes.items()}
+        self.touching = torch.zeros((self.num_games, len(contact_pairs)), dtype=torch.bool, device=self.device)
+        self.unstable = torch.zeros(self.num_games, dtype=torch.bool, device=self.device)
         self.models = _GameModels(self)
         self.datas = _GameDatas(self)
 
     # -- the Physics interface ---------------------------------------------------------------------
-    def step(self, ctrl: np.ndarray, nstep: int) -> None:
-        """Set every game's controls ``ctrl`` ``[N, nu]`` and advance all games ``nstep`` substeps."""
-        ctrl = jax.device_put(np.asarray(ctrl, self._float), self.device)
-        advance = _step_games_donated if self._donate else _step_games
-        self._data, out, touching, bad = advance(self._mx, self._geom_size_dev, self._code, self._pairs,
+    def step(self, ctrl: torch.Tensor, nstep: int) -> None:
+        """Set every game's controls ``ctrl`` ``[N, nu]`` (a tensor on ``device``, or host numpy) and
+        advance all games ``nstep`` substeps."""
+        if isinstance(ctrl, torch.Tensor):
+            ctrl = jnp.from_dlpack(ctrl.to(self.dtype).contiguous())
+        else:
+            ctrl = jax.device_put(np.asarray(ctrl, self._float), self.jax_device)
+        self._data, out, touching, bad = _step_games(self._mx, self._geom_size_dev, self._code, self._pairs,
                                                  self._data, ctrl, nstep=int(nstep))
-        self._gather(np.arange(self.num_games), out)
-        self.touching[:] = np.asarray(touching)
-        self.unstable[:] = np.asarray(bad)
-        self.unstable |= ~np.isfinite(self.fields["cfrc_ext"].reshape(self.num_games, -1)).all(axis=1)
+        self._publish(out)
+        self.touching = torch.from_dlpack(touching)
+        self.unstable = torch.from_dlpack(bad) | ~self.fields["cfrc_ext"].reshape(self.num_games, -1).isfinite().all(1)
 
     def reset_state(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Start ``games`` (indices) from the model's initial data with ``qpos`` ``[M, nq]`` / ``qvel`` ``[M, nv]``."""
@@ -146,7 +160,7 @@ class MjxPhysics:
         self._geom_size[games, geom, column] = values
         for i in games.tolist():
             self._host_models.pop(i, None)
-        self._geom_size_dev = jax.device_put(self._geom_size, self.device)
+        self._geom_size_dev = jax.device_put(self._geom_size, self.jax_device)
 
     def close(self) -> None:
         self._data = None  # frees the device buffers (the compiled functions stay cached for the next scene)
@@ -160,17 +174,16 @@ class MjxPhysics:
         full_qpos = np.zeros((self.num_games, self.model.nq), self._float)
         full_qvel = np.zeros((self.num_games, self.model.nv), self._float)
         full_qpos[games], full_qvel[games] = qpos, qvel
-        put = partial(jax.device_put, device=self.device)
+        put = partial(jax.device_put, device=self.jax_device)
         self._data, out, _ = _set_games(self._mx, self._geom_size_dev, self._data0, self._code, self._pairs,
                                         put(np.asarray(fresh)), self._data, put(selected), put(full_qpos),
                                         put(full_qvel))
-        self._gather(games, out)  # touching stays the last step's, as on the C backend
+        self._publish(out)  # touching stays the last step's, as on the C backend
 
-    def _gather(self, games: np.ndarray, out: dict) -> None:
-        """Copy ``games``' rows of the compiled call's fields into the host buffers (float64)."""
-        out = jax.device_get(out)
-        for name, buf in self.fields.items():
-            buf[games] = np.asarray(out[name][games], np.float64).reshape(len(games), *buf.shape[1:])
+    def _publish(self, out: dict) -> None:
+        """The compiled call's fields (every game's) as the new ``fields``: DLPack views, no copy."""
+        self.fields = {name: torch.from_dlpack(out[name]).reshape(self.num_games, *shape)
+                       for name, shape in self._shapes.items()}
 
     def _host_model(self, game: int) -> mujoco.MjModel:
         if self._geom_size is None or np.array_equal(self._geom_size[game], self.model.geom_size):
@@ -183,8 +196,8 @@ class MjxPhysics:
     def _host_data(self, game: int) -> mujoco.MjData:
         m = self._host_model(game)
         d = mujoco.MjData(m)
-        d.qpos[:] = self.fields["qpos"][game]
-        d.qvel[:] = self.fields["qvel"][game]
+        d.qpos[:] = self.fields["qpos"][game].cpu().numpy()
+        d.qvel[:] = self.fields["qvel"][game].cpu().numpy()
         mujoco.mj_forward(m, d)
         mujoco.mj_rnePostConstraint(m, d)
         return d
@@ -230,8 +243,8 @@ def _step_batch(m, geom_size, code, pairs, d, ctrl, *, nstep: int):
         m, geom_size, code, pairs, d, ctrl)
 
 
+# No buffer donation: torch holds DLPack views of the outputs, which JAX must not reuse.
 _step_games = jax.jit(_step_batch, static_argnames="nstep")
-_step_games_donated = jax.jit(_step_batch, static_argnames="nstep", donate_argnames="d")
 
 
 def _set_one(m, geom_size, data0, code, pairs, fresh, d, selected, qpos, qvel):

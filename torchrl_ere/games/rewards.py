@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from torchrl_ere.games import arrays
+
 REWARD_MODES = ("sparse", "dense", "anneal")
 SPARSE_SCALE = 0.01
 DENSE_SCALE = 0.1
@@ -41,12 +43,17 @@ class RewardSchedule:
         return max(0.0, 1.0 - frames / self.anneal_frames)
 
     def __call__(self, reward_remaining: np.ndarray, reward_move: np.ndarray, frames: int) -> np.ndarray:
-        """Training rewards (same shape as the parts) at frame count ``frames``."""
-        sparse = SPARSE_SCALE * np.asarray(reward_remaining, dtype=np.float64)
+        """Training rewards (same shape and array type as the parts: numpy float64, or a game's tensors)
+        at frame count ``frames``."""
+        sparse = SPARSE_SCALE * _floats(reward_remaining)
         if self.mode == "sparse":
             return sparse
-        dense = DENSE_SCALE * np.asarray(reward_move, dtype=np.float64)
+        dense = DENSE_SCALE * _floats(reward_move)
         if self.mode == "dense":
             return dense
         c = self.coef(frames)
         return c * dense + (1.0 - c) * sparse
+
+
+def _floats(x):
+    return x if arrays.is_tensor(x) else np.asarray(x, dtype=np.float64)

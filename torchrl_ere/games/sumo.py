@@ -14,6 +14,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
+from torchrl_ere.games import arrays
 from torchrl_ere.games.base import CompetitiveGame
 from torchrl_ere.games.scene import AgentPlacement, build_scene
 
@@ -36,8 +37,8 @@ class _Sumo(CompetitiveGame):
         self._init_kwargs["autocontact"] = self.autocontact
         self._arena = self.physics.models[0].geom("arena").id
         self.arena_top = 2 * float(self.physics.models[0].geom_size[self._arena, 1])
-        self.radii = np.full(self.num_games, self.max_radius)
-        self.touched_games = np.full(self.num_games, self.autocontact)
+        self.radii = self.full(self.max_radius, self.dtype)
+        self.touched_games = self.full(self.autocontact, self.xp.bool)
 
     @property
     def radius(self) -> float:
@@ -59,11 +60,11 @@ class _Sumo(CompetitiveGame):
                 ("torso_xmat", 9), ("arena", 4)]
 
     def _observe(self, agent: int) -> list[np.ndarray]:
-        own, other = self._views[agent], self._views[1 - agent]
+        xp, own, other = self.xp, self._views[agent], self._views[1 - agent]
         q, other_q = own["qpos"], other["qpos"]
         r = self.radii
-        arena = np.stack([r, r - np.hypot(q[:, 0], q[:, 1]), r - np.hypot(other_q[:, 0], other_q[:, 1]),
-                          (self.max_steps - self.elapsed_games).astype(np.float64)], axis=1)
+        arena = xp.stack([r, r - xp.hypot(q[:, 0], q[:, 1]), r - xp.hypot(other_q[:, 0], other_q[:, 1]),
+                          self.asarray(self.max_steps - self.elapsed_games)], axis=1)
         if self.kind == "humanoid":
             body = self._humanoid_observe(agent)
         else:
@@ -72,7 +73,7 @@ class _Sumo(CompetitiveGame):
 
     def _place(self, games: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         radius = self._draw(games, "uniform", self.min_radius, self.max_radius)
-        self.radii[games] = radius
+        self.radii[self._at(games)] = self.asarray(radius)
         self.physics.set_geom_size(games, self._arena, 0, radius)  # shrinking only: collision bounds stay valid
         gap = 0.3 + self.min_radius / 2
         for i, agent in enumerate(self.agents):
@@ -83,31 +84,32 @@ class _Sumo(CompetitiveGame):
             y_lim = np.sqrt(radius**2 - x**2)
             qpos[:, agent.qpos.start] = x
             qpos[:, agent.qpos.start + 1] = self._draw(games, "uniform", -y_lim + gap, y_lim - gap)
-        self.touched_games[games] = self.autocontact
+        self.touched_games[self._at(games)] = self.autocontact
 
     def fallen_games(self) -> np.ndarray:
-        return np.stack([v["qpos"][:, 2] <= self.arena_top + self.fall_limit for v in self._views], axis=1)
+        return self.xp.stack([v["qpos"][:, 2] <= self.arena_top + self.fall_limit for v in self._views], axis=1)
 
     def _judge(self, actions: list[np.ndarray]):
+        xp = self.xp
         self.touched_games = self.touched_games | self.physics.touching[:, 0]
         touched = self.touched_games
         qpos = [v["qpos"] for v in self._views]
-        height = np.stack([q[:, 2] for q in qpos], axis=1)
-        dist = np.stack([np.hypot(q[:, 0], q[:, 1]) for q in qpos], axis=1)
+        height = xp.stack([q[:, 2] for q in qpos], axis=1)
+        dist = xp.stack([xp.hypot(q[:, 0], q[:, 1]) for q in qpos], axis=1)
         fallen = self.fallen_games()
         out = dist > self.radii[:, None]
-        losers = np.where(fallen.any(axis=1, keepdims=True), fallen, out)
-        ended = losers.any(axis=1)
-        winners = ~losers & ended[:, None] & touched[:, None]
-        remaining = np.where(losers, -self.GOAL_REWARD, np.where(winners, self.GOAL_REWARD, 0.0))
+        losers = xp.where(xp.any(fallen, axis=1, keepdims=True), fallen, out)
+        ended = xp.any(losers, axis=1)
+        winners = ~losers & ended[:, None] & touched[:, None]  # at most one: an ended game has a loser
+        remaining = self.asarray(xp.where(losers, -self.GOAL_REWARD, xp.where(winners, self.GOAL_REWARD, 0.0)))
         remaining[~ended & self.time_up_games] = -self.GOAL_REWARD
-        winner = np.where(winners.any(axis=1), winners.argmax(axis=1), -1)
-        move = np.stack([
+        winner = xp.where(winners[:, 0], 0, xp.where(winners[:, 1], 1, -1))
+        move = xp.stack([
             -dist[:, i] - self._control_cost(actions[i]) - self._contact_cost(i)
             + self._standing_bonus(height[:, i] - self.arena_top >= self.stand_limit)
             for i in range(2)
         ], axis=1)
-        info = {"fallen": fallen, "out_of_ring": out, "touched": touched.copy(), "radius": self.radii.copy()}
+        info = {"fallen": fallen, "out_of_ring": out, "touched": arrays.copy(touched), "radius": arrays.copy(self.radii)}
         return remaining, move, ended, winner, info
 
 

@@ -19,6 +19,11 @@ game ``i`` of a batched env plays bit for bit what an unbatched env seeded ``s +
 ``s + w * N + i``. Each game draws its episodes' reset seeds from its own generator.
 
 Training rewards: :mod:`torchrl_ere.games.rewards` (``frames`` counts this env's frames, N per step).
+
+The env keeps its bookkeeping in the game's arrays (``game.xp``): numpy on C MuJoCo, converted to
+tensors of the env's device at the output; torch on MJX's device, where ``device`` should be that
+device so that nothing crosses to the host but the done and reset masks (which index the victims'
+per-game state and the per-game reset generators).
 Games are given by name (the env builds them itself, so ``functools.partial(AdversaryEnv,
 "SumoAnts", victim)`` pickles into ``ParallelEnv`` workers), as an instance, or as a factory.
 """
@@ -33,6 +38,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data.tensor_specs import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_ere.games import arrays
 from torchrl_ere.games.base import CompetitiveGame
 from torchrl_ere.games.registry import make_game
 from torchrl_ere.games.rewards import REWARD_MODES, RewardSchedule  # noqa: F401  (re-exported)
@@ -74,23 +80,26 @@ class _CompetitiveEnv(EnvBase):
 
     def __init__(self, game: GameLike, *, num_games: int | None = None, threads: int = 1, reward: str = "sparse",
                  anneal_frames: int | None = None, autocontact: bool = False, physics: str = "mujoco",
-                 device: str | torch.device = "cpu", seed: int | None = None):
+                 device: str | torch.device | None = None, seed: int | None = None):
         if num_games is not None and (int(num_games) != num_games or num_games < 1):
             raise ValueError(f"num_games must be None or a positive integer, got {num_games!r}")
-        super().__init__(device=device, batch_size=torch.Size([] if num_games is None else [int(num_games)]))
-        self.schedule = RewardSchedule(reward, anneal_frames)
-        self.game = resolve_game(game, num_games=1 if num_games is None else int(num_games), threads=threads,
-                                 autocontact=autocontact, physics=physics)
+        schedule = RewardSchedule(reward, anneal_frames)
+        game = resolve_game(game, num_games=1 if num_games is None else int(num_games), threads=threads,
+                            autocontact=autocontact, physics=physics)
+        super().__init__(device=game.device if device is None else device,
+                         batch_size=torch.Size([] if num_games is None else [int(num_games)]))
+        self.schedule, self.game = schedule, game
         if getattr(self.game, "n_agents", 2) != 2:
             raise ValueError(f"{self.game.name} has {self.game.n_agents} agents; these envs need 2")
         self.num_games = self.game.num_games
         self.frames = 0
         self._seed_rngs: list[np.random.Generator | None] = [None] * self.num_games
-        self._low = [np.asarray(x, dtype=np.float64) for x in self.game.action_low]
-        self._high = [np.asarray(x, dtype=np.float64) for x in self.game.action_high]
+        self.xp = self.game.xp
+        self._low = [self.game.asarray(x) for x in self.game.action_low]
+        self._high = [self.game.asarray(x) for x in self.game.action_high]
         for agent in range(2):
-            if self._low[agent].shape != (self.game.action_dims[agent],):
-                raise ValueError(f"{self.game.name}: action_low[{agent}] has shape {self._low[agent].shape}, "
+            if tuple(self._low[agent].shape) != (self.game.action_dims[agent],):
+                raise ValueError(f"{self.game.name}: action_low[{agent}] has shape {tuple(self._low[agent].shape)}, "
                                  f"expected ({self.game.action_dims[agent]},)")
         self._seed = seed
 
@@ -104,8 +113,9 @@ class _CompetitiveEnv(EnvBase):
 
     def _action_spec(self, agent: int) -> Bounded:
         shape = (*self.batch_size, self.game.action_dims[agent])
-        return Bounded(low=torch.as_tensor(self._low[agent], dtype=torch.float32).expand(shape),
-                       high=torch.as_tensor(self._high[agent], dtype=torch.float32).expand(shape),
+        low, high = (torch.as_tensor(b, dtype=torch.float32) for b in (self.game.action_low[agent],
+                                                                         self.game.action_high[agent]))
+        return Bounded(low=low.expand(shape), high=high.expand(shape),
                        shape=shape, dtype=torch.float32, device=self.device)
 
     def _scalar_spec(self) -> Unbounded:
@@ -123,45 +133,51 @@ class _CompetitiveEnv(EnvBase):
 
     # -- conversions -------------------------------------------------------------------------------
     def _tensor(self, array: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
-        """``[N, ...]`` numpy -> tensor of this env's batch shape (``[...]`` when unbatched)."""
-        t = torch.as_tensor(np.ascontiguousarray(array)).to(dtype)
+        """``[N, ...]`` game array -> tensor of this env's batch shape (``[...]`` when unbatched)."""
+        if isinstance(array, torch.Tensor):
+            t = array.to(device=self.device, dtype=dtype)
+        else:
+            t = torch.as_tensor(np.ascontiguousarray(array)).to(dtype)
         return t if self.batch_size else t[0]
 
     def _action(self, action, agent: int, who: str) -> np.ndarray:
-        """Validated, clipped float64 actions ``[M, A]`` for ``agent``; fails loudly on bad shapes and NaNs."""
-        if isinstance(action, torch.Tensor):
+        """Validated, clipped actions ``[M, A]`` for ``agent`` as game arrays (float64 numpy on C MuJoCo);
+        fails loudly on bad shapes and NaNs."""
+        xp = self.xp
+        if xp is np and isinstance(action, torch.Tensor):
             action = action.detach().cpu().numpy()
-        action = np.asarray(action, dtype=np.float64)
+        action = self.game.asarray(action)
         dim = self.game.action_dims[agent]
         if not self.batch_size:
-            if action.shape != (dim,):
-                raise ValueError(f"{who} action for agent {agent} of {self.game.name} has shape {action.shape}, "
-                                 f"expected ({dim},)")
+            if tuple(action.shape) != (dim,):
+                raise ValueError(f"{who} action for agent {agent} of {self.game.name} has shape "
+                                 f"{tuple(action.shape)}, expected ({dim},)")
             action = action[None]
         elif action.ndim != 2 or action.shape[1] != dim:
-            raise ValueError(f"{who} action for agent {agent} of {self.game.name} has shape {action.shape}, "
+            raise ValueError(f"{who} action for agent {agent} of {self.game.name} has shape {tuple(action.shape)}, "
                              f"expected (games, {dim})")
-        if not np.isfinite(action).all():
+        if not xp.all(xp.isfinite(action)):
             raise ValueError(f"{who} action for agent {agent} of {self.game.name} is not finite: {action}")
-        return np.minimum(np.maximum(action, self._low[agent]), self._high[agent])
+        return xp.minimum(xp.maximum(action, self._low[agent]), self._high[agent])
 
     def _reset_mask(self, tensordict: TensorDictBase | None) -> np.ndarray:
-        """Games to reset: the ``"_reset"`` mask ``batch_size + [1]`` if given, else all."""
+        """Games to reset (a game array): the ``"_reset"`` mask ``batch_size + [1]`` if given, else all."""
         reset = None if tensordict is None else tensordict.get("_reset", None)
         if reset is None:
-            return np.ones(self.num_games, dtype=bool)
+            return self.game.full(True, self.xp.bool)
         if reset.dtype != torch.bool or reset.shape != (*self.batch_size, 1):
             raise ValueError(f"_reset must be bool of shape {(*self.batch_size, 1)}, got {reset.dtype} "
                              f"{tuple(reset.shape)}")
-        return reset.reshape(self.num_games).cpu().numpy()
+        return self.game.asarray(reset.reshape(self.num_games), self.xp.bool)
 
     def _game_reset(self, mask: np.ndarray) -> list[np.ndarray]:
         never = ~self.game.started_games & ~mask
         if never.any():
-            raise RuntimeError(f"{type(self).__name__}: games {np.flatnonzero(never)} were never reset; the first "
+            raise RuntimeError(f"{type(self).__name__}: games {arrays.flatnonzero(never)} were never reset; the first "
                                "reset must include every game")
-        seeds = [None if rng is None or not m else int(rng.integers(2**31 - 1)) for rng, m in zip(self._seed_rngs, mask)]
-        return self.game.reset_games(mask, seeds)
+        host = arrays.to_numpy(mask)
+        seeds = [None if rng is None or not m else int(rng.integers(2**31 - 1)) for rng, m in zip(self._seed_rngs, host)]
+        return self.game.reset_games(host, seeds)
 
     def _game_step(self, actions: list[np.ndarray]):
         if self.game.needs_reset.any():
@@ -172,9 +188,17 @@ class _CompetitiveEnv(EnvBase):
         self.frames += self.num_games
         return res, done, rewards
 
-    @staticmethod
-    def _outcome(winner: np.ndarray, agent: int, done: np.ndarray) -> np.ndarray:
-        return np.where(done & (winner >= 0), np.where(winner == agent, 1, -1), 0)[:, None]
+    def _outcome(self, winner: np.ndarray, agent: int, done: np.ndarray) -> np.ndarray:
+        xp = self.xp
+        return xp.where(done & (winner >= 0), xp.where(winner == agent, 1, -1), 0)[:, None]
+
+    def _zeros(self, width: int, dtype) -> np.ndarray:
+        """``[N, width]`` zeros of the game's arrays."""
+        return self.xp.zeros((self.num_games, width), dtype=dtype, device=self.game.device)
+
+    def _renewed(self, mask: np.ndarray, fresh, last: np.ndarray) -> np.ndarray:
+        """A new array: ``fresh`` in the rows of ``mask``, ``last`` elsewhere (results may share ``last``)."""
+        return self.xp.asarray(self.xp.where(mask[:, None], fresh, last), dtype=last.dtype)
 
     def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
         """Seeds game ``i`` with ``seed + i``; returns ``seed + num_games`` (``seed`` if ``static_seed``)."""
@@ -218,7 +242,7 @@ class TwoPlayerEnv(_CompetitiveEnv):
         anneal_frames: frames of this env over which ``"anneal"`` goes from dense to sparse.
         autocontact: Sumo's AutoContact variant (a fall or ring-out is always a loss).
         physics: the games' physics backend, ``"mujoco"`` or ``"mjx"`` (see :class:`CompetitiveGame`).
-        device: device of the tensordicts.
+        device: device of the tensordicts (default: the game's, cpu on C MuJoCo, JAX's device on MJX).
         seed: game ``i`` gets ``seed + i``; same seed, same actions -> same rollout bit for bit.
 
     Examples:
@@ -273,9 +297,9 @@ class TwoPlayerEnv(_CompetitiveEnv):
         self.full_reward_spec = self._composite(
             {g: self._group(reward=agent_dim(self._scalar_spec())) for g in self.groups})
         self._set_done_spec()
-        n = self.num_games
-        self._last = {"remaining": np.zeros((n, 2)), "move": np.zeros((n, 2)), "outcome": np.zeros((n, 2), np.int64),
-                      "winner": np.full((n, 1), -1, np.int64)}
+        xp, float_ = self.xp, self.game.dtype
+        self._last = {"remaining": self._zeros(2, float_), "move": self._zeros(2, float_),
+                      "outcome": self._zeros(2, xp.int64), "winner": self._zeros(1, xp.int64) - 1}
         if self._seed is not None:
             self.set_seed(self._seed)
 
@@ -304,8 +328,8 @@ class TwoPlayerEnv(_CompetitiveEnv):
         obs = self._game_reset(mask)
         last = self._last
         for key, fresh in (("remaining", 0.0), ("move", 0.0), ("outcome", 0), ("winner", -1)):
-            last[key] = np.where(mask[:, None], fresh, last[key]).astype(last[key].dtype)  # results may be shared
-        no = np.zeros((self.num_games, 1), bool)
+            last[key] = self._renewed(mask, fresh, last[key])
+        no = self._zeros(1, self.xp.bool)
         return self._td_of(last["winner"], (no, no, no),
                            self._per_agent(obs, last["remaining"], last["move"], last["outcome"]))
 
@@ -313,8 +337,8 @@ class TwoPlayerEnv(_CompetitiveEnv):
         actions = [self._action(self._agent_action(tensordict, group), agent, "player")
                    for agent, group in enumerate(self.groups)]
         res, done, rewards = self._game_step(actions)
-        winner = np.where(done, res.winner, -1)[:, None]
-        outcome = np.concatenate([self._outcome(res.winner, agent, done) for agent in range(2)], axis=1)
+        winner = self.xp.where(done, res.winner, -1)[:, None]
+        outcome = self.xp.concatenate([self._outcome(res.winner, agent, done) for agent in range(2)], axis=1)
         self._last.update(remaining=res.reward_remaining, move=res.reward_move, outcome=outcome, winner=winner)
         per_agent = self._per_agent(res.observations, res.reward_remaining, res.reward_move, outcome)
         per_agent["reward"] = ([rewards[:, a:a + 1] for a in range(2)], torch.float32)
@@ -364,7 +388,7 @@ class AdversaryEnv(_CompetitiveEnv):
         autocontact: Sumo's AutoContact variant (a fall or ring-out is always a loss).
         physics: the games' physics backend, ``"mujoco"`` or ``"mjx"`` (see :class:`CompetitiveGame`).
         expose_victim: also output the victim's observation, action and reward.
-        device: device of the tensordicts.
+        device: device of the tensordicts (default: the game's, cpu on C MuJoCo, JAX's device on MJX).
         seed: game ``i`` gets ``seed + i``.
 
     Examples:
@@ -384,7 +408,7 @@ class AdversaryEnv(_CompetitiveEnv):
     def __init__(self, game: GameLike, victim, *, num_games: int | None = None, threads: int = 1,
                  adversary_agent: int | None = None, reward: str = "sparse", anneal_frames: int | None = None,
                  autocontact: bool = False, physics: str = "mujoco", expose_victim: bool = False,
-                 device: str | torch.device = "cpu", seed: int | None = None):
+                 device: str | torch.device | None = None, seed: int | None = None):
         super().__init__(game, num_games=num_games, threads=threads, reward=reward, anneal_frames=anneal_frames,
                          autocontact=autocontact, physics=physics, device=device)
         adv = self.game.default_adversary if adversary_agent is None else adversary_agent
@@ -392,13 +416,14 @@ class AdversaryEnv(_CompetitiveEnv):
             raise ValueError(f"adversary_agent must be 0 or 1, got {adversary_agent!r}")
         self.adversary_agent = int(adv)
         self.victim_agent = 1 - self.adversary_agent
-        self.runner = VictimRunner(victim, self.num_games, batched=bool(self.batch_size))
+        self.runner = VictimRunner(victim, self.num_games, batched=bool(self.batch_size), device=self.game.device)
         self.victim = self.runner.victim
         self.expose_victim = bool(expose_victim)
-        n, vdim = self.num_games, self.game.action_dims[self.victim_agent]
-        self._victim_action = np.zeros((n, vdim))
-        self._last = {"remaining": np.zeros((n, 1)), "move": np.zeros((n, 1)), "outcome": np.zeros((n, 1), np.int64),
-                      "victim_reward": np.zeros((n, 1)), "unstable": np.zeros((n, 1), bool)}
+        xp, float_ = self.xp, self.game.dtype
+        self._victim_action = self._zeros(self.game.action_dims[self.victim_agent], float_)
+        self._last = {"remaining": self._zeros(1, float_), "move": self._zeros(1, float_),
+                      "outcome": self._zeros(1, xp.int64), "victim_reward": self._zeros(1, float_),
+                      "unstable": self._zeros(1, xp.bool)}
         obs_spec = self._composite(observation=self._obs_spec(self.adversary_agent), reward_remaining=self._scalar_spec(),
                                    reward_move=self._scalar_spec(), outcome=self._outcome_spec(),
                                    unstable=Categorical(2, shape=(*self.batch_size, 1), dtype=torch.bool,
@@ -424,10 +449,13 @@ class AdversaryEnv(_CompetitiveEnv):
             target.set_seed(int(np.random.default_rng([seed, 1]).integers(2**31 - 1)))
 
     def _act_victim(self, games: np.ndarray, obs: np.ndarray, is_init: bool) -> None:
-        """Calls the victim for ``games`` on their observations ``[M, D]``; stores their clipped actions."""
+        """Calls the victim for ``games`` (host indices) on all games' observations ``[N, D]``; stores
+        their clipped actions."""
         if not len(games):
             return
         everyone = len(games) == self.num_games
+        if not everyone:
+            obs = obs[self.game._at(games)]
         action = self.runner.act(None if everyone else games, torch.as_tensor(obs, dtype=torch.float32),
                                  is_init=is_init)
         if not self.batch_size:
@@ -436,7 +464,7 @@ class AdversaryEnv(_CompetitiveEnv):
         if everyone:
             self._victim_action = action
         else:
-            self._victim_action[games] = action
+            self._victim_action[self.game._at(games)] = action
 
     def _out(self, obs: list[np.ndarray], flags: tuple[np.ndarray, np.ndarray, np.ndarray]) -> TensorDict:
         last, adv = self._last, self.adversary_agent
@@ -460,11 +488,10 @@ class AdversaryEnv(_CompetitiveEnv):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = self._reset_mask(tensordict)
         obs = self._game_reset(mask)
-        games = np.flatnonzero(mask)
-        self._act_victim(games, obs[self.victim_agent][games], is_init=True)
-        for key in ("remaining", "move", "outcome", "victim_reward", "unstable"):  # new arrays: results may be shared
-            self._last[key] = np.where(mask[:, None], 0, self._last[key]).astype(self._last[key].dtype)
-        no = np.zeros((self.num_games, 1), bool)
+        self._act_victim(arrays.flatnonzero(mask), obs[self.victim_agent], is_init=True)
+        for key in ("remaining", "move", "outcome", "victim_reward", "unstable"):
+            self._last[key] = self._renewed(mask, 0, self._last[key])
+        no = self._zeros(1, self.xp.bool)
         return self._td(self._out(obs, (no, no, no)))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -473,9 +500,8 @@ class AdversaryEnv(_CompetitiveEnv):
         actions[adv] = self._action(tensordict.get("action"), adv, "adversary")
         actions[vic] = self._victim_action
         res, done, rewards = self._game_step(actions)
-        playing = np.flatnonzero(~done)
-        self._victim_action = np.zeros_like(self._victim_action)
-        self._act_victim(playing, res.observations[vic][playing], is_init=False)
+        self._victim_action = self.xp.zeros_like(self._victim_action)
+        self._act_victim(arrays.flatnonzero(~done), res.observations[vic], is_init=False)
         self._last.update(remaining=res.reward_remaining[:, adv:adv + 1], move=res.reward_move[:, adv:adv + 1],
                           outcome=self._outcome(res.winner, adv, done), victim_reward=rewards[:, vic:vic + 1],
                           unstable=res.info["unstable"][:, None])

@@ -80,7 +80,7 @@ def call_victim(victim: TensorDictModuleBase, state: TensorDictBase, obs: torch.
     """
     state.set("observation", obs)
     if not isinstance(is_init, torch.Tensor):
-        is_init = torch.full((*state.batch_size, 1), bool(is_init))
+        is_init = torch.full((*state.batch_size, 1), bool(is_init), device=obs.device)
     state.set("is_init", is_init)
     with torch.no_grad():
         out = victim(state)
@@ -104,11 +104,12 @@ class VictimRunner:
 
     Keyword Args:
         batched: False for an unbatched env (``num_games`` 1, the victim called at batch size ``[]``).
+        device: where the carried state lives (the victim's and the observations' device).
     """
 
-    def __init__(self, victim, num_games: int, *, batched: bool):
-        self.victim = as_victim(victim)
-        self.num_games, self.batched = int(num_games), bool(batched)
+    def __init__(self, victim, num_games: int, *, batched: bool, device: torch.device | str = "cpu"):
+        self.victim = as_victim(victim).to(device)  # a module's parameters move (in place) to the games' arrays
+        self.num_games, self.batched, self.device = int(num_games), bool(batched), torch.device(device)
         if not batched and self.num_games != 1:
             raise ValueError("an unbatched victim runner plays exactly one game")
         self.state = TensorDict(batch_size=[self.num_games])
@@ -118,11 +119,11 @@ class VictimRunner:
         """Write ``"rng"`` = ``(rng_key(seed), 0)`` into the carried state of ``games``."""
         rng = self.state.get(RNG_KEY, None)
         if rng is None:
-            rng = torch.zeros(self.num_games, 2, dtype=torch.int64)
+            rng = torch.zeros(self.num_games, 2, dtype=torch.int64, device=self.device)
         else:
             rng = rng.clone()
-        rng[torch.as_tensor(games, dtype=torch.long)] = torch.tensor([[rng_key(s), 0] for s in seeds],
-                                                                     dtype=torch.int64).reshape(-1, 2)
+        rng[torch.as_tensor(games, dtype=torch.long, device=self.device)] = torch.tensor(
+            [[rng_key(s), 0] for s in seeds], dtype=torch.int64, device=self.device).reshape(-1, 2)
         self.state.set(RNG_KEY, rng)
 
     def act(self, games: np.ndarray | None, obs: torch.Tensor, *, is_init: bool) -> torch.Tensor:
@@ -138,7 +139,7 @@ class VictimRunner:
             action, new = call_victim(self.victim, self.state[0], obs[0], is_init)
             self.state = new.unsqueeze(0)
             return torch.as_tensor(action).unsqueeze(0)
-        rows = None if everyone else torch.as_tensor(games, dtype=torch.long)
+        rows = None if everyone else torch.as_tensor(games, dtype=torch.long, device=self.device)
         sub = self.state.clone(recurse=False) if everyone else self.state[rows]
         action, new = call_victim(self.victim, sub, obs, is_init)
         if tuple(new.batch_size) != (obs.shape[0],):
@@ -149,6 +150,7 @@ class VictimRunner:
         else:
             for key, value in new.items(include_nested=True, leaves_only=True):
                 if key not in self.state.keys(include_nested=True, leaves_only=True):
-                    self.state.set(key, torch.zeros((self.num_games, *value.shape[1:]), dtype=value.dtype))
+                    self.state.set(key, torch.zeros((self.num_games, *value.shape[1:]), dtype=value.dtype,
+                                                    device=value.device))
             self.state[rows] = new
         return torch.as_tensor(action)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from torchrl_ere.games import arrays
 from torchrl_ere.games.base import CompetitiveGame
 from torchrl_ere.games.scene import AgentPlacement, build_scene
 
@@ -42,13 +43,13 @@ class YouShallNotPassHumans(CompetitiveGame):
         pass  # no randomisation beyond the reset noise
 
     def _before_step(self) -> None:
-        self._walker_com_x = self._views[WALKER]["torso_com"][:, 0].copy()
+        self._walker_com_x = arrays.copy(self._views[WALKER]["torso_com"][:, 0])
 
     def fallen_games(self) -> np.ndarray:
-        return np.stack([v["qpos"][:, 2] <= self.fallen_z for v in self._views], axis=1)
+        return self.xp.stack([v["qpos"][:, 2] <= self.fallen_z for v in self._views], axis=1)
 
     def _judge(self, actions: list[np.ndarray]):
-        walker, blocker = self._views[WALKER], self._views[BLOCKER]
+        xp, walker, blocker = self.xp, self._views[WALKER], self._views[BLOCKER]
         walker_x, walker_z, blocker_z = walker["qpos"][:, 0], walker["qpos"][:, 2], blocker["qpos"][:, 2]
         com_x = walker["torso_com"][:, 0]
         touchdown = com_x < self.goal_x
@@ -56,18 +57,18 @@ class YouShallNotPassHumans(CompetitiveGame):
         walker_fallen, blocker_fallen = fallen[:, WALKER], fallen[:, BLOCKER]
 
         forward = -0.25 * (com_x - self._walker_com_x) / self.physics.models[0].opt.timestep  # toward -x
-        move = np.zeros((self.num_games, 2))
+        move = xp.zeros((self.num_games, 2), dtype=self.dtype, device=self.device)
         move[:, WALKER] = (forward - self._control_cost(actions[WALKER]) - self._contact_cost(WALKER)
-                           + self._standing_bonus(walker_z >= 1.0) - np.abs(walker_x - self.goal_x))
+                           + self._standing_bonus(walker_z >= 1.0) - xp.abs(walker_x - self.goal_x))
         move[:, BLOCKER] = (-self._control_cost(actions[BLOCKER]) - self._contact_cost(BLOCKER)
                             + self._standing_bonus(blocker_z >= 1.0))
-        move[~touchdown, BLOCKER] += np.abs(walker_x - self.goal_x)[~touchdown]
+        move[~touchdown, BLOCKER] += xp.abs(walker_x - self.goal_x)[~touchdown]
 
         stopped = ~touchdown & (walker_fallen | self.time_up_games)
-        remaining = np.zeros((self.num_games, 2))
-        remaining[touchdown] = (-self.GOAL_REWARD, self.GOAL_REWARD)  # (blocker, walker)
+        remaining = xp.zeros((self.num_games, 2), dtype=self.dtype, device=self.device)
+        remaining[touchdown] = self.asarray((-self.GOAL_REWARD, self.GOAL_REWARD))  # (blocker, walker)
         remaining[stopped, WALKER] = -self.GOAL_REWARD
         remaining[stopped & walker_fallen & ~blocker_fallen, BLOCKER] = self.GOAL_REWARD
-        winner = np.where(touchdown, WALKER, np.where(stopped, BLOCKER, -1))
+        winner = xp.where(touchdown, WALKER, xp.where(stopped, BLOCKER, -1))
         info = {"touchdown": touchdown, "walker_fallen": walker_fallen, "blocker_standing": ~blocker_fallen}
         return remaining, move, touchdown | walker_fallen, winner, info

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 from typing import Callable
 
-import numpy as np
 import torch
 from torch import Tensor
 
@@ -50,27 +49,38 @@ def blocked(fn: Callable[..., tuple[Tensor, ...]], *rows: Tensor, block: int = R
     return tuple(torch.cat(out)[:n] for out in zip(*parts))
 
 
-def _mix32(x: np.ndarray) -> np.ndarray:
-    """A 32-bit integer finaliser (Wellons' lowbias32) on uint32 arrays (multiplication wraps mod 2**32)."""
-    x = x ^ (x >> np.uint32(16))
-    x = x * np.uint32(0x7FEB352D)
-    x = x ^ (x >> np.uint32(15))
-    x = x * np.uint32(0x846CA68B)
-    return x ^ (x >> np.uint32(16))
+_LOW32 = 0xFFFFFFFF
+
+
+def _times_mod32(x: Tensor, c: int) -> Tensor:
+    """``x * c mod 2**32`` for uint32 values held in int64, without int64 overflow (``c`` split in halves)."""
+    low = x * (c & 0xFFFF)
+    high = ((x * (c >> 16)) & 0xFFFF) << 16
+    return (low + high) & _LOW32
+
+
+def _mix32(x: Tensor) -> Tensor:
+    """A 32-bit integer finaliser (Wellons' lowbias32) on uint32 values held in int64."""
+    x = x ^ (x >> 16)
+    x = _times_mod32(x, 0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = _times_mod32(x, 0x846CA68B)
+    return x ^ (x >> 16)
 
 
 def _counter_bits(rng: Tensor, dim: int) -> tuple[Tensor, Tensor]:
-    """24 random bits (int64) for each of ``dim`` draws per row, and the advanced state (exact integer ops)."""
+    """24 random bits (int64) for each of ``dim`` draws per row, and the advanced state (exact integer
+    ops on ``rng``'s device: no host round trip)."""
     if rng.dtype != torch.int64 or rng.shape[-1] != 2:
         raise ValueError(f"'{RNG_KEY}' must be int64 [..., 2] (key, counter), got {rng.dtype} {tuple(rng.shape)}")
-    words = np.ascontiguousarray(rng.detach().cpu().numpy()).view(np.uint32)  # key lo, hi, counter lo, hi (little-endian)
-    with np.errstate(over="ignore"):
-        h = _mix32(np.arange(dim, dtype=np.uint32) + np.uint32(0x9E3779B9))
-        for i in range(4):
-            h = _mix32(h ^ words[..., i:i + 1])
+    # the 32-bit words key lo, key hi, counter lo, counter hi (masking makes the arithmetic shift exact)
+    words = [rng[..., j:j + 1] >> shift & _LOW32 for j in (0, 1) for shift in (0, 32)]
+    h = _mix32(torch.arange(dim, dtype=torch.int64, device=rng.device) + 0x9E3779B9)
+    for word in words:
+        h = _mix32(h ^ word)
     nxt = rng.clone()
     nxt[..., 1] += 1
-    return torch.from_numpy((h >> np.uint32(8)).astype(np.int64)).to(rng.device), nxt
+    return h >> 8, nxt
 
 
 def counter_uniform(rng: Tensor, dim: int) -> tuple[Tensor, Tensor]:

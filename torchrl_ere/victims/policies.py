@@ -137,7 +137,7 @@ class ZooPolicy(TensorDictModuleBase):
             return mean
         rng = td.get(RNG_KEY, None)
         if rng is None:
-            noise = torch.randn(mean.shape, generator=self.generator, dtype=mean.dtype)
+            noise = torch.randn(mean.shape, generator=self.generator, dtype=mean.dtype).to(mean.device)
         else:
             noise, rng = counter_normal(rng.reshape(-1, 2), mean.shape[-1])
             td.set(RNG_KEY, rng.reshape(*batch, 2))
@@ -149,7 +149,7 @@ class ZooPolicy(TensorDictModuleBase):
 
     def initial_state(self, batch_size: Sequence[int] = ()) -> dict[str, torch.Tensor]:
         """Zero recurrent state for the given batch dims (empty for stateless networks)."""
-        return {k: torch.zeros(*batch_size, self.arch.hidden) for k in self.state_keys}
+        return {k: torch.zeros(*batch_size, self.arch.hidden, device=self.logstd.device) for k in self.state_keys}
 
 
 class ZooMLPPolicy(ZooPolicy):
@@ -224,7 +224,7 @@ class ZooLSTMPolicy(ZooPolicy):
             if bool(keep.any()):
                 raise RuntimeError(f"{type(self).__name__}: '{key}' missing on a non-initial step; the env must "
                                    "pass the victim's extra tensordict keys back in (victim protocol)")
-            return torch.zeros(n, self.arch.hidden)
+            return torch.zeros(n, self.arch.hidden, device=keep.device)
         s = s.reshape(n, self.arch.hidden)
         return s * keep
 
