@@ -11,7 +11,11 @@ and ``runs/<job>/`` (each run's metrics, Hydra config and evaluation, without ch
 ``python -m torchrl_ere.report <out>/runs`` rebuilds the report.
 
 The grid runs in pieces: ``--continue`` trains every run of ``--runs-dir`` on (``resume=true``) up to
-``--frames``, which may exceed the frames it was started with, and evaluates again.
+``--frames``, which may exceed the frames it was started with, and evaluates again. Each stage also
+leaves ``<out>/continuation/`` (every run's final checkpoint, without ERE's held fragments, and the
+sweep's ``multirun.yaml``), replacing the previous stage's: with it and ``<out>/runs`` a fresh machine
+with only the repository continues the grid (``--continue`` with a ``--runs-dir`` that does not exist
+rebuilds it from them).
 
 Run: ``python benchmarks/bench_study.py --game YouShallNotPassHumans --frames 655360 --runs-dir <dir>``.
 """
@@ -126,8 +130,29 @@ def method_of(run) -> str | None:
     return next((o.partition("=")[2] for o in run.overrides if o.lstrip("+~").startswith("method=")), None)
 
 
+#: What each run's metrics say about its trained data and, for ERE, its revision (means over the run's
+#: iterations, and over its last tenth): how old the trained steps were, how many were revised, by how much.
+DIAGNOSTICS = ("train/stale_0", "train/stale_1", "train/stale_2", "train/stale_3plus", "train/mean_age",
+               "ere/revised_frac", "ere/trained_revised_frac", "ere/delta_mean", "ere/delta_abs_mean", "ere/h_mean",
+               "ere/win_frac", "ere/memory_loss", "ere/mean_revision", "train/episode_length")
+
+
+def diagnostics(rows: list[dict]) -> dict:
+    import math
+    import statistics
+
+    def mean(values):
+        values = [v for v in values if v is not None and not math.isnan(v)]
+        return round(statistics.fmean(values), 4) if values else None
+
+    last = rows[-max(1, len(rows) // 10):]
+    return {key: {"run": mean(r.get(key) for r in rows), "last_tenth": mean(r.get(key) for r in last)}
+            for key in DIAGNOSTICS if any(key in r for r in rows)}
+
+
 def describe(run, episodes: int) -> dict:
-    """One ``reporting.Run``: its method, seed, frames, training wall time and speed, and its evaluation."""
+    """One ``reporting.Run``: its method, seed, frames, training wall time and speed, its evaluation and
+    the :data:`DIAGNOSTICS` of its metrics."""
     rows = metrics(run.path)
     train_s = sum(r["time/iteration"] for r in rows)
     frames = int(rows[-1]["train/frames"])
@@ -138,7 +163,7 @@ def describe(run, episodes: int) -> dict:
             "hours_for_20M_frames": round(PAPER_FRAMES / (frames / train_s) / 3600, 1),
             "best_training_win_rate": max(r["train/win_rate"] for r in rows),
             "final_training_win_rate": rows[-1]["train/win_rate"],
-            "eval_s": round(eval_s, 1), "evaluation": evaluation}
+            "eval_s": round(eval_s, 1), "evaluation": evaluation, "diagnostics": diagnostics(rows)}
 
 
 def publish(runs: list[Path], out: Path) -> None:
@@ -148,6 +173,30 @@ def publish(runs: list[Path], out: Path) -> None:
         (dest / ".hydra").mkdir(parents=True, exist_ok=True)
         for name in ("metrics.jsonl", ".hydra/overrides.yaml", ".hydra/config.yaml", *(p.name for p in run.glob("eval*.json"))):
             shutil.copyfile(run / name, dest / name)
+
+
+def save_continuation(runs: list[Path], runs_dir: Path, out: Path) -> int:
+    """Replace ``out/continuation`` with each run's checkpoint and the sweep's ``multirun.yaml``; its bytes."""
+    dest = out / "continuation"
+    shutil.rmtree(dest, ignore_errors=True)
+    dest.mkdir(parents=True)
+    shutil.copyfile(runs_dir / "multirun.yaml", dest / "multirun.yaml")
+    for run in runs:
+        shutil.copyfile(run / "checkpoint.pt", dest / f"{run.name}.pt")
+    return sum(p.stat().st_size for p in dest.iterdir())
+
+
+def restore_continuation(out: Path, runs_dir: Path) -> None:
+    """Rebuild ``runs_dir`` from the published runs (metrics, Hydra config) and ``out/continuation``."""
+    source = out / "continuation"
+    if not (source / "multirun.yaml").is_file():
+        raise SystemExit(f"{runs_dir} does not exist and {source} holds no continuation state to rebuild it from")
+    shutil.copytree(out / "runs", runs_dir)
+    shutil.copyfile(source / "multirun.yaml", runs_dir / "multirun.yaml")
+    for checkpoint in source.glob("*.pt"):
+        if not (runs_dir / checkpoint.stem).is_dir():
+            raise SystemExit(f"{checkpoint} has no published run {out / 'runs' / checkpoint.stem}")
+        shutil.copyfile(checkpoint, runs_dir / checkpoint.stem / "checkpoint.pt")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -169,6 +218,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="train the runs of --runs-dir on to --frames (resume=true) instead of starting a sweep")
     args = parser.parse_args(argv)
     args.runs_dir = args.runs_dir.resolve()
+    if args.resume and not args.runs_dir.exists():  # a fresh machine: the runs come from the repository
+        if args.game is None and args.out is None:
+            raise SystemExit(f"{args.runs_dir} does not exist: give --game (or --out) to rebuild it from the published study")
+        restore_continuation((args.out or RESULTS / f"study_{args.game}").resolve(), args.runs_dir)
     if args.resume:  # the results folder is named after the runs' game, never a default's
         import yaml
 
@@ -209,6 +262,7 @@ def main(argv: list[str] | None = None) -> int:
 
     out.mkdir(parents=True, exist_ok=True)
     publish(runs, out)
+    continuation_bytes = save_continuation(runs, args.runs_dir, out)
     shown_out = out.relative_to(REPO) if out.is_relative_to(REPO) else out  # the report's header names it
     report = [sys.executable, "-m", "torchrl_ere.report", str(shown_out / "runs"), "--out", str(out)]
     subprocess.run(report, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
@@ -237,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs_training_s_sum": round(sum(d["train_s"] for d in described), 1),
         "runs_evaluation_s_sum": round(sum(d["eval_s"] for d in described), 1),
         "core_hours": round(sum(d["train_s"] + d["eval_s"] for d in described) / 3600, 2),
+        "continuation_mb": round(continuation_bytes / 1e6, 1),
         "paper_best_percent": PAPER_BEST[args.game],
         "evaluations": evaluation_rows(find_runs(out / "runs")).to_dict("records"),
         "runs": described,
