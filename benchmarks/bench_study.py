@@ -12,8 +12,8 @@ and ``runs/<job>/`` (each run's metrics, Hydra config and evaluation, without ch
 
 The grid runs in pieces: ``--continue`` trains every run of ``--runs-dir`` on (``resume=true``) up to
 ``--frames``, which may exceed the frames it was started with, and evaluates again. Each stage also
-leaves ``<out>/continuation/`` (every run's final checkpoint, without ERE's held fragments, and the
-sweep's ``multirun.yaml``), replacing the previous stage's: with it and ``<out>/runs`` a fresh machine
+leaves ``<out>/continuation/`` (every run's final checkpoint, without ERE's held fragments, xz-compressed,
+and the sweep's ``multirun.yaml``), replacing the previous stage's: with it and ``<out>/runs`` a fresh machine
 with only the repository continues the grid (``--continue`` with a ``--runs-dir`` that does not exist
 rebuilds it from them).
 
@@ -176,13 +176,17 @@ def publish(runs: list[Path], out: Path) -> None:
 
 
 def save_continuation(runs: list[Path], runs_dir: Path, out: Path) -> int:
-    """Replace ``out/continuation`` with each run's checkpoint and the sweep's ``multirun.yaml``; its bytes."""
+    """Replace ``out/continuation`` with each run's checkpoint (``<job>.pt.xz``: float weights and Adam
+    moments compress by about a tenth) and the sweep's ``multirun.yaml``; its bytes."""
+    import lzma
+
     dest = out / "continuation"
     shutil.rmtree(dest, ignore_errors=True)
     dest.mkdir(parents=True)
     shutil.copyfile(runs_dir / "multirun.yaml", dest / "multirun.yaml")
     for run in runs:
-        shutil.copyfile(run / "checkpoint.pt", dest / f"{run.name}.pt")
+        with open(run / "checkpoint.pt", "rb") as src, lzma.open(dest / f"{run.name}.pt.xz", "wb", preset=6) as dst:
+            shutil.copyfileobj(src, dst)
     return sum(p.stat().st_size for p in dest.iterdir())
 
 
@@ -193,10 +197,14 @@ def restore_continuation(out: Path, runs_dir: Path) -> None:
         raise SystemExit(f"{runs_dir} does not exist and {source} holds no continuation state to rebuild it from")
     shutil.copytree(out / "runs", runs_dir)
     shutil.copyfile(source / "multirun.yaml", runs_dir / "multirun.yaml")
-    for checkpoint in source.glob("*.pt"):
-        if not (runs_dir / checkpoint.stem).is_dir():
-            raise SystemExit(f"{checkpoint} has no published run {out / 'runs' / checkpoint.stem}")
-        shutil.copyfile(checkpoint, runs_dir / checkpoint.stem / "checkpoint.pt")
+    import lzma
+
+    for checkpoint in source.glob("*.pt.xz"):
+        job = checkpoint.name.removesuffix(".pt.xz")
+        if not (runs_dir / job).is_dir():
+            raise SystemExit(f"{checkpoint} has no published run {out / 'runs' / job}")
+        with lzma.open(checkpoint, "rb") as src, open(runs_dir / job / "checkpoint.pt", "wb") as dst:
+            shutil.copyfileobj(src, dst)
 
 
 def main(argv: list[str] | None = None) -> int:

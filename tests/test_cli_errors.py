@@ -191,5 +191,5 @@ def test_help_works_for_every_command(command, tmp_path):
             assert listed["method"] == "ere, ere_fresh, guo, necsa, ppo, wu" and "jsonl" in listed["logger"]
         else:
             assert listed == {"mode": "dual, single", "objective": "ppo", "ppo": "default",
-                              "logger": "csv, jsonl, tensorboard, wandb", "experiment": "default, paper, smoke"}
+                              "logger": "csv, jsonl, tensorboard, wandb", "experiment": "default, gpu, paper, smoke"}
         assert res.stdout.startswith(f"python -m {command} ")

@@ -1,0 +1,64 @@
+"""The study's continuation state (benchmarks/bench_study.py): what one stage leaves in the repository
+rebuilds, on a fresh machine, the run folders the next stage resumes, byte for byte."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def study(monkeypatch):
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))  # bench_study imports bench_learning
+    spec = importlib.util.spec_from_file_location("bench_study", REPO / "benchmarks" / "bench_study.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _sweep(root: Path) -> list[Path]:
+    root.mkdir(parents=True)
+    (root / "multirun.yaml").write_text("hydra: {overrides: {task: [method=ppo], hydra: [a, hydra.mode=MULTIRUN]}}\n")
+    runs = []
+    for job in ("0", "1"):
+        run = root / job
+        (run / ".hydra").mkdir(parents=True)
+        (run / "metrics.jsonl").write_text(f'{{"train/frames": 16384.0, "job": {job}}}\n')
+        for name in ("overrides.yaml", "config.yaml"):
+            (run / ".hydra" / name).write_text(f"job: {job}\n")
+        (run / "eval500.json").write_text("{}\n")
+        (run / "checkpoint.pt").write_bytes(os.urandom(4096) + bytes(60_000))  # noise and zeros: both must survive
+        runs.append(run)
+    return runs
+
+
+def test_continuation_state_rebuilds_the_runs(study, tmp_path):
+    runs = _sweep(tmp_path / "sweep")
+    out = tmp_path / "results"
+    study.publish(runs, out)
+    size = study.save_continuation(runs, tmp_path / "sweep", out)
+    stored = sorted(p.name for p in (out / "continuation").iterdir())
+    assert stored == ["0.pt.xz", "1.pt.xz", "multirun.yaml"]
+    assert size == sum(p.stat().st_size for p in (out / "continuation").iterdir()) < 2 * 64_096
+
+    fresh = tmp_path / "fresh" / "sweep"
+    study.restore_continuation(out, fresh)
+    assert [r.name for r in study.run_dirs(fresh)] == ["0", "1"]
+    for run in runs:
+        for name in ("checkpoint.pt", "metrics.jsonl", ".hydra/config.yaml", ".hydra/overrides.yaml"):
+            assert (fresh / run.name / name).read_bytes() == (run / name).read_bytes(), name
+    assert (fresh / "multirun.yaml").read_bytes() == (tmp_path / "sweep" / "multirun.yaml").read_bytes()
+
+    runs[0].joinpath("checkpoint.pt").write_bytes(b"stage two")  # the next stage replaces the state
+    study.save_continuation(runs[:1], tmp_path / "sweep", out)
+    assert sorted(p.name for p in (out / "continuation").iterdir()) == ["0.pt.xz", "multirun.yaml"]
+
+
+def test_restore_without_state_fails_loudly(study, tmp_path):
+    with pytest.raises(SystemExit, match="holds no continuation state"):
+        study.restore_continuation(tmp_path / "results", tmp_path / "sweep")
