@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import math
 import os
 import subprocess
@@ -28,6 +30,8 @@ GROUPS = ("env", "victim", "revision", "memory", "objective", "ppo", "logger", "
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = CONFIG_DIR
+
+HAVE_MJX = all(importlib.util.find_spec(m) for m in ("jax", "mujoco.mjx"))
 
 
 def composed(*overrides: str):
@@ -100,6 +104,10 @@ def test_every_option_of_every_group_composes_and_validates(group, fake_zoo):
     options = sorted(p.stem for p in (CONF / group).glob("*.yaml"))
     assert options, f"conf/{group} is empty"
     for option in options:
+        if (group, option) == ("experiment", "gpu") and not HAVE_MJX:  # it runs the games on MJX
+            with pytest.raises(ValueError, match=r'physics=mjx needs JAX and MuJoCo MJX: pip install "torchrl_ere\[mjx\]"'):
+                to_train_config(composed(f"{group}={option}"))
+            continue
         cfg = to_train_config(composed(f"{group}={option}"))
         assert isinstance(cfg, TrainConfig)
 
