@@ -150,6 +150,20 @@ def diagnostics(rows: list[dict]) -> dict:
             for key in DIAGNOSTICS if any(key in r for r in rows)}
 
 
+def full_window(rows: list[dict], run: Path) -> list[dict]:
+    """The rows whose rolling rates cover a full window of episodes (the first batches' rates, over a few
+    episodes, would make a "best" of chance)."""
+    import yaml
+
+    window = yaml.safe_load((run / ".hydra" / "config.yaml").read_text())["experiment"]["window"]
+    seen, full = 0, []
+    for r in rows:
+        seen += r.get("train/episodes", 0)
+        if seen >= window:
+            full.append(r)
+    return full or rows[-1:]
+
+
 def describe(run, episodes: int) -> dict:
     """One ``reporting.Run``: its method, seed, frames, training wall time and speed, its evaluation and
     the :data:`DIAGNOSTICS` of its metrics."""
@@ -161,7 +175,7 @@ def describe(run, episodes: int) -> dict:
     return {"job": run.path.name, "method": method_of(run), "seed": run.seed, "frames": frames,
             "iterations": len(rows), "train_s": round(train_s, 1), "frames_per_s": round(frames / train_s, 1),
             "hours_for_20M_frames": round(PAPER_FRAMES / (frames / train_s) / 3600, 1),
-            "best_training_win_rate": max(r["train/win_rate"] for r in rows),
+            "best_training_win_rate": max(r["train/win_rate"] for r in full_window(rows, run.path)),
             "final_training_win_rate": rows[-1]["train/win_rate"],
             "eval_s": round(eval_s, 1), "evaluation": evaluation, "diagnostics": diagnostics(rows)}
 

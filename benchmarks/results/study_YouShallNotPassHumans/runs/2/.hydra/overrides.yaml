@@ -1,0 +1,10 @@
+- env=YouShallNotPassHumans
+- method=ppo
+- seed=2
+- victim.spec=zoo\:1
+- experiment.total_frames=2490368
+- experiment.frames_per_batch=16384
+- experiment.games_per_worker=128
+- experiment.threads_per_worker=1
+- experiment.threads=1
+- experiment.progress_bar=False
