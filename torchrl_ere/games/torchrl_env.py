@@ -20,12 +20,13 @@ game ``i`` of a batched env plays bit for bit what an unbatched env seeded ``s +
 
 Training rewards: :mod:`torchrl_ere.games.rewards` (``frames`` counts this env's frames, N per step).
 
+Games are given by name (the env builds them itself, so ``functools.partial(AdversaryEnv,
+"SumoAnts", victim)`` pickles into ``ParallelEnv`` workers), as an instance, or as a factory.
+
 The env keeps its bookkeeping in the game's arrays (``game.xp``): numpy on C MuJoCo, converted to
 tensors of the env's device at the output; torch on MJX's device, where ``device`` should be that
 device so that nothing crosses to the host but the done and reset masks (which index the victims'
 per-game state and the per-game reset generators).
-Games are given by name (the env builds them itself, so ``functools.partial(AdversaryEnv,
-"SumoAnts", victim)`` pickles into ``ParallelEnv`` workers), as an instance, or as a factory.
 """
 
 from __future__ import annotations
@@ -144,8 +145,6 @@ class _CompetitiveEnv(EnvBase):
         """Validated, clipped actions ``[M, A]`` for ``agent`` as game arrays (float64 numpy on C MuJoCo);
         fails loudly on bad shapes and NaNs."""
         xp = self.xp
-        if xp is np and isinstance(action, torch.Tensor):
-            action = action.detach().cpu().numpy()
         action = self.game.asarray(action)
         dim = self.game.action_dims[agent]
         if not self.batch_size:
