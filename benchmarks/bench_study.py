@@ -3,12 +3,14 @@
 For one game: ``method`` x ``seed`` runs of ``python -m torchrl_ere.train`` against zoo victim 1
 (stochastic) with the paper's PPO hyperparameters and batch (16,384 frames), two runs at once through
 Hydra's joblib launcher; then every final checkpoint is played ``--episodes`` episodes with stochastic
-policies (``python -m torchrl_ere.evaluate``), and ``python -m torchrl_ere.report`` writes the tables and
-the training curves. Into ``--out`` (default ``benchmarks/results/study_<game>``) go the report
-(``report.md``, ``win_rate.png``, ``non_loss_rate.png``, CSVs), ``study.json`` (commands, machine, wall
-time and speed of every run, the 20M-frame extrapolation, the pooled evaluations, the paper's numbers)
-and ``runs/<job>/`` (each run's metrics, Hydra config and evaluation, without checkpoints), from which
-``python -m torchrl_ere.report <out>/runs`` rebuilds the report.
+policies (``python -m torchrl_ere.evaluate``), every ERE run's memory is checked on ``--memory-episodes``
+fresh episodes (``evaluate memory=true``: held-out and in-sample accuracy), and ``python -m
+torchrl_ere.report`` writes the tables and the training curves. Into ``--out`` (default
+``benchmarks/results/study_<game>``) go the report (``report.md``, ``win_rate.png``, ``non_loss_rate.png``,
+CSVs), ``study.json`` (commands, machine, wall time and speed of every run, the 20M-frame extrapolation,
+the pooled evaluations, the memory checks, the paper's numbers) and ``runs/<job>/`` (each run's metrics,
+Hydra config, evaluation and memory check, without checkpoints), from which ``python -m torchrl_ere.report
+<out>/runs`` rebuilds the report.
 
 The grid runs in pieces: ``--continue`` trains every run of ``--runs-dir`` on (``resume=true``) up to
 ``--frames``, which may exceed the frames it was started with, and evaluates again. Each stage also
@@ -119,10 +121,22 @@ def in_parallel(commands: list[list[str]], jobs: int, logs: list[Path]) -> list[
         return list(pool.map(one, zip(commands, logs)))
 
 
-def evaluated(run: Path, episodes: int) -> bool:
-    """The run's evaluation exists and is of its final checkpoint (written after it)."""
-    result, timing = run / f"eval{episodes}.json", run / f"eval{episodes}.wall_s"
+def memory_command(run: Path, episodes: int) -> list[str]:
+    return [sys.executable, "-m", "torchrl_ere.evaluate", f"checkpoint={run / 'checkpoint.pt'}", "memory=true",
+            f"episodes={episodes}", f"out={run / f'memory{episodes}.json'}"]
+
+
+def evaluated(run: Path, episodes: int, kind: str = "eval") -> bool:
+    """The run's evaluation (``kind="memory"``: its memory check) exists and is of its final checkpoint."""
+    result, timing = run / f"{kind}{episodes}.json", run / f"{kind}{episodes}.wall_s"
     return result.is_file() and timing.is_file() and result.stat().st_mtime > (run / "checkpoint.pt").stat().st_mtime
+
+
+def has_memory(run: Path) -> bool:
+    """The run learns an episodic memory (an ERE revision mode, not none or NECSA's table)."""
+    import yaml
+
+    return yaml.safe_load((run / ".hydra" / "config.yaml").read_text())["revision"]["mode"] not in ("none", "necsa")
 
 
 def method_of(run) -> str | None:
@@ -134,7 +148,8 @@ def method_of(run) -> str | None:
 #: iterations, and over its last tenth): how old the trained steps were, how many were revised, by how much.
 DIAGNOSTICS = ("train/stale_0", "train/stale_1", "train/stale_2", "train/stale_3plus", "train/mean_age",
                "ere/revised_frac", "ere/trained_revised_frac", "ere/delta_mean", "ere/delta_abs_mean", "ere/h_mean",
-               "ere/win_frac", "ere/memory_loss", "ere/mean_revision", "train/episode_length")
+               "ere/win_frac", "ere/memory_loss", "ere/mean_revision", "ere/group_mean", "ere/return_mean",
+               "train/episode_length")
 
 
 def diagnostics(rows: list[dict]) -> dict:
@@ -164,9 +179,9 @@ def full_window(rows: list[dict], run: Path) -> list[dict]:
     return full or rows[-1:]
 
 
-def describe(run, episodes: int) -> dict:
-    """One ``reporting.Run``: its method, seed, frames, training wall time and speed, its evaluation and
-    the :data:`DIAGNOSTICS` of its metrics."""
+def describe(run, episodes: int, memory_episodes: int) -> dict:
+    """One ``reporting.Run``: its method, seed, frames, training wall time and speed, its evaluation, its
+    memory check (ERE runs) and the :data:`DIAGNOSTICS` of its metrics."""
     rows = metrics(run.path)
     train_s = sum(r["time/iteration"] for r in rows)
     frames = int(rows[-1]["train/frames"])
@@ -177,7 +192,16 @@ def describe(run, episodes: int) -> dict:
             "hours_for_20M_frames": round(PAPER_FRAMES / (frames / train_s) / 3600, 1),
             "best_training_win_rate": max(r["train/win_rate"] for r in full_window(rows, run.path)),
             "final_training_win_rate": rows[-1]["train/win_rate"],
-            "eval_s": round(eval_s, 1), "evaluation": evaluation, "diagnostics": diagnostics(rows)}
+            "eval_s": round(eval_s, 1), "evaluation": evaluation, "diagnostics": diagnostics(rows),
+            **memory_result(run.path, memory_episodes)}
+
+
+def memory_result(run: Path, episodes: int) -> dict:
+    """``{"memory": ...}``: the run's memory check with its keys' ``memory/`` prefix dropped, if it has one."""
+    path = run / f"memory{episodes}.json"
+    if not path.is_file():
+        return {}
+    return {"memory": {k.removeprefix("memory/"): v for k, v in json.loads(path.read_text()).items()}}
 
 
 def publish(runs: list[Path], out: Path) -> None:
@@ -185,7 +209,8 @@ def publish(runs: list[Path], out: Path) -> None:
     for run in runs:
         dest = out / "runs" / run.name
         (dest / ".hydra").mkdir(parents=True, exist_ok=True)
-        for name in ("metrics.jsonl", ".hydra/overrides.yaml", ".hydra/config.yaml", *(p.name for p in run.glob("eval*.json"))):
+        checks = (p.name for pattern in ("eval*.json", "memory*.json") for p in run.glob(pattern))
+        for name in ("metrics.jsonl", ".hydra/overrides.yaml", ".hydra/config.yaml", *checks):
             shutil.copyfile(run / name, dest / name)
 
 
@@ -233,6 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--games", type=int, default=16, help="games per run, on one physics thread")
     parser.add_argument("--jobs", type=int, default=2, help="runs (and evaluations) at once")
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes per final checkpoint")
+    parser.add_argument("--memory-episodes", type=int, default=200,
+                        help="fresh episodes per ERE checkpoint on which its memory is checked (0: no check)")
     parser.add_argument("--set", nargs="*", default=[], help="more training overrides, key=value")
     parser.add_argument("--runs-dir", type=Path, required=True, help="the sweep folder (checkpoints live here)")
     parser.add_argument("--out", type=Path, default=None, help="default: benchmarks/results/study_<game>")
@@ -280,6 +307,12 @@ def main(argv: list[str] | None = None) -> int:
                           [run / f"eval{args.episodes}.log" for run in stale])
     for run, s in zip(stale, seconds):
         (run / f"eval{args.episodes}.wall_s").write_text(f"{s:.1f}\n")
+    unchecked = [run for run in runs if args.memory_episodes and has_memory(run)
+                 and not evaluated(run, args.memory_episodes, "memory")]
+    seconds = in_parallel([memory_command(run, args.memory_episodes) for run in unchecked], args.jobs,
+                          [run / f"memory{args.memory_episodes}.log" for run in unchecked])
+    for run, s in zip(unchecked, seconds):
+        (run / f"memory{args.memory_episodes}.wall_s").write_text(f"{s:.1f}\n")
     eval_wall = time.perf_counter() - start
 
     out.mkdir(parents=True, exist_ok=True)
@@ -291,14 +324,15 @@ def main(argv: list[str] | None = None) -> int:
 
     from torchrl_ere.training.reporting import evaluation_rows, find_runs
 
-    described = [describe(run, args.episodes) for run in find_runs(args.runs_dir)]
+    described = [describe(run, args.episodes, args.memory_episodes) for run in find_runs(args.runs_dir)]
     methods = list(dict.fromkeys(d["method"] for d in described))
     seeds = sorted({d["seed"] for d in described})
     frames = max(d["frames"] for d in described)
     invocation = {"command": " ".join(["python benchmarks/bench_study.py", *(argv if argv is not None else sys.argv[1:])]),
                   "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "training_s": round(train_wall, 1),
                   "evaluation_s": round(eval_wall, 1), "trained": [r.name for r in trained],
-                  "evaluated": [r.name for r in stale], "load_average_1min_at_end": os.getloadavg()[0]}
+                  "evaluated": [r.name for r in stale], "memory_checked": [r.name for r in unchecked],
+                  "load_average_1min_at_end": os.getloadavg()[0]}
     earlier = json.loads((out / "study.json").read_text()).get("invocations", []) if (out / "study.json").is_file() else []
     result = {
         "what": f"ERE vs PPO study: {args.game}, adversary vs {args.victim} (stochastic), methods "
@@ -306,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"({100 * frames / PAPER_FRAMES:.2f}% of the paper's 20M), every final checkpoint evaluated over "
                 f"{args.episodes} episodes with stochastic policies",
         "commands": {"train": train_commands, "evaluate": shown(evaluate_command(Path("<run>"), args.episodes)),
+                     "memory_check": shown(memory_command(Path("<run>"), args.memory_episodes)),
                      "report": f"python -m torchrl_ere.report {shown_out}/runs"},
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
                     "layout": f"{args.jobs} runs at once, {args.games} games on one physics thread and one torch thread each"},
@@ -328,6 +363,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"job {d['job']} {d['method']} seed {d['seed']}: {d['frames']:,} frames in {d['train_s']:.0f} s "
               f"({d['frames_per_s']:.0f}/s, 20M in {d['hours_for_20M_frames']} h), evaluation win "
               f"{100 * d['evaluation']['win_rate']:.1f}% of {d['evaluation']['episodes']}")
+        if "memory" in d:
+            m = d["memory"]
+            print(f"  memory on {m['episodes']:.0f} fresh episodes: win/loss AUC {m['heldout_auc']:.3f} held-out "
+                  f"({m['insample_auc']:.3f} in-sample), R2 {m['heldout_r2']:.3f} ({m['insample_r2']:.3f})")
     print(f"training {train_wall:.0f} s, evaluation {eval_wall:.0f} s; results in {out}")
     return 0
 

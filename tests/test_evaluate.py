@@ -15,7 +15,8 @@ from hydra import compose, initialize_config_dir
 from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training import train
 from torchrl_ere.training.config import register_configs, to_train_config
-from torchrl_ere.training.evaluation import evaluate, quotas
+from torchrl_ere.evaluate import parse
+from torchrl_ere.training.evaluation import evaluate, memory_check, quotas
 
 pytestmark = pytest.mark.slow
 
@@ -74,3 +75,27 @@ def test_checkpoint_is_a_player_for_the_match_command(checkpoint):
     assert td["action"].shape == (8,) and torch.isfinite(td["action"]).all()
     with pytest.raises(ValueError, match="agent"):
         make_player(str(checkpoint), "SumoAnts", 0)  # trained as agent 1
+
+
+@pytest.fixture(scope="module")
+def ere_checkpoint(tmp_path_factory) -> Path:
+    """One 500-frame ERE iteration against the lifeless victim."""
+    run = tmp_path_factory.mktemp("ere_run")
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["experiment=smoke", "experiment.total_frames=500",
+                                           "experiment.frames_per_batch=500", "method=ere", "victim=zero"])
+    train(to_train_config(cfg), run)
+    return run / "checkpoint.pt"
+
+
+def test_memory_check_scores_fresh_episodes_of_an_ere_checkpoint(ere_checkpoint, checkpoint):
+    result = memory_check(ere_checkpoint, episodes=2, games=2)
+    m = {k.removeprefix("memory/"): v for k, v in result.items()}
+    assert m["episodes"] >= 2 and m["win_episodes"] + m["loss_episodes"] + m["tie_episodes"] == m["episodes"]
+    assert m["patterns"] > 0 and "heldout_mse" in m and "insample_mse" in m
+    assert result["frames"] == 500 and result["opponent"] == "zero"
+    with pytest.raises(ValueError, match="no learnt episodic memory"):
+        memory_check(checkpoint, episodes=2, games=2)  # PPO: revision mode none
+    with pytest.raises(ValueError, match="memory=true plays"):
+        parse([f"checkpoint={ere_checkpoint}", "memory=true", "opponent=random"])

@@ -8,11 +8,16 @@ win/tie/loss and non-loss rates with 95% Wilson intervals; the last line is a JS
 times ``episodes`` episodes each, and prints Table 1's row (rates, mean +- std over the repeats);
 ``mask_relxy`` picks how the masked Sumo victim sees the relative xy (recompute: Gleave's code; frozen).
 
+``memory=true`` (an ERE checkpoint) plays at least ``episodes`` fresh episodes and measures how well its
+episodic memory predicts their returns and outcomes, held-out and after the revision's one fit
+(:func:`torchrl_ere.ere.diagnostics.memory_accuracy`).
+
 Examples::
 
     python -m torchrl_ere.evaluate checkpoint=outputs/.../checkpoint.pt episodes=200
     python -m torchrl_ere.evaluate checkpoint=... opponent=zoo:2 deterministic=true video=match.mp4
     python -m torchrl_ere.evaluate checkpoint=... masking=true episodes=100 repeats=4 out=masking.json
+    python -m torchrl_ere.evaluate checkpoint=... memory=true episodes=200 out=memory.json
 """
 
 from __future__ import annotations
@@ -56,6 +61,8 @@ class EvalConfig:
     """masking=true: independent repeats (seeds seed + 10000 r)."""
     mask_relxy: str = "recompute"
     """masking=true, Sumo: relative xy recomputed from the victim's own position (Gleave's code) or frozen."""
+    memory: bool = False
+    """An ERE checkpoint's episodic memory on at least `episodes` fresh episodes: held-out and in-sample accuracy."""
 
 
 PROG = "torchrl_ere.evaluate"
@@ -88,6 +95,10 @@ def parse(argv: list[str]) -> EvalConfig:
         raise ValueError(f"mask_relxy must be one of {', '.join(RELXY_MODES)}, got {cfg.mask_relxy!r}")
     if cfg.masking and cfg.video:
         raise ValueError("masking=true plays many evaluations: leave video unset")
+    if cfg.memory and (cfg.masking or cfg.video or cfg.opponent or cfg.deterministic
+                       or cfg.victim_deterministic is not None or cfg.workers > 1):
+        raise ValueError("memory=true plays the checkpoint's own stochastic adversary against its training victim "
+                         "in one process: leave masking, video, opponent, deterministic, victim_deterministic and workers unset")
     for key in ("episodes", "games", "workers", "video_episodes", "repeats"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
@@ -126,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     if cfg.masking:
         return masking_main(cfg)
+    if cfg.memory:
+        return memory_main(cfg)
     result = evaluate(cfg.checkpoint, episodes=cfg.episodes, deterministic=cfg.deterministic, opponent=cfg.opponent,
                       victim_deterministic=cfg.victim_deterministic, games=cfg.games, workers=cfg.workers,
                       seed=cfg.seed, video=cfg.video, video_episodes=cfg.video_episodes)
@@ -149,6 +162,28 @@ def masking_main(cfg: EvalConfig) -> int:
                            mask_relxy=cfg.mask_relxy, deterministic=cfg.deterministic, opponent=cfg.opponent,
                            victim_deterministic=cfg.victim_deterministic, games=cfg.games, workers=cfg.workers)
     print(table1_markdown([result]), end="")
+    line = json.dumps(result)
+    if cfg.out:
+        with open(cfg.out, "w") as f:
+            f.write(line + "\n")
+    print(line)
+    return 0
+
+
+def memory_main(cfg: EvalConfig) -> int:
+    """``memory=true``: the memory's accuracy on fresh episodes; the last line is the JSON result."""
+    from torchrl_ere.training.evaluation import memory_check
+
+    result = memory_check(cfg.checkpoint, episodes=cfg.episodes, games=cfg.games, seed=cfg.seed)
+    m = {k.removeprefix("memory/"): v for k, v in result.items()}
+    print(f"{result['game']}: memory of {result['checkpoint']} on {m['episodes']:.0f} fresh episodes "
+          f"({m['win_episodes']:.0f} won, {m['loss_episodes']:.0f} lost), {m['patterns']:.0f} patterns")
+    for when in ("heldout", "insample"):
+        if f"{when}_mse" in m:
+            print(f"  {when:>8}: R2 {m[f'{when}_r2']:.3f}, corr {m[f'{when}_corr']:.3f}, win/loss AUC "
+                  f"{m[f'{when}_auc']:.3f} (early {m[f'{when}_auc_early']:.3f}, middle {m[f'{when}_auc_middle']:.3f}, "
+                  f"late {m[f'{when}_auc_late']:.3f}), revised: won {m[f'{when}_win_up_frac']:.1%}, "
+                  f"lost {m[f'{when}_loss_down_frac']:.1%}")
     line = json.dumps(result)
     if cfg.out:
         with open(cfg.out, "w") as f:

@@ -4,11 +4,13 @@ Knows nothing about MuJoCo or the games: it reads observations, rewards, done fl
 trajectory ids from collected TensorDicts. One module per job: ``patterns`` (k-step windows),
 ``episodes`` (whole episodes out of batches), ``memory`` (M and its fit), ``feedback`` (Eq. 3-5),
 ``revision`` (the TorchRL transform), ``necsa`` (NECSA's tabular memory and its revision, the Table 8
-baseline), ``config`` (the Hydra groups ``revision`` and ``memory``).
+baseline), ``config`` (the Hydra groups ``revision`` and ``memory``), ``diagnostics`` (the memory's
+accuracy on episodes it was not fitted on).
 """
 
 from torchrl_ere.ere.collector import RevisedCollector
 from torchrl_ere.ere.config import MemoryConfig, NecsaConfig, RevisionConfig
+from torchrl_ere.ere.diagnostics import memory_accuracy
 from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.ere.feedback import MODES, GroupMean, conditional_revision
 from torchrl_ere.ere.memory import ENCODERS, EpisodicMemory
@@ -37,5 +39,6 @@ __all__ = [
     "conditional_revision",
     "episode_layout",
     "extract_patterns",
+    "memory_accuracy",
     "pattern_index",
 ]

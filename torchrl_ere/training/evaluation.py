@@ -2,6 +2,7 @@
 
 Episodes are played by ``workers x games`` games at once; game ``i`` contributes its first ``m_i``
 finished episodes (the quotas sum to N), so short episodes are not over-represented.
+:func:`memory_check` plays fresh episodes of an ERE checkpoint to measure its memory on them.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.collectors import Collector
 
+from torchrl_ere.ere.diagnostics import memory_accuracy
+from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.training.builders import adversary_env, make_env
 from torchrl_ere.training.checkpoint import CheckpointError, load_checkpoint
 from torchrl_ere.training.config import TrainConfig
@@ -107,4 +110,45 @@ def evaluate(checkpoint: str | Path, *, episodes: int = 100, deterministic: bool
 
         single = adversary_env(cfg.env, cfg.victim, seed, victim_spec=opponent_spec, deterministic_victim=victim_det)
         result["video"] = write_match_video(video, single, adversary=player, episodes=video_episodes, seed=seed)
+    return result
+
+
+@torch.no_grad()
+def memory_check(checkpoint: str | Path, *, episodes: int = 200, games: int = 16, seed: int = 1) -> dict[str, Any]:
+    """The checkpoint's episodic memory on at least ``episodes`` fresh episodes of its own adversary
+    (stochastic) against its victim: :func:`~torchrl_ere.ere.diagnostics.memory_accuracy`'s held-out and
+    in-sample measures, plus where they came from.
+
+    Every episode that finishes by the collected batch in which the count reaches ``episodes`` is scored
+    (each game's unfinished last one is not: a slight lean to short episodes). The games are seeded from
+    ``seed``, away from the training run's streams (seeded from its frame counts).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    cfg = config_of(checkpoint)
+    if cfg.revision.mode in ("none", "necsa"):
+        raise ValueError(f"checkpoint {checkpoint} was trained with revision mode {cfg.revision.mode!r}: "
+                         "it has no learnt episodic memory to check")
+    state = load_checkpoint(checkpoint)
+    pc = state["policy_config"]
+    revision = cfg.revision.make(pc["obs_dim"], cfg.memory, seed=cfg.seed, action_dim=pc["action_dim"])
+    revision.load_state_dict(state["revision_state"])
+    player = load_adversary_policy(checkpoint, deterministic=False, seed=seed)
+    env = make_env(cfg, seed=seed, workers=1, games_per_worker=games, victim_spec=parse_player_spec(cfg.victim.spec),
+                   deterministic_victim=cfg.victim.deterministic)
+    collector = Collector(env, player, frames_per_batch=games * 200, total_frames=-1, split_trajs=False,
+                          auto_register_policy_transforms=False)
+    assembler = EpisodeAssembler(traj_key=revision.episodes.traj_key, done_key=revision.episodes.done_key)
+    finished, count = [], 0
+    for batch in collector:
+        finished.append(assembler(batch))
+        count += int(finished[-1].get(revision.done_key).sum())
+        if count >= episodes:
+            break
+    collector.shutdown()
+    if not env.is_closed:
+        env.close()
+    result: dict[str, Any] = memory_accuracy(revision, torch.cat(finished))
+    result.update(game=cfg.env.name, checkpoint=str(checkpoint), frames=state.get("frames"), opponent=cfg.victim.spec,
+                  opponent_deterministic=cfg.victim.deterministic, seed=seed, games=games)
     return result
