@@ -98,7 +98,8 @@ def parse(argv: list[str]) -> EvalConfig:
     if cfg.memory and (cfg.masking or cfg.video or cfg.opponent or cfg.deterministic
                        or cfg.victim_deterministic is not None or cfg.workers > 1):
         raise ValueError("memory=true plays the checkpoint's own stochastic adversary against its training victim "
-                         "in one process: leave masking, video, opponent, deterministic, victim_deterministic and workers unset")
+                         "in one process: leave masking, video, opponent, deterministic, victim_deterministic and "
+                         "workers unset")
     for key in ("episodes", "games", "workers", "video_episodes", "repeats"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
