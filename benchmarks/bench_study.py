@@ -204,6 +204,58 @@ def memory_result(run: Path, episodes: int) -> dict:
     return {"memory": {k.removeprefix("memory/"): v for k, v in json.loads(path.read_text()).items()}}
 
 
+def interval_rates(rows: list[dict], edges: list[int], rate: str) -> list[float | None]:
+    """The ``rate`` (``"win_rate"`` ...) over every training episode of each budget interval
+    ``(edges[i-1], edges[i]]`` (the batch rates weighted by their episode counts); None where none ended."""
+    out = []
+    for low, high in zip([0, *edges[:-1]], edges):
+        part = [r for r in rows if low < r["train/frames"] <= high]
+        episodes = sum(r["train/episodes"] for r in part)
+        out.append(sum(r[f"train/batch_{rate}"] * r["train/episodes"] for r in part) / episodes if episodes else None)
+    return out
+
+
+def separation(described: list[dict], runs_dir: Path, methods: list[str], rate: str, step: int = 500_000) -> list[dict]:
+    """At which budget the curves part: each method's training ``rate`` over the episodes of every
+    ``step``-frame interval, mean and std over seeds, and the second method minus the first with its Welch
+    interval (the rolling 100-episode rate of one batch is too noisy to compare budgets by)."""
+    import statistics
+
+    frames = max(d["frames"] for d in described)
+    edges = [*range(step, frames, step), frames]
+    per_run = {d["job"]: interval_rates(metrics(runs_dir / d["job"]), edges, rate) for d in described}
+    table = []
+    for i, high in enumerate(edges):
+        row: dict = {"frames": [edges[i - 1] if i else 0, high]}
+        values = {m: [per_run[d["job"]][i] for d in described if d["method"] == m] for m in methods}
+        for m, v in values.items():
+            v = [x for x in v if x is not None]
+            row[m] = {"mean": statistics.fmean(v), "std": statistics.stdev(v) if len(v) > 1 else 0.0,
+                      "seeds": v} if v else None
+        first, second = (values[m] for m in methods[:2])
+        if len(methods) == 2 and None not in first + second and min(len(first), len(second)) > 1:
+            row[f"{methods[1]}_minus_{methods[0]}"] = welch_difference(first, second)
+        table.append(row)
+    return table
+
+
+def separation_markdown(table: list[dict], methods: list[str], rate: str) -> str:
+    """:func:`separation` as a markdown table, rates in %."""
+    name = f"{methods[1]} - {methods[0]} [95% Welch]" if len(methods) == 2 else None
+    head = ["training frames", *(f"{m} (mean +- std over seeds)" for m in methods), *([name] if name else [])]
+    lines = [f"Training {rate.replace('_', ' ')} (%) over the episodes of each interval", "",
+             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for row in table:
+        cells = [f"{row['frames'][0] / 1e6:.1f}M-{row['frames'][1] / 1e6:.2f}M"]
+        cells += [f"{100 * row[m]['mean']:.1f} +- {100 * row[m]['std']:.1f}" if row[m] else "-" for m in methods]
+        if name:
+            d = row.get(f"{methods[1]}_minus_{methods[0]}")
+            cells.append(f"{100 * d['difference']:+.1f} [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}]"
+                         if d else "-")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def publish(runs: list[Path], out: Path) -> None:
     """Copy what the report reads (metrics, Hydra config, evaluations; no checkpoints) into ``out/runs``."""
     for run in runs:
@@ -357,8 +409,12 @@ def main(argv: list[str] | None = None) -> int:
         for rate in ("win_rate", "non_loss_rate"):
             first, second = ([d["evaluation"][rate] for d in described if d["method"] == m] for m in methods)
             result[f"{methods[1]}_minus_{methods[0]}_final_{rate}"] = welch_difference(first, second)
+    rate = "non_loss_rate" if args.game == "SumoAnts" else "win_rate"  # the paper's metric per game
+    result["separation"] = separation(described, args.runs_dir, methods, rate)
     (out / "study.json").write_text(json.dumps(result, indent=1) + "\n")
+    (out / "separation.md").write_text(separation_markdown(result["separation"], methods, rate))
     print((out / "report.md").read_text())
+    print((out / "separation.md").read_text())
     for d in described:
         print(f"job {d['job']} {d['method']} seed {d['seed']}: {d['frames']:,} frames in {d['train_s']:.0f} s "
               f"({d['frames_per_s']:.0f}/s, 20M in {d['hours_for_20M_frames']} h), evaluation win "

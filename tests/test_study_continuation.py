@@ -62,3 +62,27 @@ def test_continuation_state_rebuilds_the_runs(study, tmp_path):
 def test_restore_without_state_fails_loudly(study, tmp_path):
     with pytest.raises(SystemExit, match="holds no continuation state"):
         study.restore_continuation(tmp_path / "results", tmp_path / "sweep")
+
+
+def test_separation_pools_each_interval_by_episodes(study, tmp_path):
+    """Interval rates weight each batch by its episodes; the table gives each method over seeds and the Welch
+    difference of the second minus the first."""
+    import json
+
+    def rows(rates):  # one batch of 250,000 frames per (win rate, episodes)
+        return [{"train/frames": 250_000 * (i + 1), "train/batch_win_rate": w, "train/episodes": n}
+                for i, (w, n) in enumerate(rates)]
+
+    grid = {"0": ("ppo", [(0.0, 10), (0.1, 30), (0.2, 10)]), "1": ("ppo", [(0.0, 10), (0.1, 10), (0.4, 10)]),
+            "2": ("ere", [(0.1, 10), (0.1, 10), (0.3, 10)]), "3": ("ere", [(0.0, 10), (0.3, 10), (0.5, 10)])}
+    for job, (_, r) in grid.items():
+        (tmp_path / job).mkdir()
+        (tmp_path / job / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in rows(r)))
+    assert study.interval_rates(rows(grid["0"][1]), [500_000, 750_000], "win_rate") == [0.075, 0.2]
+    described = [{"job": job, "method": method, "frames": 750_000} for job, (method, _) in grid.items()]
+    table = study.separation(described, tmp_path, ["ppo", "ere"], "win_rate")
+    assert [row["frames"] for row in table] == [[0, 500_000], [500_000, 750_000]]
+    assert table[0]["ppo"]["seeds"] == [0.075, 0.05] and table[0]["ere"]["seeds"] == [0.1, 0.15]
+    assert table[1]["ere_minus_ppo"]["difference"] == pytest.approx(0.1)  # (0.3 + 0.5) / 2 - (0.2 + 0.4) / 2
+    markdown = study.separation_markdown(table, ["ppo", "ere"], "win_rate")
+    assert "| 0.5M-0.75M | 30.0 +- 14.1 | 40.0 +- 14.1 | +10.0 [" in markdown
