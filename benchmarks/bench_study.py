@@ -193,7 +193,20 @@ def describe(run, episodes: int, memory_episodes: int) -> dict:
             "best_training_win_rate": max(r["train/win_rate"] for r in full_window(rows, run.path)),
             "final_training_win_rate": rows[-1]["train/win_rate"],
             "eval_s": round(eval_s, 1), "evaluation": evaluation, "diagnostics": diagnostics(rows),
-            **memory_result(run.path, memory_episodes)}
+            **since_resume(run.path, rows), **memory_result(run.path, memory_episodes)}
+
+
+def since_resume(run: Path, rows: list[dict]) -> dict:
+    """``{"last_stage": ...}``: frames, training seconds and speed since the run's last ``resume=true``, if any."""
+    path = run / "resumes.jsonl"
+    if not path.is_file() or not path.read_text().strip():
+        return {}
+    start = json.loads(path.read_text().strip().splitlines()[-1])["frames"]
+    part = [r for r in rows if r["train/frames"] > start]
+    seconds = sum(r["time/iteration"] for r in part)
+    frames = rows[-1]["train/frames"] - start
+    return {"last_stage": {"from_frames": start, "frames": frames, "train_s": round(seconds, 1),
+                           "frames_per_s": round(frames / seconds, 1) if seconds else None}}
 
 
 def memory_result(run: Path, episodes: int) -> dict:
