@@ -235,7 +235,7 @@ def separation(described: list[dict], runs_dir: Path, methods: list[str], rate: 
     import statistics
 
     frames = max(d["frames"] for d in described)
-    edges = [*range(step, frames, step), frames]
+    edges = [*(e for e in range(step, frames, step) if frames - e >= step // 2), frames]  # no sliver at the end
     per_run = {d["job"]: interval_rates(metrics(runs_dir / d["job"]), edges, rate) for d in described}
     table = []
     for i, high in enumerate(edges):

@@ -82,6 +82,8 @@ def test_separation_pools_each_interval_by_episodes(study, tmp_path):
     described = [{"job": job, "method": method, "frames": 750_000} for job, (method, _) in grid.items()]
     table = study.separation(described, tmp_path, ["ppo", "ere"], "win_rate")
     assert [row["frames"] for row in table] == [[0, 500_000], [500_000, 750_000]]
+    assert [row["frames"] for row in study.separation(described, tmp_path, ["ppo", "ere"], "win_rate", step=600_000)
+            ] == [[0, 750_000]]  # no interval of less than half a step at the end
     assert table[0]["ppo"]["seeds"] == [0.075, 0.05] and table[0]["ere"]["seeds"] == [0.1, 0.15]
     assert table[1]["ere_minus_ppo"]["difference"] == pytest.approx(0.1)  # (0.3 + 0.5) / 2 - (0.2 + 0.4) / 2
     markdown = study.separation_markdown(table, ["ppo", "ere"], "win_rate")
