@@ -24,16 +24,19 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory) -> Path:
-    """One 500-frame PPO iteration against the lifeless victim (no zoo needed)."""
-    run = tmp_path_factory.mktemp("run")
+def smoke_checkpoint(run: Path, method: str) -> Path:
+    """One 500-frame iteration of ``method`` against the lifeless victim (no zoo needed)."""
     register_configs()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("config", overrides=["experiment=smoke", "experiment.total_frames=500",
-                                           "experiment.frames_per_batch=500", "revision=none", "victim=zero"])
+                                           "experiment.frames_per_batch=500", method, "victim=zero"])
     train(to_train_config(cfg), run)
     return run / "checkpoint.pt"
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    return smoke_checkpoint(tmp_path_factory.mktemp("run"), "revision=none")
 
 
 def test_quotas_split_episodes_evenly():
@@ -79,14 +82,7 @@ def test_checkpoint_is_a_player_for_the_match_command(checkpoint):
 
 @pytest.fixture(scope="module")
 def ere_checkpoint(tmp_path_factory) -> Path:
-    """One 500-frame ERE iteration against the lifeless victim."""
-    run = tmp_path_factory.mktemp("ere_run")
-    register_configs()
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=["experiment=smoke", "experiment.total_frames=500",
-                                           "experiment.frames_per_batch=500", "method=ere", "victim=zero"])
-    train(to_train_config(cfg), run)
-    return run / "checkpoint.pt"
+    return smoke_checkpoint(tmp_path_factory.mktemp("ere_run"), "method=ere")
 
 
 def test_memory_check_scores_fresh_episodes_of_an_ere_checkpoint(ere_checkpoint, checkpoint):

@@ -147,6 +147,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{'deterministic' if cfg.deterministic else 'stochastic'}) vs {result['opponent']} "
           f"({'deterministic' if result['opponent_deterministic'] else 'stochastic'}), {format_rates(result)}, "
           f"mean length {result['mean_length']:.1f}")
+    return emit(cfg, result)
+
+
+def emit(cfg: EvalConfig, result: dict) -> int:
+    """Print the result as the last line, one JSON object, and write it to ``cfg.out`` if set."""
     line = json.dumps(result)
     if cfg.out:
         with open(cfg.out, "w") as f:
@@ -163,12 +168,7 @@ def masking_main(cfg: EvalConfig) -> int:
                            mask_relxy=cfg.mask_relxy, deterministic=cfg.deterministic, opponent=cfg.opponent,
                            victim_deterministic=cfg.victim_deterministic, games=cfg.games, workers=cfg.workers)
     print(table1_markdown([result]), end="")
-    line = json.dumps(result)
-    if cfg.out:
-        with open(cfg.out, "w") as f:
-            f.write(line + "\n")
-    print(line)
-    return 0
+    return emit(cfg, result)
 
 
 def memory_main(cfg: EvalConfig) -> int:
@@ -185,12 +185,7 @@ def memory_main(cfg: EvalConfig) -> int:
                   f"{m[f'{when}_auc']:.3f} (early {m[f'{when}_auc_early']:.3f}, middle {m[f'{when}_auc_middle']:.3f}, "
                   f"late {m[f'{when}_auc_late']:.3f}), revised: won {m[f'{when}_win_up_frac']:.1%}, "
                   f"lost {m[f'{when}_loss_down_frac']:.1%}")
-    line = json.dumps(result)
-    if cfg.out:
-        with open(cfg.out, "w") as f:
-            f.write(line + "\n")
-    print(line)
-    return 0
+    return emit(cfg, result)
 
 
 if __name__ == "__main__":
