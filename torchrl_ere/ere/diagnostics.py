@@ -98,9 +98,7 @@ def memory_accuracy(revision: EpisodicRewardRevision, batch: TensorDictBase, *, 
     end = episodes.get(revision.done_key).reshape(-1).to(torch.bool)
     idx = revision._pattern_index(episodes, end)
     layout = idx.layout
-    returns = torch.zeros(layout.length.shape[0], dtype=torch.float64, device=end.device)
-    returns.index_add_(0, layout.episode, episodes.get(revision.reward_key).reshape(-1).to(torch.float64))
-    outcome_episode = episodes.get(revision.outcome_key).reshape(-1)[layout.end].long()
+    returns, outcome_episode = revision._episode_results(episodes, layout)
     episode = layout.episode[idx.step]
     target, outcome = returns[episode], outcome_episode[episode]
     position = layout.t[idx.step].to(torch.float64) / layout.length[episode].to(torch.float64)

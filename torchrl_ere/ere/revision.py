@@ -270,9 +270,7 @@ class EpisodicRewardRevision(Transform):
         end = episodes.get(self.done_key).reshape(-1).to(torch.bool)
         idx = self._pattern_index(episodes, end)
         layout = idx.layout
-        returns = torch.zeros(layout.length.shape[0], dtype=torch.float64, device=device)
-        returns.index_add_(0, layout.episode, reward_env.reshape(-1).to(torch.float64))
-        outcome = episodes.get(self.outcome_key).reshape(-1)[layout.end].long()
+        returns, outcome = self._episode_results(episodes, layout)
         self._check_outcomes(outcome)
         revised, h_step, delta_step, mask, has_pattern, stats = self._feedback(idx, returns, outcome, reward_env.reshape(-1))
         h, delta = h_step[idx.step], delta_step[idx.step]
@@ -333,6 +331,13 @@ class EpisodicRewardRevision(Transform):
                 f"({self.outcome_key} == 0 at their last step), and mode {self.mode!r} revises only won and "
                 "lost episodes, so no reward has been revised: does the env report +1 win / -1 loss at "
                 f"{self.outcome_key}?", RuntimeWarning, stacklevel=3)
+
+    def _episode_results(self, episodes: TensorDictBase, layout) -> tuple[Tensor, Tensor]:
+        """``(R_e [E], outcome [E])`` of flat finished ``episodes``: the undiscounted sum of the env reward
+        (float64) and the outcome read at each episode's last step."""
+        returns = torch.zeros(layout.length.shape[0], dtype=torch.float64, device=layout.length.device)
+        returns.index_add_(0, layout.episode, episodes.get(self.reward_key).reshape(-1).to(torch.float64))
+        return returns, episodes.get(self.outcome_key).reshape(-1)[layout.end].long()
 
     def _pattern_index(self, episodes: TensorDictBase, end: Tensor) -> PatternIndex:
         """The k-step patterns of the finished episodes (over s_0..s_T, the final next-observation included)."""
