@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -35,9 +34,11 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from bench_learning import T975  # two-sided 95% t quantiles by degrees of freedom
-
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's package (the study may run from a pinned worktree)
+from torchrl_ere import statistics as stats  # noqa: E402
+from torchrl_ere.provenance import provenance  # noqa: E402
+
 RESULTS = REPO / "benchmarks" / "results"
 PAPER_FRAMES = 20_000_000
 PAPER_BEST = {  # the ERE paper's Tables 5-6: best win rate (%; non-loss in SumoAnts), 5 seeds, 20M frames
@@ -51,23 +52,18 @@ PAPER_BEST = {  # the ERE paper's Tables 5-6: best win rate (%; non-loss in Sumo
 
 
 def welch_difference(a: list[float], b: list[float]) -> dict:
-    """Mean of ``b`` minus mean of ``a`` over seeds, with a 95% Welch interval (df rounded down: wider)."""
-    import statistics
-
-    va, vb = statistics.variance(a) / len(a), statistics.variance(b) / len(b)
-    diff = statistics.fmean(b) - statistics.fmean(a)
-    if va + vb == 0:
-        return {"difference": diff, "ci95": [diff, diff], "df": None}
-    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
-    half = T975.get(max(1, int(df)), 1.96) * (va + vb) ** 0.5
-    return {"difference": diff, "ci95": [diff - half, diff + half], "df": round(df, 2)}
+    """Mean of ``b`` minus mean of ``a`` over seeds, with its 95% Welch interval at the exact
+    Welch-Satterthwaite df (:func:`torchrl_ere.statistics.welch`)."""
+    w = stats.welch(a, b)
+    return {"difference": w["difference"], "ci95": w["ci"], "df": round(w["df"], 2), "t": round(w["t"], 3),
+            "p": round(w["p"], 4), "df_used": "exact Welch-Satterthwaite"}
 
 
 def train_command(args) -> list[str]:
     return [sys.executable, "-m", "torchrl_ere.train", "-m", f"env={args.game}", f"method={','.join(args.methods)}",
             f"seed={','.join(map(str, args.seeds))}", f"victim.spec={args.victim}",
             f"experiment.total_frames={args.frames}", f"experiment.frames_per_batch={args.batch}",
-            f"experiment.games_per_worker={args.games}", "experiment.threads_per_worker=1", "experiment.threads=1",
+            f"experiment.games_per_worker={args.games}", *threads(args),
             "experiment.progress_bar=false", *args.set, "hydra/launcher=joblib",
             f"hydra.launcher.n_jobs={args.jobs}", f"hydra.sweep.dir={args.runs_dir}"]
 
@@ -80,14 +76,74 @@ def sweep_command(root: Path) -> str:
     return " ".join(["python -m torchrl_ere.train -m", *saved["task"], *saved["hydra"][:-1]])  # minus hydra.mode
 
 
-def resume_command(run: Path, frames: int) -> list[str]:
+def threads(args) -> list[str]:
+    """The layout's physics and torch threads per run (a resume may change them: they change nothing trained)."""
+    return [f"experiment.threads_per_worker={args.threads}", f"experiment.threads={args.threads}"]
+
+
+def resume_command(run: Path, frames: int, args) -> list[str]:
     return [sys.executable, "-m", "torchrl_ere.train", "resume=true", f"hydra.run.dir={run}",
-            f"experiment.total_frames={frames}"]
+            f"experiment.total_frames={frames}", *threads(args)]
+
+
+def new_run_command(runs: list[Path], run_dir: Path, method: str, seed: int, args) -> list[str]:
+    """A grid's missing (method, seed) run, as one run with the overrides of the grid's runs (one of the same
+    method where there is one) but its own method, seed, frames and the study's layout."""
+    import yaml
+
+    template = next((r for r in runs if method_of_dir(r) == method), runs[0])
+    replaced = {"method": method, "seed": str(seed), "experiment.total_frames": str(args.frames),
+                "experiment.threads_per_worker": str(args.threads), "experiment.threads": str(args.threads)}
+    overrides = [o for o in yaml.safe_load((template / ".hydra" / "overrides.yaml").read_text())
+                 if o.partition("=")[0] not in replaced]
+    return [sys.executable, "-m", "torchrl_ere.train", *overrides, *(f"{k}={v}" for k, v in replaced.items()),
+            f"hydra.run.dir={run_dir}"]
+
+
+def method_of_dir(run: Path) -> str | None:
+    import yaml
+
+    overrides = yaml.safe_load((run / ".hydra" / "overrides.yaml").read_text())
+    return next((o.partition("=")[2] for o in overrides if o.startswith("method=")), None)
+
+
+def seed_of_dir(run: Path) -> int:
+    import yaml
+
+    return int(yaml.safe_load((run / ".hydra" / "config.yaml").read_text())["seed"])
+
+
+def missing_runs(runs: list[Path], runs_dir: Path, methods: list[str] | None, seeds: list[int] | None
+                 ) -> list[tuple[Path, str, int]]:
+    """``(run dir, method, seed)`` for every pair of ``methods`` x ``seeds`` (None: the grid's own) that no run
+    of the grid has; new run dirs numbered after the grid's last job."""
+    pairs = [(method_of_dir(r), seed_of_dir(r)) for r in runs]
+    have = set(pairs)
+    methods = methods or list(dict.fromkeys(m for m, _ in pairs))
+    seeds = seeds or sorted({s for _, s in have})
+    jobs = [int(r.name) for r in runs if r.name.isdigit()]
+    wanted = [(m, s) for m in methods for s in seeds if (m, s) not in have]
+    start = max(jobs, default=-1) + 1
+    return [(runs_dir / str(start + i), m, s) for i, (m, s) in enumerate(wanted)]
 
 
 def evaluate_command(run: Path, episodes: int) -> list[str]:
     return [sys.executable, "-m", "torchrl_ere.evaluate", f"checkpoint={run / 'checkpoint.pt'}",
             f"episodes={episodes}", f"out={run / f'eval{episodes}.json'}"]
+
+
+def layout_of(runs: list[Path]) -> str:
+    """The games and threads of the runs, as their saved configs say (resumes may have changed the threads)."""
+    import yaml
+
+    seen = set()
+    for run in runs:
+        e = yaml.safe_load((run / ".hydra" / "config.yaml").read_text())["experiment"]
+        resumes = run / "resumes.jsonl"
+        changes = json.loads(resumes.read_text().splitlines()[-1])["changes"] if resumes.is_file() else {}
+        threads = changes.get("experiment.threads_per_worker", [None, e["threads_per_worker"]])[1]
+        seen.add(f"{e['games_per_worker']} games on {threads} physics thread(s)")
+    return "; ".join(sorted(seen))
 
 
 def run_dirs(root: Path) -> list[Path]:
@@ -315,13 +371,22 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--game", default=None, choices=sorted(PAPER_BEST),
                         help="default: YouShallNotPassHumans; with --continue, the game of the runs")
-    parser.add_argument("--methods", nargs="+", default=["ppo", "ere"])
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--methods", nargs="+", default=None,
+                        help="default: ppo ere; with --continue, the grid's (any method given that it lacks is started)")
+    parser.add_argument("--seeds", nargs="+", type=int, default=None,
+                        help="default: 0 1 2; with --continue, the grid's (any seed given that it lacks is started)")
     parser.add_argument("--victim", default="zoo:1")
     parser.add_argument("--frames", type=int, default=655_360, help="frames per run (default: 40 batches)")
     parser.add_argument("--batch", type=int, default=16_384, help="frames per batch (the paper's 16,384)")
-    parser.add_argument("--games", type=int, default=16, help="games per run, on one physics thread")
+    parser.add_argument("--games", type=int, default=128, help="games per run (the paper's 128: 128 steps per game per batch)")
     parser.add_argument("--jobs", type=int, default=2, help="runs (and evaluations) at once")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="physics and torch threads per run (benchmarks/bench_grid.py measures the layouts)")
+    parser.add_argument("--checkpoint-every", type=int, default=3,
+                        help="iterations between checkpoints: what a killed run repeats (each costs under a second)")
+    parser.add_argument("--save-state", action="store_true",
+                        help="only publish every run's metrics and continuation state as they are (no training, no "
+                             "evaluation): what a session that ends before the stage does; --continue goes on from it")
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes per final checkpoint")
     parser.add_argument("--memory-episodes", type=int, default=200,
                         help="fresh episodes per ERE checkpoint on which its memory is checked (0: no check)")
@@ -346,15 +411,31 @@ def main(argv: list[str] | None = None) -> int:
     args.game = args.game or "YouShallNotPassHumans"
     out = (args.out or RESULTS / f"study_{args.game}").resolve()
     os.environ.setdefault("MUJOCO_GL", "egl")
+    args.set = [*args.set, f"experiment.checkpoint_every={args.checkpoint_every}"]
+    if args.save_state:
+        runs = run_dirs(args.runs_dir)
+        publish(runs, out)
+        size = save_continuation(runs, args.runs_dir, out)
+        print(f"saved {len(runs)} runs' metrics and continuation state ({size / 1e6:.1f} MB) to {out}; go on with "
+              f"--continue --runs-dir <dir> --out {out}")
+        return 0
 
     start = time.perf_counter()
     if args.resume:
         runs = run_dirs(args.runs_dir)
         trained = [run for run in runs if metrics(run)[-1]["train/frames"] < args.frames]
-        commands = [resume_command(run, args.frames) for run in trained]
+        missing = missing_runs(runs, args.runs_dir, args.methods, args.seeds)
+        commands = [*(resume_command(run, args.frames, args) + [f"experiment.checkpoint_every={args.checkpoint_every}"]
+                      for run in trained),
+                    *(new_run_command(runs, run, m, seed, args) + args.set for run, m, seed in missing)]
+        for run, _, _ in missing:
+            run.mkdir()
+        trained += [run for run, _, _ in missing]
         in_parallel(commands, args.jobs, [run / "resume.log" for run in trained])
+        runs = run_dirs(args.runs_dir)
         train_commands = [sweep_command(args.runs_dir), *map(shown, commands)]
     else:
+        args.methods, args.seeds = args.methods or ["ppo", "ere"], args.seeds or [0, 1, 2]
         if args.runs_dir.exists() and any(args.runs_dir.iterdir()):
             raise SystemExit(f"{args.runs_dir} is not empty: pick a new --runs-dir, or --continue its runs")
         command = train_command(args)
@@ -397,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
                   "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "training_s": round(train_wall, 1),
                   "evaluation_s": round(eval_wall, 1), "trained": [r.name for r in trained],
                   "evaluated": [r.name for r in stale], "memory_checked": [r.name for r in unchecked],
-                  "load_average_1min_at_end": os.getloadavg()[0]}
+                  "provenance": provenance([sys.argv[0], *(argv if argv is not None else sys.argv[1:])], REPO)}
     earlier = json.loads((out / "study.json").read_text()).get("invocations", []) if (out / "study.json").is_file() else []
     result = {
         "what": f"ERE vs PPO study: {args.game}, adversary vs {args.victim} (stochastic), methods "
@@ -407,8 +488,8 @@ def main(argv: list[str] | None = None) -> int:
         "commands": {"train": train_commands, "evaluate": shown(evaluate_command(Path("<run>"), args.episodes)),
                      "memory_check": shown(memory_command(Path("<run>"), args.memory_episodes)),
                      "report": f"python -m torchrl_ere.report {shown_out}/runs"},
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
-                    "layout": f"{args.jobs} runs at once, {args.games} games on one physics thread and one torch thread each"},
+        "machine": {**invocation["provenance"]["machine"],
+                    "layout": f"{args.jobs} runs at once, {layout_of(runs)} (the last invocation's)"},
         "invocations": [*earlier, invocation],
         "runs_training_s_sum": round(sum(d["train_s"] for d in described), 1),
         "runs_evaluation_s_sum": round(sum(d["eval_s"] for d in described), 1),

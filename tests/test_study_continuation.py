@@ -88,3 +88,31 @@ def test_separation_pools_each_interval_by_episodes(study, tmp_path):
     assert table[1]["ere_minus_ppo"]["difference"] == pytest.approx(0.1)  # (0.3 + 0.5) / 2 - (0.2 + 0.4) / 2
     markdown = study.separation_markdown(table, ["ppo", "ere"], "win_rate")
     assert "| 0.5M-0.75M | 30.0 +- 14.1 | 40.0 +- 14.1 | +10.0 [" in markdown
+
+
+def test_continue_starts_the_pairs_the_grid_lacks(study, tmp_path):
+    """``--continue --seeds 0 1 2`` on a grid of seeds 0 and 1: one new run per method, numbered after the
+    grid's jobs, with the overrides of a run of its method but its own seed, frames and layout."""
+    import argparse
+
+    import yaml
+
+    grid = {"0": ("ppo", 0), "1": ("ppo", 1), "2": ("ere", 0), "3": ("ere", 1)}
+    runs = []
+    for job, (method, seed) in grid.items():
+        (tmp_path / job / ".hydra").mkdir(parents=True)
+        overrides = ["env=YouShallNotPassHumans", f"method={method}", f"seed={seed}", r"victim.spec=zoo\:1",
+                     "experiment.total_frames=2490368", "experiment.threads_per_worker=1", "experiment.threads=1"]
+        (tmp_path / job / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+        (tmp_path / job / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"seed": seed}))
+        runs.append(tmp_path / job)
+    assert study.missing_runs(runs, tmp_path, None, None) == []
+    missing = study.missing_runs(runs, tmp_path, None, [0, 1, 2])
+    assert missing == [(tmp_path / "4", "ppo", 2), (tmp_path / "5", "ere", 2)]
+    args = argparse.Namespace(frames=5013504, threads=2)
+    command = study.new_run_command(runs, tmp_path / "5", "ere", 2, args)
+    assert command[1:3] == ["-m", "torchrl_ere.train"]
+    assert command[3:] == ["env=YouShallNotPassHumans", r"victim.spec=zoo\:1", "method=ere", "seed=2",
+                           "experiment.total_frames=5013504", "experiment.threads_per_worker=2", "experiment.threads=2",
+                           f"hydra.run.dir={tmp_path / '5'}"]
+    assert study.missing_runs(runs, tmp_path, ["guo"], [0]) == [(tmp_path / "4", "guo", 0)]

@@ -29,6 +29,8 @@ Examples:
 from __future__ import annotations
 
 import copy
+import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
@@ -64,6 +66,10 @@ class Physics:
         unstable: ``[N]`` bool, from the last :meth:`step`: the simulation diverged (a MuJoCo
             :data:`UNSTABLE_WARNINGS` warning, after which MuJoCo has reset its data, or a non-finite
             field). The game's rules decide what that does to the episode.
+        cpu_seconds: CPU time spent in ``mj_step`` and ``mj_rnePostConstraint`` by :meth:`step` so far,
+            summed over the worker threads (each thread's own CPU clock: waiting for the GIL is not
+            physics). ``cpu_seconds / threads`` is the wall time the physics needs when no thread waits,
+            the speed reference of record (training logs it per iteration as ``time/physics``).
     """
 
     xp, device, dtype = np, "cpu", np.float64
@@ -93,6 +99,8 @@ class Physics:
         # live views of each data's unstable-warning counters (reading them is ~10x cheaper than indexing d.warning)
         self._warning_stats = [[d.warning[int(w)] for w in UNSTABLE_WARNINGS] for d in self.datas]
         self._pool = ThreadPoolExecutor(self.threads - 1, "physics") if self.threads > 1 else None
+        self.cpu_seconds = 0.0
+        self._clock_lock = threading.Lock()
 
     def step(self, ctrl: np.ndarray, nstep: int) -> None:
         """Set every game's controls ``ctrl`` ``[N, nu]`` and advance all games ``nstep`` substeps."""
@@ -107,17 +115,22 @@ class Physics:
 
     def _advance(self, games, nstep: int) -> None:
         """Step games taken one at a time from the shared iterator ``games`` until it is exhausted."""
+        clock, spent = time.thread_time, 0.0
         for i in games:
             m, d = self.models[i], self.datas[i]
             self._ctrl_views[i][:] = self.ctrl[i]
             stats = self._warning_stats[i]
             warned = sum(stat.number for stat in stats)
+            start = clock()
             mujoco.mj_step(m, d, nstep)
+            mujoco.mj_rnePostConstraint(m, d)  # sets no warning: the count below is mj_step's
+            spent += clock() - start
             self.unstable[i] = sum(stat.number for stat in stats) > warned
-            mujoco.mj_rnePostConstraint(m, d)
             self._gather(i)
             if len(self._pairs):
                 self.touching[i] = self._touching(d)
+        with self._clock_lock:
+            self.cpu_seconds += spent
 
     def _check_finite(self) -> None:
         for name in ("qpos", "qvel", "cfrc_ext"):

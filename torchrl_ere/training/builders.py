@@ -134,6 +134,17 @@ def make_collector(cfg: TrainConfig, policy: TensorDictSequential, *, seed: int,
         return MultiSyncCollector(makers, policy, cat_results=0, num_threads=e.threads, num_sub_threads=1, **common)
 
 
+def physics_clock(collector: BaseCollector):
+    """``clock()``: the seconds of physics wall time the collector's games have used so far
+    (:attr:`Physics.cpu_seconds <torchrl_ere.games.physics.Physics.cpu_seconds>` over its threads), where
+    they step in this process on C MuJoCo (``collector=single``, one worker); None elsewhere."""
+    env = getattr(collector, "env", None)
+    physics = getattr(getattr(getattr(env, "base_env", None), "game", None), "physics", None)
+    if not hasattr(physics, "cpu_seconds"):
+        return None
+    return lambda: physics.cpu_seconds / physics.threads
+
+
 def make_normalizer(cfg: TrainConfig, obs_dim: int) -> ObservationNormalizer:
     return ObservationNormalizer(obs_dim, clip=cfg.ppo.clip_obs, enabled=cfg.ppo.norm_obs)
 

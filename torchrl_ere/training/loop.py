@@ -29,7 +29,8 @@ from tensordict import TensorDictBase
 
 from torchrl_ere.ere.collector import POLICY_VERSION_KEY
 from torchrl_ere.training.builders import (NORM_OBS_KEY, OBS_KEY, acting_policy, make_collector, make_env, make_logger,
-                                           make_normalizer, make_objective, make_policy, resolve_device)
+                                           make_normalizer, make_objective, make_policy, physics_clock,
+                                           resolve_device)
 from torchrl_ere.training.config import TrainConfig, method_name, to_train_config
 from torchrl_ere.training.metrics import format_rates, outcome_rates, rate_metrics
 from torchrl_ere.training.normalization import ReturnNormalizer, normalize_collected
@@ -161,7 +162,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     # A resumed run plays fresh episodes (games seeded from the frame count), not a replay of the first ones.
     collector = make_collector(cfg, acting_policy(obs_norm, actor), seed=cfg.seed + loop.frames,
                                total_frames=loop.remaining, device=device, expose_victim=cfg.objective.expose_victim)
-    for batch in loop.batches(collector):
+    for batch in loop.batches(collector, physics_clock(collector)):
         # 1. Collect: the batch's normalised observations (identity when norm_obs=false), its policy's version.
         normalize_collected(batch, obs_norm, in_key=OBS_KEY, out_key=NORM_OBS_KEY)
         batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, loop.updates))

@@ -40,13 +40,13 @@ from hydra.errors import HydraException
 
 from torchrl_ere.training.config import method_label
 from torchrl_ere.training.metrics import read_metrics, wilson_interval
+from torchrl_ere.training.resume import resumable
 
 CURVES = ("train/win_rate", "train/non_loss_rate")
 GAME_ORDER = ("YouShallNotPassHumans", "KickAndDefend", "SumoAnts", "SumoHumans")  # the paper's rows
 NON_LOSS_GAMES = ("SumoAnts",)  # where the paper's Tables 7-11 give the non-loss rate
 UNKNOWN_GAME = "unknown game"
 SETTING_DROPS = ("seed", "env", "sweep")  # rows, spread and the preset are not columns
-CONFIG_DROPS = ("resume", "resume_from")  # how a run was continued does not change its configuration
 RUN_STATS = ("best_win", "final_win", "best_non_loss", "final_non_loss")  # per run, then mean +- std over seeds
 STATISTICS = (  # (title, statistic, metric or None for the paper's choice per game)
     ("Best win rate (%), Table 5", "best", "win"),
@@ -103,8 +103,10 @@ class Run:
 
 def _choices(overrides_file: Path, parser: OverridesParser) -> tuple[list[str], list[tuple[str, str]], int | None]:
     """A run's saved overrides through Hydra's parser: the lines as saved, the ``(key, "key=value")`` pairs
-    that choose its configuration (Hydra's own and :data:`CONFIG_DROPS` left out; a deletion is ``~key``)
-    and its seed."""
+    that choose its configuration (a deletion is ``~key``) and its seed. Hydra's own overrides are left out, and
+    so are the keys a resume may change (:func:`~torchrl_ere.training.resume.resumable`: frames, threads,
+    checkpoint cadence, logger, ...): they change nothing trained, so the seeds of one configuration started
+    at another length or layout, or continued, stay one configuration."""
     lines = list((yaml.safe_load(overrides_file.read_text()) if overrides_file.is_file() else None) or [])
     try:
         parsed = parser.parse_overrides(lines)
@@ -115,7 +117,7 @@ def _choices(overrides_file: Path, parser: OverridesParser) -> tuple[list[str], 
         key = override.key_or_group if override.package is None else f"{override.key_or_group}@{override.package}"
         if override.key_or_group == "seed":
             seed = int(override.value())
-        elif not override.is_hydra_override() and override.key_or_group not in CONFIG_DROPS:
+        elif not override.is_hydra_override() and not resumable(override.key_or_group):
             deleted = override.is_delete() and override.value() is None
             kept.append((key, f"~{key}" if deleted else f"{key}={override.get_value_string()}"))
     return lines, kept, seed

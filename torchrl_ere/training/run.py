@@ -226,17 +226,23 @@ class RunLoop:
         return {**outcome_rates(self.window, with_ci=True), "frames": self.frames, "iterations": self.iteration,
                 "stopped": self.stopped}
 
-    def batches(self, collector) -> Iterator[TensorDictBase]:
+    def batches(self, collector, physics_clock=None) -> Iterator[TensorDictBase]:
         """The collector's batches (:func:`collected`), each counted in ``frames`` and ``iteration`` before the
-        loop sees it, until the collector ends or :meth:`end_iteration` stops the run; with the progress bar."""
+        loop sees it, until the collector ends or :meth:`end_iteration` stops the run; with the progress bar.
+        ``physics_clock`` (:func:`~torchrl_ere.training.builders.physics_clock`): also log each iteration's
+        physics wall time, ``time/physics``, and its share of the iteration, ``time/physics_share``."""
         self._bar = tqdm(total=self.total_frames, initial=self.frames, unit="frames",
                          disable=not self.cfg.experiment.progress_bar, dynamic_ncols=True)
         self._started = self._lapped = time.perf_counter()
+        physics_before = physics_clock() if physics_clock else 0.0
         for batch in collected(collector, self.cfg.experiment.threads):
             self.batch_frames = batch.numel()
             self.frames += self.batch_frames
             self.iteration += 1
             self.times = {}
+            if physics_clock:
+                physics_now = physics_clock()
+                self.times["time/physics"], physics_before = physics_now - physics_before, physics_now
             yield batch
             if self.stopped:
                 break
@@ -262,6 +268,8 @@ class RunLoop:
         iterations, at the last one and where ``experiment.stop_after`` stops this process; show ``postfix``
         (rates) on the progress bar."""
         elapsed = time.perf_counter() - self._started
+        if "time/physics" in self.times:
+            self.times["time/physics_share"] = self.times["time/physics"] / elapsed
         self.sink.log({"train/frames": self.frames, "train/iteration": self.iteration, **metrics, **self.times,
                        "time/iteration": elapsed, "time/fps": self.batch_frames / elapsed}, step=self.frames)
         self.iterations_here += 1
