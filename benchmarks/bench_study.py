@@ -330,7 +330,7 @@ def publish(runs: list[Path], out: Path) -> None:
     for run in runs:
         dest = out / "runs" / run.name
         (dest / ".hydra").mkdir(parents=True, exist_ok=True)
-        checks = (p.name for pattern in ("eval*.json", "memory*.json") for p in run.glob(pattern))
+        checks = (p.name for pattern in ("eval*.json", "memory*.json", "*.wall_s") for p in run.glob(pattern))
         for name in ("metrics.jsonl", ".hydra/overrides.yaml", ".hydra/config.yaml", *checks):
             shutil.copyfile(run / name, dest / name)
 
@@ -365,6 +365,14 @@ def restore_continuation(out: Path, runs_dir: Path) -> None:
             raise SystemExit(f"{checkpoint} has no published run {out / 'runs' / job}")
         with lzma.open(checkpoint, "rb") as src, open(runs_dir / job / "checkpoint.pt", "wb") as dst:
             shutil.copyfileobj(src, dst)
+    # The published evaluations are of these checkpoints: dated after them, they are not played again.
+    timings = {r["job"]: r for r in json.loads((out / "study.json").read_text())["runs"]} if (out / "study.json").is_file() else {}
+    for result in [*runs_dir.glob("*/eval*.json"), *runs_dir.glob("*/memory*.json")]:
+        os.utime(result)
+        wall = result.with_suffix(".wall_s")
+        if not wall.is_file():  # published before the timings were: the study's record of them
+            seconds = timings.get(result.parent.name, {}).get("eval_s") if result.name.startswith("eval") else None
+            wall.write_text(f"{seconds if seconds is not None else 'nan'}\n")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -53,6 +53,7 @@ def test_continuation_state_rebuilds_the_runs(study, tmp_path):
         for name in ("checkpoint.pt", "metrics.jsonl", ".hydra/config.yaml", ".hydra/overrides.yaml"):
             assert (fresh / run.name / name).read_bytes() == (run / name).read_bytes(), name
     assert (fresh / "multirun.yaml").read_bytes() == (tmp_path / "sweep" / "multirun.yaml").read_bytes()
+    assert all(study.evaluated(fresh / run.name, 500) for run in runs)  # published evaluations are not played again
 
     runs[0].joinpath("checkpoint.pt").write_bytes(b"stage two")  # the next stage replaces the state
     study.save_continuation(runs[:1], tmp_path / "sweep", out)
