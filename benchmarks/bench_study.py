@@ -368,7 +368,10 @@ def restore_continuation(out: Path, runs_dir: Path) -> None:
     # The published evaluations are of these checkpoints: dated after them, they are not played again.
     timings = {r["job"]: r for r in json.loads((out / "study.json").read_text())["runs"]} if (out / "study.json").is_file() else {}
     for result in [*runs_dir.glob("*/eval*.json"), *runs_dir.glob("*/memory*.json")]:
-        os.utime(result)
+        if not (result.parent / "checkpoint.pt").is_file():
+            continue
+        after = (result.parent / "checkpoint.pt").stat().st_mtime_ns + 1_000_000  # the clock may not have ticked
+        os.utime(result, ns=(after, after))
         wall = result.with_suffix(".wall_s")
         if not wall.is_file():  # published before the timings were: the study's record of them
             seconds = timings.get(result.parent.name, {}).get("eval_s") if result.name.startswith("eval") else None
