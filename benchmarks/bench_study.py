@@ -51,12 +51,16 @@ PAPER_BEST = {  # the ERE paper's Tables 5-6: best win rate (%; non-loss in Sumo
 
 
 
-def welch_difference(a: list[float], b: list[float]) -> dict:
+def welch_difference(a: list[float], b: list[float], family: int = 1) -> dict:
     """Mean of ``b`` minus mean of ``a`` over seeds, with its 95% Welch interval at the exact
-    Welch-Satterthwaite df (:func:`torchrl_ere.statistics.welch`)."""
+    Welch-Satterthwaite df (:func:`torchrl_ere.statistics.welch`); with ``family`` > 1 comparisons, also
+    the Bonferroni interval (each at 1 - 0.05 / family: 95% for the family together)."""
     w = stats.welch(a, b)
-    return {"difference": w["difference"], "ci95": w["ci"], "df": round(w["df"], 2), "t": round(w["t"], 3),
-            "p": round(w["p"], 4), "df_used": "exact Welch-Satterthwaite"}
+    out = {"difference": w["difference"], "ci95": w["ci"], "df": round(w["df"], 2), "t": round(w["t"], 3),
+           "p": round(w["p"], 4), "df_used": "exact Welch-Satterthwaite"}
+    if family > 1:
+        out["ci95_bonferroni"] = stats.welch(a, b, level=1 - 0.05 / family)["ci"]
+    return out
 
 
 def train_command(args) -> list[str]:
@@ -303,23 +307,28 @@ def separation(described: list[dict], runs_dir: Path, methods: list[str], rate: 
                       "seeds": v} if v else None
         first, second = (values[m] for m in methods[:2])
         if len(methods) == 2 and None not in first + second and min(len(first), len(second)) > 1:
-            row[f"{methods[1]}_minus_{methods[0]}"] = welch_difference(first, second)
+            row[f"{methods[1]}_minus_{methods[0]}"] = welch_difference(first, second, family=len(edges))
         table.append(row)
     return table
 
 
 def separation_markdown(table: list[dict], methods: list[str], rate: str) -> str:
     """:func:`separation` as a markdown table, rates in %."""
-    name = f"{methods[1]} - {methods[0]} [95% Welch]" if len(methods) == 2 else None
+    name = f"{methods[1]} - {methods[0]} [95% Welch] {{Bonferroni over the {len(table)} intervals}}" if len(methods) == 2 else None
     head = ["training frames", *(f"{m} (mean +- std over seeds)" for m in methods), *([name] if name else [])]
     lines = [f"Training {rate.replace('_', ' ')} (%) over the episodes of each interval", "",
+             f"Each Welch interval (exact df) is uncorrected: of {len(table)} intervals, about {0.05 * len(table):.1f} would "
+             "exclude 0 by chance alone; the braces hold the Bonferroni intervals, 95% for all the intervals together. "
+             "Successive intervals share their runs, so they are not independent evidence either.", "",
              "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for row in table:
         cells = [f"{row['frames'][0] / 1e6:.1f}M-{row['frames'][1] / 1e6:.2f}M"]
         cells += [f"{100 * row[m]['mean']:.1f} +- {100 * row[m]['std']:.1f}" if row[m] else "-" for m in methods]
         if name:
             d = row.get(f"{methods[1]}_minus_{methods[0]}")
+            bonferroni = d.get("ci95_bonferroni") if d else None
             cells.append(f"{100 * d['difference']:+.1f} [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}]"
+                         + (f" {{{100 * bonferroni[0]:+.1f}, {100 * bonferroni[1]:+.1f}}}" if bonferroni else "")
                          if d else "-")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -331,7 +340,8 @@ def publish(runs: list[Path], out: Path) -> None:
         dest = out / "runs" / run.name
         (dest / ".hydra").mkdir(parents=True, exist_ok=True)
         checks = (p.name for pattern in ("eval*.json", "memory*.json", "*.wall_s") for p in run.glob(pattern))
-        for name in ("metrics.jsonl", ".hydra/overrides.yaml", ".hydra/config.yaml", *checks):
+        resumes = ["resumes.jsonl"] if (run / "resumes.jsonl").is_file() else []  # the report reads the last budget
+        for name in ("metrics.jsonl", ".hydra/overrides.yaml", ".hydra/config.yaml", *resumes, *checks):
             shutil.copyfile(run / name, dest / name)
 
 
@@ -514,12 +524,17 @@ def main(argv: list[str] | None = None) -> int:
         for rate in ("win_rate", "non_loss_rate"):
             first, second = ([d["evaluation"][rate] for d in described if d["method"] == m] for m in methods)
             result[f"{methods[1]}_minus_{methods[0]}_final_{rate}"] = welch_difference(first, second)
+    from torchrl_ere.training.reporting import interval_estimates, interval_table
+
+    estimates = interval_estimates(find_runs(args.runs_dir))
+    result["interval_estimates"] = estimates
     rate = "non_loss_rate" if args.game == "SumoAnts" else "win_rate"  # the paper's metric per game
     result["separation"] = separation(described, args.runs_dir, methods, rate)
     (out / "study.json").write_text(json.dumps(result, indent=1) + "\n")
     (out / "separation.md").write_text(separation_markdown(result["separation"], methods, rate))
     print((out / "report.md").read_text())
     print((out / "separation.md").read_text())
+    print(interval_table(estimates))
     for d in described:
         print(f"job {d['job']} {d['method']} seed {d['seed']}: {d['frames']:,} frames in {d['train_s']:.0f} s "
               f"({d['frames_per_s']:.0f}/s, 20M in {d['hours_for_20M_frames']} h), evaluation win "

@@ -378,3 +378,36 @@ def test_report_without_pandas_says_how_to_get_it(tmp_path, monkeypatch, capsys)
     hint = 'the report needs pandas: pip install "torchrl_ere[report]"'
     assert capsys.readouterr().err == f"torchrl_ere.report: error: {hint}\n"
     assert not (tmp_path / "report.md").exists()
+
+
+def test_a_continued_run_counts_at_its_last_budget_and_layout_keys_do_not_split(tmp_path):
+    """Seeds started at 2.5M frames on one thread and continued to 5M group with seeds started at 5M on two."""
+    import json
+
+    _fake_run(tmp_path, "0", ["method=ere", "seed=0", "experiment.total_frames=2490368", "experiment.threads=1"], [0.1], [0.2])
+    (tmp_path / "0" / "resumes.jsonl").write_text(json.dumps(
+        {"frames": 2490368, "changes": {"experiment.total_frames": [2490368, 5013504]}}) + "\n")
+    _fake_run(tmp_path, "1", ["method=ere", "seed=3", "experiment.total_frames=5013504", "experiment.threads=2"], [0.1], [0.2])
+    _fake_run(tmp_path, "2", ["method=ere", "seed=4", "experiment.total_frames=10027008"], [0.1], [0.2])
+    assert [r.label for r in find_runs(tmp_path)] == ["experiment.total_frames=5013504", "experiment.total_frames=5013504",
+                                                     "experiment.total_frames=10027008"]
+
+
+def test_interval_estimates_decide_by_the_probability_of_improvement(tmp_path):
+    from torchrl_ere.training.reporting import MIN_SEEDS, interval_estimates, interval_table
+
+    ere, ppo = [300, 320, 310, 290, 330], [100, 120, 150, 90, 200]  # wins of 500: every ERE seed above every PPO seed
+    for i, (wins_ere, wins_ppo) in enumerate(zip(ere, ppo)):
+        for job, method, wins in ((2 * i, "ere", wins_ere), (2 * i + 1, "ppo", wins_ppo)):
+            _game_run(tmp_path, str(job), "YouShallNotPassHumans", [f"method={method}", f"seed={i}"], [0.1], [0.2])
+            _evaluation(tmp_path / str(job) / "eval500.json", wins, 0, 500)
+    (row,) = interval_estimates(find_runs(tmp_path), reps=2000)
+    assert (row["setting"], row["baseline"], row["seeds"]) == ("method=ere", "method=ppo", [5])
+    assert row["probability_of_improvement"]["value"] == 1.0 and row["verdict"] == "beats"
+    assert row["setting_iqm"]["value"] == pytest.approx(0.62)  # (300 + 310 + 320) / 3 / 500
+    assert row["welch_difference"]["difference"] == pytest.approx((sum(ere) - sum(ppo)) / 5 / 500)
+    assert "method=ere beats method=ppo" in interval_table([row])
+    for job in range(2 * (MIN_SEEDS - 1), 10):  # down to 4 seeds per method: no verdict
+        (tmp_path / str(job) / "eval500.json").unlink()
+    (row,) = interval_estimates(find_runs(tmp_path), reps=2000)
+    assert row["verdict"] == "has too few seeds for a verdict against"

@@ -47,6 +47,7 @@ GAME_ORDER = ("YouShallNotPassHumans", "KickAndDefend", "SumoAnts", "SumoHumans"
 NON_LOSS_GAMES = ("SumoAnts",)  # where the paper's Tables 7-11 give the non-loss rate
 UNKNOWN_GAME = "unknown game"
 SETTING_DROPS = ("seed", "env", "sweep")  # rows, spread and the preset are not columns
+BUDGET_KEY = "experiment.total_frames"  # a resumable key that still tells configurations apart
 RUN_STATS = ("best_win", "final_win", "best_non_loss", "final_non_loss")  # per run, then mean +- std over seeds
 STATISTICS = (  # (title, statistic, metric or None for the paper's choice per game)
     ("Best win rate (%), Table 5", "best", "win"),
@@ -101,26 +102,44 @@ class Run:
         return values[-1] if values else math.nan
 
 
-def _choices(overrides_file: Path, parser: OverridesParser) -> tuple[list[str], list[tuple[str, str]], int | None]:
+def _choices(run_dir: Path, parser: OverridesParser) -> tuple[list[str], list[tuple[str, str]], int | None]:
     """A run's saved overrides through Hydra's parser: the lines as saved, the ``(key, "key=value")`` pairs
-    that choose its configuration (a deletion is ``~key``) and its seed. Hydra's own overrides are left out, and
-    so are the keys a resume may change (:func:`~torchrl_ere.training.resume.resumable`: frames, threads,
-    checkpoint cadence, logger, ...): they change nothing trained, so the seeds of one configuration started
-    at another length or layout, or continued, stay one configuration."""
+    that choose its configuration (a deletion is ``~key``) and its seed.
+
+    A key a resume changed (``resumes.jsonl``) counts at its last value: a run started at 2.5M frames and
+    continued to 5M is a 5M-frame run. Hydra's own overrides are left out, and so are the keys a resume may
+    change (:func:`~torchrl_ere.training.resume.resumable`: threads, checkpoint cadence, logger, ...), which
+    change nothing trained, except the budget ``experiment.total_frames``: a swept budget stays a column.
+    """
+    overrides_file = run_dir / ".hydra" / "overrides.yaml"
     lines = list((yaml.safe_load(overrides_file.read_text()) if overrides_file.is_file() else None) or [])
     try:
         parsed = parser.parse_overrides(lines)
     except HydraException as err:
         raise ValueError(f"{overrides_file}: not Hydra overrides ({err})") from None
+    resumed = _resumed_values(run_dir)
     seed, kept = None, []
     for override in parsed:
         key = override.key_or_group if override.package is None else f"{override.key_or_group}@{override.package}"
         if override.key_or_group == "seed":
             seed = int(override.value())
-        elif not override.is_hydra_override() and not resumable(override.key_or_group):
-            deleted = override.is_delete() and override.value() is None
-            kept.append((key, f"~{key}" if deleted else f"{key}={override.get_value_string()}"))
+        elif not override.is_hydra_override() and (key == BUDGET_KEY or not resumable(key)):
+            if override.is_delete() and override.value() is None:
+                kept.append((key, f"~{key}"))
+            else:
+                kept.append((key, f"{key}={resumed[key] if key in resumed else override.get_value_string()}"))
     return lines, kept, seed
+
+
+def _resumed_values(run_dir: Path) -> dict[str, str]:
+    """The keys the run's resumes changed (``resumes.jsonl``, :func:`~torchrl_ere.training.resume.record_resume`)
+    at their last values."""
+    path = run_dir / "resumes.jsonl"
+    values: dict[str, str] = {}
+    for line in (path.read_text().splitlines() if path.is_file() else []):
+        if line.strip():
+            values.update({k: str(new) for k, (_, new) in json.loads(line).get("changes", {}).items()})
+    return values
 
 
 def _joined(pairs) -> str:
@@ -197,7 +216,7 @@ def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
         raise ValueError(f"run folders overlap: {', '.join(twice)} would be counted twice")
     for metrics in found:
         run_dir = metrics.parent
-        overrides, kept, seed = _choices(run_dir / ".hydra" / "overrides.yaml", parser)
+        overrides, kept, seed = _choices(run_dir, parser)
         cfg = _saved_config(run_dir)
         rows = read_metrics(metrics)
         game, victim = _game_and_victim(cfg)
@@ -355,6 +374,94 @@ def evaluation_table(runs: list[Run]) -> str:
             + markdown_table(table))
 
 
+#: When a study says that a setting beats its baseline on a game (or over games): decided before the runs end.
+DECISION_RULE = ("a setting beats the baseline on a game when the 95% stratified-bootstrap interval of the "
+                 "probability of improvement P(setting > baseline), over seeds of the final evaluation rate "
+                 "(the paper's metric), lies above 0.5; it is beaten when the interval lies below 0.5; otherwise "
+                 "the two are not separated. Over games: the same, with each game's seeds resampled within that game. "
+                 "No verdict below 5 seeds per method and game: a percentile bootstrap over 3 seeds has at most 10 "
+                 "distinct resamples and its intervals are too narrow")
+MIN_SEEDS = 5  # per method and game, for a verdict
+
+
+def final_scores(runs: list[Run]) -> dict[tuple[str, str], dict[int | None, float]]:
+    """``(game, setting) -> {seed: rate}``: each run's final evaluation in the paper's metric for its game
+    (non-loss rate in SumoAnts, else win rate), its stochastic evaluations pooled by episodes."""
+    scores: dict[tuple[str, str], dict] = collections.defaultdict(dict)
+    for run in runs:
+        results = [r for r in run.evaluations if not r["adversary_deterministic"]]
+        if not results:
+            continue
+        game = results[0].get("game") or run.game or UNKNOWN_GAME
+        rate = (lambda r: r["win_rate"] + r["tie_rate"]) if game in NON_LOSS_GAMES else (lambda r: r["win_rate"])
+        episodes = sum(r["episodes"] for r in results)
+        scores[game, run.setting][run.seed] = sum(rate(r) * r["episodes"] for r in results) / episodes
+    return dict(scores)
+
+
+def interval_estimates(runs: list[Run], baseline: str = "ppo", reps: int = 50_000) -> list[dict]:
+    """Per game and over games, every setting against ``baseline`` (a setting, or the one setting of a
+    method's runs) on the final evaluation
+    (:func:`final_scores`): IQM and mean over seeds with stratified-bootstrap 95% intervals, the probability
+    of improvement with its interval, the Welch difference of means (exact df) and the
+    :data:`DECISION_RULE`'s verdict. Empty when ``baseline`` has no evaluated runs."""
+    from torchrl_ere import statistics as st
+
+    named = {r.setting for r in runs if baseline in (r.setting, r.method) or r.setting == f"method={baseline}"}
+    if len(named) != 1:
+        return []
+    baseline = named.pop()
+    scores = final_scores(runs)
+    games = _ordered_games({g for g, _ in scores})
+    settings = list(dict.fromkeys(s for _, s in scores if s != baseline))
+    rows = []
+    for setting in settings:
+        pairs = [g for g in games if (g, setting) in scores and (g, baseline) in scores]
+        for name, chosen in [*((g, [g]) for g in pairs), *([("all games", pairs)] if len(pairs) > 1 else [])]:
+            x = [list(scores[g, setting].values()) for g in chosen]
+            y = [list(scores[g, baseline].values()) for g in chosen]
+            p = st.improvement_interval(x, y, reps=reps)
+            row = {"game": name, "setting": setting, "baseline": baseline, "seeds": [len(v) for v in x],
+                   "baseline_seeds": [len(v) for v in y], "setting_scores": x, "baseline_scores": y,
+                   **{f"{who}_{k}": v for who, data in (("setting", x), ("baseline", y))
+                      for k, v in st.aggregate_intervals(data, reps=reps).items()},
+                   "probability_of_improvement": p,
+                   "verdict": ("has too few seeds for a verdict against" if min(map(len, x + y)) < MIN_SEEDS
+                               else "beats" if p["low"] > 0.5 else "is beaten by" if p["high"] < 0.5
+                               else "is not separated from")}
+            if len(chosen) == 1 and min(len(x[0]), len(y[0])) > 1:
+                row["welch_difference"] = st.welch(y[0], x[0])
+            rows.append(row)
+    return rows
+
+
+def interval_table(rows: list[dict]) -> str:
+    """Markdown of :func:`interval_estimates` (percentages); empty without rows."""
+    if not rows:
+        return ""
+
+    def ci(d, scale=100.0):
+        return f"{scale * d['value']:.1f} [{scale * d['low']:.1f}, {scale * d['high']:.1f}]"
+
+    def ci2(d):
+        return f"{d['value']:.2f} [{d['low']:.2f}, {d['high']:.2f}]"
+
+    lines = ["| game | setting vs baseline | seeds | IQM % | baseline IQM % | mean % | baseline mean % | "
+             "P(setting > baseline) | mean difference [Welch 95%, df] | verdict |", "|" + " --- |" * 10]
+    for r in rows:
+        w = r.get("welch_difference")
+        welch = (f"{100 * w['difference']:+.1f} [{100 * w['ci'][0]:+.1f}, {100 * w['ci'][1]:+.1f}], df {w['df']:.2f}"
+                 if w else "-")
+        lines.append(f"| {r['game']} | {r['setting']} vs {r['baseline']} | {sum(r['seeds'])} vs {sum(r['baseline_seeds'])} | "
+                     f"{ci(r['setting_iqm'])} | {ci(r['baseline_iqm'])} | {ci(r['setting_mean'])} | {ci(r['baseline_mean'])} | "
+                     f"{ci2(r['probability_of_improvement'])} | {welch} | {r['setting']} {r['verdict']} {r['baseline']} |")
+    return ("## Interval estimates over seeds (final evaluation, the paper's metric)\n\n"
+            "IQM and mean over seeds with 95% stratified-bootstrap intervals (50,000 resamples, Agarwal et al. 2021); "
+            "P(setting > baseline): the probability of improvement with its bootstrap interval; the Welch interval "
+            "uses the exact Welch-Satterthwaite df.\n\n"
+            f"Decision rule (fixed before the runs ended): {DECISION_RULE}.\n\n" + "\n".join(lines) + "\n")
+
+
 def write_evaluations_csv(rows, path: Path) -> None:
     """:func:`evaluation_rows` as CSV (fractions; the per-seed win rates as ``seed:rate`` pairs)."""
     pairs = [" ".join(f"{k}:{v}" for k, v in per_seed.items()) for per_seed in rows["per_seed_win_rate"]]
@@ -442,15 +549,16 @@ def to_markdown(summary) -> str:
 
 def report_markdown(runs: list[Run]) -> str:
     """The paper's tables, then one row per configuration, then the evaluations (if any)."""
-    evaluations = evaluation_table(runs)
+    evaluations, intervals = evaluation_table(runs), interval_table(interval_estimates(runs))
     return (f"## As the paper lays them out\n\n{paper_tables(runs)}\n"
             f"## Per configuration (all games)\n\n{to_markdown(summarise(runs))}"
-            + (f"\n{evaluations}" if evaluations else ""))
+            + (f"\n{evaluations}" if evaluations else "") + (f"\n{intervals}" if intervals else ""))
 
 
 def curves_figure(runs: list[Run], metric: str = "win"):
     """The rolling win (or non-loss) rate per setting, one panel per game (Figures 2 and 11): mean over
-    seeds, shaded mean +- std, the spread named in the legend.
+    seeds, shaded mean +- std, the spread named in the legend; each run's curve starts where its rolling
+    window of ``experiment.window`` episodes is full (a run that never fills it is drawn whole).
 
     Each panel is titled with its game, victim(s) and metric; the y-range follows the data (low rates
     stay readable) and starts below 0 so a 0% curve shows above the axis.
@@ -486,8 +594,9 @@ def _panel(ax, runs: list[Run], settings: list[str], metric: str) -> None:
         group = [r for r in runs if r.setting == setting]
         grid = np.unique(np.concatenate([np.asarray(r.frames, dtype=float) for r in group]))
         curves = []
-        for r in group:
-            y = np.asarray([np.nan if v is None else v for v in getattr(r, metric)], dtype=float)
+        for r in group:  # a point once the run's window is full: the first batches' few episodes make spikes
+            full = r.full_window if any(r.full_window) else [True] * len(r.frames)
+            y = np.asarray([np.nan if v is None or not f else v for v, f in zip(getattr(r, metric), full)], dtype=float)
             x = np.asarray(r.frames, dtype=float)
             ok = np.isfinite(y)
             curves.append(np.interp(grid, x[ok], y[ok], left=np.nan, right=np.nan) if ok.any() else grid * np.nan)
