@@ -20,7 +20,7 @@ from pathlib import Path
 import torchrl_ere.games  # noqa: F401  (registers the two-agent Gymnasium ids; MuJoCo loads on first use)
 import torchrl_ere.gym_adversary  # noqa: F401  (registers the adversary Gymnasium ids)
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"
 
 
 def _config_dir() -> Path:
