@@ -450,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
                       for run in trained),
                     *(new_run_command(runs, run, m, seed, args) + args.set for run, m, seed in missing)]
         for run, _, _ in missing:
-            run.mkdir()
+            run.mkdir(exist_ok=True)  # a killed invocation may have made it before its run wrote anything
         trained += [run for run, _, _ in missing]
         in_parallel(commands, args.jobs, [run / "resume.log" for run in trained])
         runs = run_dirs(args.runs_dir)
