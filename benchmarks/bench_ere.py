@@ -62,7 +62,7 @@ def _instrument(revision: EpisodicRewardRevision) -> dict[str, list[float]]:
             return out
         return wrapper
 
-    revision.episodes.split = timed("assemble", revision.episodes.split)
+    revision.episodes.split_rows = timed("assemble", revision.episodes.split_rows)
     revision.memory.fit = timed("fit", revision.memory.fit)
     revision._predict = timed("predict", revision._predict)
     module.pattern_index = timed("patterns", module.pattern_index)
