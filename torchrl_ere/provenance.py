@@ -43,10 +43,14 @@ def commit(repo: str | Path = REPO) -> dict[str, Any]:
     return {"sha": sha, "dirty": None if sha is None else bool(git("status", "--porcelain", "--untracked-files=no"))}
 
 
+def load_average() -> list[float]:
+    """The 1, 5 and 15 minute load averages now, rounded: how much else the (shared) machine ran."""
+    return [round(x, 2) for x in os.getloadavg()]
+
+
 def machine() -> dict[str, Any]:
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(), "python": platform.python_version(),
-            "load_average": [round(x, 2) for x in os.getloadavg()]}
+            "cpus": os.cpu_count(), "python": platform.python_version(), "load_average": load_average()}
 
 
 def packages() -> dict[str, str]:
@@ -76,12 +80,19 @@ def provenance(argv: list[str] | None = None, repo: str | Path = REPO) -> dict[s
             "time": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
 
 
-def write_result(path: str | Path, result: dict[str, Any], argv: list[str] | None = None) -> Path:
-    """Write ``result`` with its ``provenance`` as indented JSON to ``path``, atomically (a temporary file
-    beside it, then a rename); the path."""
+def write_json(path: str | Path, doc: Any) -> Path:
+    """Write ``doc`` as indented JSON to ``path``, atomically (a temporary file beside it, then a rename): a
+    killed run leaves the previous file, never half of one. Returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps({**result, "provenance": provenance(argv)}, indent=1) + "\n")
+    tmp.write_text(json.dumps(doc, indent=1) + "\n")
     os.replace(tmp, path)
     return path
+
+
+def write_result(path: str | Path, result: dict[str, Any], argv: list[str] | None = None,
+                 record: dict[str, Any] | None = None) -> Path:
+    """Write ``result`` with its ``provenance`` to ``path`` (:func:`write_json`); the path. ``record``: a
+    provenance taken earlier, when the run started (its load average is the start's); default: now, of ``argv``."""
+    return write_json(path, {**result, "provenance": provenance(argv) if record is None else record})
