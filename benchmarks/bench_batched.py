@@ -31,9 +31,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -43,10 +41,14 @@ import mujoco
 import numpy as np
 import torch
 
-from torchrl_ere.games import GAME_NAMES, AdversaryEnv, make_game
-from torchrl_ere.games.registry import default_adversary
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.games import GAME_NAMES, AdversaryEnv, make_game  # noqa: E402
+from torchrl_ere.games.registry import default_adversary  # noqa: E402
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results" / "bench_batched.json"
+RESULTS = REPO / "benchmarks" / "results" / "bench_batched.json"
 
 
 def raw_rate(name: str, frames: int) -> float:
@@ -192,7 +194,7 @@ def main(argv=None) -> dict:
         args.frames, args.repeats, args.games_per_env = 600, 1, [1, 32]
     torch.set_num_threads(1)
     configs = [(n, t) for n in args.games_per_env for t in args.threads if t <= n]
-    load_start = os.getloadavg()
+    record = started(__file__, argv)
     results = {}
     for name in args.games:
         samples = {"raw": [], **{f"{kind}_N{n}_T{t}": [] for kind in ("core", "env") for n, t in configs}}
@@ -221,17 +223,11 @@ def main(argv=None) -> dict:
             "samples": samples,
         }
         print(f"{name}: raw {results[name]['raw_steps_per_s']:.0f} steps/s", flush=True)
-    out = {
-        "command": "python benchmarks/bench_batched.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
-                    "torch": torch.__version__, "mujoco": mujoco.__version__, "torch_threads": torch.get_num_threads(),
-                    "loadavg_at_start": load_start, "loadavg_at_end": os.getloadavg()},
-        "frames": args.frames, "repeats": args.repeats, "games": results,
-    }
+    out = {"torch_threads": torch.get_num_threads(), "frames": args.frames, "repeats": args.repeats, "games": results,
+           "load_average_at_end": load_average(), "provenance": record}
     print_table(out)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {args.out}\nreproduce: {out['command'].strip()}")
+    write_result(args.out, out, record=record)
+    print(f"wrote {args.out}\nreproduce: {record['command']}")
     return out
 
 
@@ -240,7 +236,7 @@ def print_table(out: dict) -> None:
     games = list(out["games"])
     keys = sorted({k.removeprefix("core_") for g in games for k in out["games"][g]["ratios"] if k.startswith("core_")},
                   key=lambda k: tuple(int(p[1:]) for p in k.split("_")))
-    print(f"load average at start {out['machine']['loadavg_at_start']}, at end {out['machine']['loadavg_at_end']}")
+    print(f"load average at start {out['provenance']['machine']['load_average']}, at end {out['load_average_at_end']}")
     print("ratio to (threads x single-thread raw);   " + "  ".join(
         f"{g[:14]:>14} raw {out['games'][g]['raw_steps_per_s']:.0f}/s" for g in games))
     print(f"{'config':<10}" + "".join(f"{g[:14] + ' core/env':>24}" for g in games))

@@ -7,7 +7,7 @@ Usage::
 
 Runs ``python -m torchrl_ere.retrain``, ``python -m torchrl_ere.evaluate ... masking=true`` and
 ``python -m torchrl_ere.report`` in a work folder, then writes ``benchmarks/results/defense.json`` (the
-commands, their last lines, the tables, the machine and its load), ``defense.md`` and
+commands, their last lines, the tables, the provenance and the load at the end), ``defense.md`` and
 ``defense_retrain_<game>.png``.
 """
 
@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shlex
 import shutil
 import subprocess
@@ -25,6 +24,10 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
+
 RESULTS = REPO / "benchmarks" / "results"
 
 
@@ -53,7 +56,7 @@ def main() -> None:
     work = Path(args.work)
     shutil.rmtree(work, ignore_errors=True)
     (work / "results").mkdir(parents=True)
-    load_before = os.getloadavg()
+    record = started(__file__)
     retrain = ["torchrl_ere.retrain", f"adversary={args.adversary}", f"mode={args.mode}",
                f"experiment.total_frames={args.frames}", f"experiment.frames_per_batch={args.frames_per_batch}",
                f"experiment.games_per_worker={args.games}", "experiment.threads_per_worker=1",
@@ -74,22 +77,23 @@ def main() -> None:
     table1 = (work / "report" / "table1.md").read_text()
     result = {
         "commands": {"adversary": args.adversary_command or "(not given)", "retrain": "python -m " + shlex.join(retrain), "masking": "python -m " + shlex.join(masking),
-                     "report": "python -m " + shlex.join(report),
-                     "this script": "python " + shlex.join(["benchmarks/bench_defense.py", *sys.argv[1:]])},
+                     "report": "python -m " + shlex.join(report)},
         "retrain_last_line": out_retrain.strip().splitlines()[-1], "retrain_seconds": round(t_retrain, 1),
         "masking_seconds": round(t_masking, 1), "masking": json.loads(out_masking.strip().splitlines()[-1]),
         "curve": [{k: r.get(k) for k in ("train/frames", "adversary/win_rate", "adversary/non_loss_rate",
                                          "adversary/window_episodes", "eval_zoo/victim_win_rate",
                                          "eval_zoo/victim_non_loss_rate") if k in r} for r in rows],
         "table7_markdown": table7, "table1_markdown": table1, "figure": str(png.relative_to(REPO)),
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_before": load_before,
-                    "load_after": os.getloadavg()},
+        "load_average_at_end": load_average(),
     }
-    (RESULTS / "defense.json").write_text(json.dumps(result, indent=1) + "\n")
+    write_result(RESULTS / "defense.json", result, record=record)
+    machine, commit = record["machine"], record["commit"]
+    commands = {**result["commands"], "this script": record["command"]}
     (RESULTS / "defense.md").write_text(
-        "# Defenses on this machine\n\n" + "\n".join(f"- {k}: `{v}`" for k, v in result["commands"].items())
+        "# Defenses on this machine\n\n" + "\n".join(f"- {k}: `{v}`" for k, v in commands.items())
         + f"\n\nRetraining ({t_retrain:.0f} s): {result['retrain_last_line']}\n\n{table7}\n{table1}\n"
-        + f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, load {load_before} -> {os.getloadavg()}\n")
+        + f"Commit {commit['sha']}{' (dirty)' if commit['dirty'] else ''}. Machine: {machine['platform']}, "
+        f"{machine['cpus']} CPUs, load {machine['load_average']} -> {result['load_average_at_end']}\n")
     print(table7)
     print(table1)
     print(f"wrote {RESULTS / 'defense.json'}, {RESULTS / 'defense.md'}, {png}")

@@ -16,18 +16,21 @@ Run: ``python benchmarks/bench_dropin_staleness.py`` (writes ``benchmarks/result
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import torch
 from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 
-from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, RevisedCollector
-from torchrl_ere.ere.collector import POLICY_VERSION_KEY
-from torchrl_ere.games import AdversaryEnv
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, RevisedCollector  # noqa: E402
+from torchrl_ere.ere.collector import POLICY_VERSION_KEY  # noqa: E402
+from torchrl_ere.games import AdversaryEnv  # noqa: E402
+from torchrl_ere.provenance import write_result  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results" / "bench_dropin_staleness.json"
+RESULTS = REPO / "benchmarks" / "results" / "bench_dropin_staleness.json"
 GAME, OBS, ACT = "YouShallNotPassHumans", 380, 17
 
 
@@ -60,17 +63,16 @@ def main(argv=None) -> dict:
     parser.add_argument("--skip", type=int, default=2, help="first batches left out (no earlier batch to wait for)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
+    record = started(__file__, argv)
     out = {"game": GAME, "games": args.games, "batch": args.batch, "batches_counted": args.batches - args.skip}
     for unfinished in ("hold", "train"):
         out[unfinished] = staleness(args, unfinished)
         print(f"RevisedCollector (unfinished={unfinished}), {args.games} games, {args.batch} steps per batch: "
               + ", ".join(f"{s:.1%} {a} updates old" for a, s in out[unfinished]["share_by_age"].items())
               + f"; {out[unfinished]['revised_share']:.1%} of trained steps revised")
-    command = "python benchmarks/bench_dropin_staleness.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    out = {"command": command.strip(), **out}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {args.out}\nreproduce: {out['command']}")
+    out["provenance"] = record
+    write_result(args.out, out, record=record)
+    print(f"wrote {args.out}\nreproduce: {record['command']}")
     return out
 
 

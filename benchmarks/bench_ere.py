@@ -15,9 +15,6 @@ Run: ``python benchmarks/bench_ere.py`` (``--help`` for sizes). Writes benchmark
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -27,8 +24,11 @@ import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-from torchrl_ere.ere import EpisodeAssembler, EpisodicMemory, EpisodicRewardRevision, pattern_index
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.ere import EpisodeAssembler, EpisodicMemory, EpisodicRewardRevision, pattern_index  # noqa: E402
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
 
 
 def stream_batch(index: int, envs: int, horizon: int, episode_len: int, obs_dim: int, gen: torch.Generator):
@@ -90,17 +90,13 @@ def main() -> None:
     parser.add_argument("--k", type=int, default=3)
     parser.add_argument("--literal-subset", type=int, default=300, help="patterns timed in the literal loop")
     parser.add_argument("--repeats", type=int, default=5, help="timed revision steps (median reported)")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_ere.json"))
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "bench_ere.json"))
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     gen = torch.Generator().manual_seed(0)
-    machine = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-               "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
-               "python": platform.python_version(), "torch": torch.__version__,
-               "load_average_1min_at_start": os.getloadavg()[0]}  # the box is shared: contention shows here
-    command = "python " + " ".join([sys.argv[0], *sys.argv[1:]])
+    record = started(__file__)  # the box is shared: contention shows in its load average (and at the end)
     steps = args.envs * args.horizon
-    print(f"command: {command}\nmachine: {machine}")
+    print(f"command: {record['command']}\nmachine: {record['machine']}")
 
     # ---- 1. memory update: batched vs literal Algorithm 3, on the same patterns
     torch.manual_seed(0)
@@ -172,12 +168,10 @@ def main() -> None:
               f"({1e6 * statistics.median(times) / steps:.0f} us/frame; ~{statistics.median(finished)} episodes "
               f"finished per batch); phases: " + ", ".join(f"{k} {v:.3f} s" for k, v in split.items()))
 
-    machine["load_average_1min_at_end"] = os.getloadavg()[0]
-    report = {"command": command, "machine": machine, "obs_dim": args.obs_dim, "k": args.k,
+    report = {"torch_threads": torch.get_num_threads(), "obs_dim": args.obs_dim, "k": args.k,
               "batch_steps": steps, "episode_len": args.episode_len, "memory_update": memory_update,
-              "revision_step": results}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(report, indent=2) + "\n")
+              "revision_step": results, "load_average_at_end": load_average()}
+    write_result(args.out, report, record=record)
     print(f"wrote {args.out}")
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import random
 import signal
 import subprocess
@@ -29,8 +28,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))  # runnable from a checkout without installing
-
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
 from torchrl_ere.training.checkpoint import load_checkpoint  # noqa: E402
 from torchrl_ere.training.metrics import read_metrics  # noqa: E402
 
@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     overrides = ["experiment=smoke", f"victim.spec={args.victim}", f"experiment.frames_per_batch={args.batch}",
                  f"experiment.total_frames={total}", f"experiment.checkpoint_every={args.checkpoint_every}",
                  "logger.backend=csv"]
-    t0, load0 = time.time(), os.getloadavg()
+    t0, record = time.time(), started(__file__, argv)
     runs = []
     with tempfile.TemporaryDirectory(prefix="bench_faults_") as root:
         for r in range(args.runs):
@@ -179,13 +179,9 @@ def main(argv: list[str] | None = None) -> int:
         "frames_lost_upper": sum(r["frames_lost_upper"] for r in runs),
         "runs_passing_all_checks": sum(all(r["checks"].values()) for r in runs), "runs": len(runs),
     }
-    result = {"command": " ".join([Path(sys.executable).name, "benchmarks/bench_faults.py", *(argv or sys.argv[1:])]),
-              "train_overrides": overrides, "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                                                        "python": platform.python_version()},
-              "load_avg_start": load0, "load_avg_end": os.getloadavg(), "elapsed_s": round(time.time() - t0, 1),
-              "summary": summary, "runs": runs}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    result = {"train_overrides": overrides, "load_average_at_end": load_average(),
+              "elapsed_s": round(time.time() - t0, 1), "summary": summary, "runs": runs}
+    write_result(args.out, result, record=record)
     print(json.dumps(summary))
     return 0 if summary["kills_survived"] == summary["kills_tried"] and summary["runs_passing_all_checks"] == len(runs) \
         else 1

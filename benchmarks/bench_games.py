@@ -22,9 +22,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -36,10 +33,14 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.envs import ParallelEnv, SerialEnv
 
-from torchrl_ere.games import GAMES, make_game
-from torchrl_ere.games.torchrl_env import AdversaryEnv
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.games import GAMES, make_game  # noqa: E402
+from torchrl_ere.games.torchrl_env import AdversaryEnv  # noqa: E402
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results" / "bench_games.json"
+RESULTS = REPO / "benchmarks" / "results" / "bench_games.json"
 
 
 class ZeroVictim:
@@ -138,19 +139,6 @@ def time_batched(name: str, actions: np.ndarray, victim_dim: int, repeats: int) 
             env.close()
 
 
-def machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "mujoco": mujoco.__version__,
-        "torch_threads": torch.get_num_threads(),
-        "loadavg_at_start": list(os.getloadavg()),
-    }
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=500, help="control steps per timing")
@@ -161,10 +149,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    command = "python benchmarks/bench_games.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    report = {"command": command.strip(), "machine": machine(), "steps": args.steps,
-              "repeats": args.repeats, "games": {}}
-    print(f"# {report['command']}\n# {report['machine']}")
+    record = started(__file__, argv)
+    report = {"torch_threads": torch.get_num_threads(), "steps": args.steps, "repeats": args.repeats, "games": {}}
+    print(f"# {record['command']}\n# {record['machine']}")
     for name in args.games:
         game = make_game(name)
         adv = game.default_adversary
@@ -197,9 +184,8 @@ def main(argv: list[str] | None = None) -> dict:
               f"env {row['env_steps_per_s']:6.0f}/s  env/raw {row['ratio_env_over_raw']:.2f}  | ParallelEnv 1w {row['parallel1_frames_per_s']:6.0f}/s  "
               f"2w {row['parallel2_frames_per_s']:6.0f}/s  x{row['parallel_speedup_2_over_1']:.2f}  "
               f"(SerialEnv 2: {row['serial2_frames_per_s']:6.0f}/s)")
-    report["machine"]["loadavg_at_end"] = list(os.getloadavg())
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    report.update(load_average_at_end=load_average(), provenance=record)
+    write_result(args.out, report, record=record)
     print(f"# wrote {args.out}")
     return report
 

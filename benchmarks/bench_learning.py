@@ -8,7 +8,7 @@ seeds:
 * win rate of the episodes that finished in the first batch ("before") and in the last ``--last``
   batches ("after"), with 95% Wilson intervals;
 * mean episode env return and mean per-step env reward, before and after: the mean over seeds of each
-  seed's value, with a 95% t interval over seeds;
+  seed's value, with a 95% t interval over seeds (``torchrl_ere.statistics.mean_interval``);
 * per seed, the frames at which the mean win rate of the last 3 batches first reaches 0.5, and the share
   of trained steps collected >= 2 policy updates before they were trained (ERE trains the held
   fragments of unfinished episodes once they finish; the more games per batch, the older they get).
@@ -33,7 +33,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -42,30 +41,20 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from torchrl_ere.training.metrics import wilson_interval
-
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
+from torchrl_ere.statistics import mean_interval  # noqa: E402
+from torchrl_ere.training.metrics import wilson_interval  # noqa: E402
+
 RESULTS = REPO / "benchmarks" / "results"
 METHODS = {"ppo": "revision=none", "ere": "revision=ere", "ere_fresh": "revision=ere_fresh"}
 """ere holds unfinished episodes until they end (the method); ere_fresh trains them at once, unrevised."""
-T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
-"""Two-sided 95% Student t quantiles by degrees of freedom (1.96 beyond)."""
 CURVES = (("train/episode_reward", "episode env return"),
           ("train/step_reward", "env reward per frame"),
           ("train/batch_win_rate", "win rate (batch's finished episodes)"),
           ("train/batch_non_loss_rate", "non-loss rate (batch's finished episodes)"))
-
-
-def t_interval(values: list[float]) -> dict[str, float]:
-    """Mean and 95% t interval over seeds (nan-free values only)."""
-    values = [v for v in values if v is not None and math.isfinite(v)]
-    if not values:
-        return {"mean": math.nan, "low": math.nan, "high": math.nan, "n": 0}
-    mean = statistics.fmean(values)
-    if len(values) < 2:
-        return {"mean": mean, "low": math.nan, "high": math.nan, "n": len(values)}
-    half = T975.get(len(values) - 1, 1.96) * statistics.stdev(values) / math.sqrt(len(values))
-    return {"mean": mean, "low": mean - half, "high": mean + half, "n": len(values)}
 
 
 def run_one(args, reward: str, method: str, seed: int, out: Path) -> dict:
@@ -119,7 +108,7 @@ def summarise(runs: list[dict], last: int) -> dict:
     out = {"frames_to_half_win": {"per_seed": [frames_to_half(run["rows"]) for run in runs]},
            "stale_2plus_share": {"per_seed": [stale_share(run["rows"]) for run in runs]}}
     for entry in out.values():
-        entry.update(t_interval(entry["per_seed"]))
+        entry.update(mean_interval(entry["per_seed"]))
     for phase, pick in (("before", lambda rows: rows[:1]), ("after", lambda rows: rows[-last:])):
         per_seed = [batch_stats(pick(run["rows"])) for run in runs]
         wins, n = sum(s["wins"] for s in per_seed), sum(s["episodes"] for s in per_seed)
@@ -128,8 +117,8 @@ def summarise(runs: list[dict], last: int) -> dict:
                       "win_rate_ci95": list(wilson_interval(wins, n)), "non_losses": non_losses,
                       "non_loss_rate": non_losses / n if n else math.nan,
                       "non_loss_rate_ci95": list(wilson_interval(non_losses, n)),
-                      "episode_return": t_interval([s["return"] for s in per_seed]),
-                      "step_reward": t_interval([s["step_reward"] for s in per_seed]),
+                      "episode_return": mean_interval([s["return"] for s in per_seed]),
+                      "step_reward": mean_interval([s["step_reward"] for s in per_seed]),
                       "per_seed": per_seed}
     return out
 
@@ -178,16 +167,17 @@ def main() -> None:
     p.add_argument("--replot", action="store_true", help="only redraw the PNGs from the JSON of --tag")
     args = p.parse_args()
     if args.replot:
-        record = json.loads((RESULTS / f"bench_learning{args.tag}.json").read_text())
-        vars(args).update(game=record["setting"]["game"], victim=record["setting"]["victim"],
-                          set=record["setting"].get("overrides", []))
-        runs = [{**r, "rows": r["curve"]} for r in record["runs"]]
-        for reward in record["results"]:
-            groups = {m: [r for r in runs if r["reward"] == reward and r["method"] == m] for m in record["results"][reward]}
+        saved = json.loads((RESULTS / f"bench_learning{args.tag}.json").read_text())
+        vars(args).update(game=saved["setting"]["game"], victim=saved["setting"]["victim"],
+                          set=saved["setting"].get("overrides", []))
+        runs = [{**r, "rows": r["curve"]} for r in saved["runs"]]
+        for reward in saved["results"]:
+            groups = {m: [r for r in runs if r["reward"] == reward and r["method"] == m]
+                      for m in saved["results"][reward]}
             plot(args, reward, groups, RESULTS / f"bench_learning{args.tag}_{args.game}_{reward}.png")
         return
 
-    load_before = os.getloadavg()
+    record = started(__file__)
     start = time.perf_counter()
     jobs = [(r, m, s) for r in args.rewards for m in args.methods for s in args.seeds]
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
@@ -202,12 +192,8 @@ def main() -> None:
         figure = RESULTS / f"{stem}_{args.game}_{reward}.png"
         plot(args, reward, groups, figure)
         figures.append(str(figure.relative_to(REPO)))
-    record = {
-        "command": " ".join([Path(sys.executable).name, *sys.argv]),
-        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                    "cpus": os.cpu_count(), "python": platform.python_version()},
-        "load_average_before": load_before, "load_average_after": os.getloadavg(),
-        "wall_s": time.perf_counter() - start,
+    report = {
+        "load_average_at_end": load_average(), "wall_s": time.perf_counter() - start,
         "setting": {"game": args.game, "victim": args.victim, "frames": args.frames,
                     "frames_per_batch": args.frames_per_batch, "games": args.games, "physics_threads": args.threads,
                     "overrides": args.set, "seeds": args.seeds, "last_batches": args.last},
@@ -218,7 +204,7 @@ def main() -> None:
                                  "train/trained_frames", "train/stale_0", "train/stale_1", "train/stale_2",
                                  "train/stale_3plus", "time/fps") if k in row} for row in r["rows"]]} for r in runs],
     }
-    (RESULTS / f"{stem}.json").write_text(json.dumps(record, indent=1))
+    write_result(RESULTS / f"{stem}.json", report, record=record)
     for reward, by_method in results.items():
         for method, s in by_method.items():
             b, a = s["before"], s["after"]
@@ -233,7 +219,8 @@ def main() -> None:
                   f"[{a['step_reward']['low']:.4f}, {a['step_reward']['high']:.4f}]; frames to a 3-batch win rate "
                   f"of 0.5 {s['frames_to_half_win']['per_seed']}; trained steps >= 2 updates old "
                   f"{s['stale_2plus_share']['mean']:.1%}")
-    print(f"wrote {RESULTS / (stem + '.json')} and {', '.join(figures)}; load {load_before} -> {os.getloadavg()}")
+    print(f"wrote {RESULTS / (stem + '.json')} and {', '.join(figures)}; "
+          f"load {record['machine']['load_average']} -> {report['load_average_at_end']}")
 
 
 if __name__ == "__main__":

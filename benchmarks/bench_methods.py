@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -27,7 +26,10 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))  # run from a checkout without installing
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
+
 RESULTS = REPO / "benchmarks" / "results" / "bench_methods.json"
 PHASES = ("time/collect", "time/revise", "time/gae", "time/ppo", "time/iteration")
 
@@ -83,10 +85,8 @@ def main() -> None:
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO)}
     if "TORCHRL_ERE_ZOO" not in env and args.victim.startswith("zoo:"):
         raise SystemExit("set TORCHRL_ERE_ZOO to the zoo agents directory (or pass --victim zero)")
-    command = "python " + " ".join([sys.argv[0], *sys.argv[1:]])
-    machine = {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
-               "load_average_1min_at_start": os.getloadavg()[0]}
-    print(f"command: {command}\nmachine: {machine}", flush=True)
+    record = started(__file__)
+    print(f"command: {record['command']}\nmachine: {record['machine']}", flush=True)
 
     methods, skipped = [], {}
     for method in dict.fromkeys(["ppo", *args.methods]):
@@ -111,13 +111,12 @@ def main() -> None:
             print(f"  {method:8} {r['iteration_s']:7.2f} s/iteration ({r['overhead_vs_ppo']:+.1%} vs ppo)  collect "
                   f"{r['collect_s']:6.2f}  revise {r['revise_s']:5.2f}  gae {r['gae_s']:5.2f}  ppo {r['ppo_s']:5.2f}  "
                   f"-> {r['fps']:,.0f} frames/s", flush=True)
-    machine["load_average_1min_at_end"] = os.getloadavg()[0]
-    report = {"command": command, "machine": machine, "game": args.game, "victim": args.victim, "seed": args.seed,
+    report = {"game": args.game, "victim": args.victim, "seed": args.seed,
               "batch": args.batch, "iterations": args.iterations, "games": args.games, "results": results,
-              "skipped": skipped, "paper_table2": {"ere": "+8-20%", "necsa": "+15-30%"}}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {args.out}\nreproduce: {command}")
+              "skipped": skipped, "paper_table2": {"ere": "+8-20%", "necsa": "+15-30%"},
+              "load_average_at_end": load_average()}
+    write_result(args.out, report, record=record)
+    print(f"wrote {args.out}\nreproduce: {record['command']}")
 
 
 if __name__ == "__main__":

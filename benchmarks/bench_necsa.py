@@ -12,9 +12,6 @@ Run: ``python benchmarks/bench_necsa.py`` (``--help`` for sizes). Writes benchma
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -22,11 +19,12 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_ere import stream_batch  # noqa: E402
-
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from benchmarks.bench_ere import stream_batch  # noqa: E402
 from torchrl_ere.ere import NecsaConfig, NecsaRevision  # noqa: E402
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
 
 
 def time_revision(necsa: NecsaConfig, args) -> dict:
@@ -56,27 +54,22 @@ def main() -> None:
     parser.add_argument("--k", type=int, default=3)
     parser.add_argument("--warmup", type=int, default=2, help="untimed batches first (the table fills)")
     parser.add_argument("--repeats", type=int, default=5, help="timed batches (median reported)")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_necsa.json"))
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "bench_necsa.json"))
     args = parser.parse_args()
+    record = started(__file__)
     torch.set_num_threads(args.threads)
     results = {
         "default (projection to 24)": time_revision(NecsaConfig(), args),
         "no projection (380 entries hashed)": time_revision(NecsaConfig(proj_dim=None), args),
     }
-    command = "python benchmarks/bench_necsa.py " + " ".join(sys.argv[1:])
-    report = {"command": command.strip(), "batch_steps": args.envs * args.horizon, "obs_dim": args.obs_dim,
-              "episode_len": args.episode_len, "k": args.k, "threads": args.threads,
-              "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                          "cpus": os.cpu_count(), "load_avg": os.getloadavg()},
-              "torch": torch.__version__, "results": results}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
+    report = {"batch_steps": args.envs * args.horizon, "obs_dim": args.obs_dim, "episode_len": args.episode_len,
+              "k": args.k, "threads": args.threads, "results": results, "load_average_at_end": load_average()}
+    out = write_result(args.out, report, record=record)
     for name, r in results.items():
         print(f"{name}: {1000 * r['median_s']:.1f} ms per {args.envs * args.horizon}-step batch "
               f"(median of {args.repeats}; {r['patterns_stored']} patterns stored)")
-    print(f"load average {os.getloadavg()[0]:.2f}; wrote {out}")
-    print(f"reproduce: {report['command']}")
+    print(f"load average {record['machine']['load_average']} -> {report['load_average_at_end']}; wrote {out}")
+    print(f"reproduce: {record['command']}")
 
 
 if __name__ == "__main__":

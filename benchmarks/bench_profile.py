@@ -29,7 +29,6 @@ import argparse
 import functools
 import json
 import os
-import platform
 import sys
 import threading
 import time
@@ -41,7 +40,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import torch  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results" / "bench_profile.json"
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.provenance import load_average, write_json  # noqa: E402
+
+RESULTS = REPO / "benchmarks" / "results" / "bench_profile.json"
 PHASES = ("physics", "dispatch", "rules", "victim", "env", "transforms", "policy", "collector")
 _MISSING = object()
 
@@ -194,22 +198,18 @@ def main(argv=None) -> dict:
     parser.add_argument("--label", default="", help="name of this configuration in the results file")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
-    command = "python benchmarks/bench_profile.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    record = started(__file__, argv)
     results = [profile(n, args.batch, args.warmup_steps, args.measured, args.set) for n in args.games]
     print(f"{'games':>6} {'frames/s':>9} " + " ".join(f"{p:>10}" for p in PHASES) + "   (us per frame, share)")
     for r in results:
         cells = " ".join(f"{r['us_per_frame'][p]:5.0f} {r['share'][p]:4.0%}" for p in PHASES)
         print(f"{r['games']:>6} {r['frames_per_s']:9.0f} {cells}")
-    entry = {"command": command, "label": args.label, "overrides": args.set,
-             "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
-                         "python": platform.python_version(), "torch": torch.__version__,
-                         "mujoco": mujoco.__version__, "loadavg": os.getloadavg()},
-             "results": results}
+    entry = {"label": args.label, "overrides": args.set, "results": results, "load_average_at_end": load_average(),
+             "provenance": record}  # per entry: the file gathers the entries of several runs, one per label
     previous = json.loads(args.out.read_text()) if args.out.exists() else {}
     previous[args.label or "default"] = entry
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(previous, indent=2) + "\n")
-    print(f"wrote {args.out} [{args.label or 'default'}]\nreproduce: {command}")
+    write_json(args.out, previous)
+    print(f"wrote {args.out} [{args.label or 'default'}]\nreproduce: {record['command']}")
     return entry
 
 

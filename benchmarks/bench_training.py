@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -43,8 +42,11 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "benchmarks"))
-from bench_batched import own_states_rate  # noqa: E402  (the same physical reference as the env benchmark)
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from benchmarks.bench_batched import own_states_rate  # noqa: E402  (the same physical reference as the env benchmark)
+from torchrl_ere.provenance import load_average, write_result  # noqa: E402
+
 RESULTS = REPO / "benchmarks" / "results" / "bench_training.json"
 PHASES = ("time/collect", "time/revise", "time/gae", "time/ppo", "time/iteration")
 
@@ -98,10 +100,8 @@ def main() -> None:
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO)}
     if "TORCHRL_ERE_ZOO" not in env and args.victim.startswith("zoo:"):
         raise SystemExit("set TORCHRL_ERE_ZOO to the zoo agents directory (or pass --victim zero)")
-    command = "python " + " ".join([sys.argv[0], *sys.argv[1:]])
-    machine = {"platform": platform.platform(), "processor": platform.processor(), "cpu_count": os.cpu_count(),
-               "python": platform.python_version(), "load_average_1min_at_start": os.getloadavg()[0]}
-    print(f"command: {command}\nmachine: {machine}", flush=True)
+    record = started(__file__)
+    print(f"command: {record['command']}\nmachine: {record['machine']}", flush=True)
     cores = os.cpu_count() or 1
     references = {
         "whole_episode": own_states_rate(args.game, args.reference_games, 1,
@@ -156,18 +156,17 @@ def main() -> None:
                 for m in args.methods:
                     summary[f"{m}_speedup_{name}_vs_baseline_N{games}"] = (results[f"{name}/{m}/N{games}"]["fps"]
                                                                           / results[f"baseline/{m}/N{games}"]["fps"])
-    machine["load_average_1min_at_end"] = os.getloadavg()[0]
-    report = {"command": command, "machine": machine, "game": args.game, "victim": args.victim, "batch": args.batch,
+    report = {"game": args.game, "victim": args.victim, "batch": args.batch,
               "raw_references_per_s": references, "raw_mj_step_per_s": raw, "physical_limit_per_s": cores * raw,
-              "baseline_checkout": args.baseline_checkout, "results": results, "summary": summary}
+              "baseline_checkout": args.baseline_checkout, "results": results, "summary": summary,
+              "load_average_at_end": load_average()}
     print(f"{'run':22} {'frames/s':>9} {'of limit':>9}")
     for key, r in results.items():
         print(f"{key:22} {r['fps']:9,.0f} {r['fps_over_limit']:9.2f}")
     for key, value in summary.items():
         print(f"{key}: {value:+.1%}" if "overhead" in key or "share" in key else f"{key}: {value:.2f}x")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {args.out}\nreproduce: {command}")
+    write_result(args.out, report, record=record)
+    print(f"wrote {args.out}\nreproduce: {record['command']}")
 
 
 if __name__ == "__main__":

@@ -5,9 +5,9 @@ Usage::
     python benchmarks/bench_zoo_matches.py [--games SumoAnts,...] [--episodes 200]
         [--reduced N] [--workers 1] [--resume]
 
-Writes benchmarks/results/zoo_matches.json (one row per match, saved as each finishes; ``--resume``
-keeps rows already there and reruns only those with fewer episodes than asked) and the markdown
-table benchmarks/results/zoo_matches.md.
+Writes benchmarks/results/zoo_matches.json (one row per match, saved as each finishes, with the provenance
+of the run that played it; ``--resume`` keeps rows already there and reruns only those with fewer episodes
+than asked) and the markdown table benchmarks/results/zoo_matches.md.
 Needs the zoo (TORCHRL_ERE_ZOO).
 """
 
@@ -16,8 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -25,10 +23,14 @@ from typing import NamedTuple
 
 import torch
 
-from torchrl_ere.match import MatchConfig, run_match
-from torchrl_ere.victims.zoo import zoo_versions
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere.match import MatchConfig, run_match  # noqa: E402
+from torchrl_ere.provenance import write_json  # noqa: E402
+from torchrl_ere.victims.zoo import zoo_versions  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = REPO / "benchmarks" / "results"
 GAMES = ("SumoAnts", "YouShallNotPassHumans", "SumoHumans", "KickAndDefend")
 # The YSNP walker against a lifeless blocker is the key sanity check: always the full count.
 KEY_CHECK = ("YouShallNotPassHumans", "zero", "zoo:1")
@@ -114,17 +116,12 @@ def main() -> int:
     p.add_argument("--out", default=str(RESULTS / "zoo_matches.json"))
     args = p.parse_args()
     torch.set_num_threads(1)
+    record = started(__file__)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    # Rows of earlier runs keep what they were written with (files from before the rows' provenance: the
+    # top-level "commands" and "machine" of those runs).
     doc = json.loads(out.read_text()) if args.resume and out.is_file() else {"rows": []}
-    commands = doc.setdefault("commands", [])
-    if "command" in doc:  # files from before the list
-        commands.insert(0, doc.pop("command"))
-    commands.append("python " + " ".join(sys.argv))
-    doc.update(
-        machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch "
-                f"{torch.__version__}, {platform.python_version()}",
-    )
     index = {label(r): i for i, r in enumerate(doc["rows"])}
     pool = mp.get_context("spawn").Pool(args.workers) if args.workers > 1 else None  # one pool for all rows
     for game in args.games.split(","):
@@ -140,13 +137,13 @@ def main() -> int:
                 if old is not None and doc["rows"][old]["episodes"] >= n:
                     continue
                 t0 = time.perf_counter()
-                row = run_match(cfg, pool)
+                row = {**run_match(cfg, pool), "provenance": record}
                 if old is None:
                     index[label(row)] = len(doc["rows"])
                     doc["rows"].append(row)
                 else:  # a longer run replaces a shorter one
                     doc["rows"][old] = row
-                out.write_text(json.dumps(doc, indent=1))
+                write_json(out, doc)
                 write_table(doc["rows"], out.with_suffix(".md"))
                 print(f"{game} {_name(row, 0)} vs {_name(row, 1)} {'det' if deterministic else 'stoch'} "
                       f"{'AC' if m.autocontact else 'orig'}: {row['player0_wins']}/{row['player1_wins']}/{row['ties']} "
@@ -154,7 +151,7 @@ def main() -> int:
                       f"({time.perf_counter() - t0:.0f} s, {row['steps'] / row['elapsed_s']:.0f} steps/s)", flush=True)
     if pool is not None:
         pool.close()
-    print(f"wrote {out} and {out.with_suffix('.md')}; commands so far: {doc['commands']}; machine: {doc['machine']}")
+    print(f"wrote {out} and {out.with_suffix('.md')}; this run: {record['command']}, commit {record['commit']}")
     return 0
 
 

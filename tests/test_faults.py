@@ -3,26 +3,16 @@ schedule says so), resumed each time; nothing lost, nothing repeated (benchmarks
 
 from __future__ import annotations
 
-import importlib.util
 import random
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def bench():
-    spec = importlib.util.spec_from_file_location("bench_faults", REPO / "benchmarks" / "bench_faults.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from benchmarks import bench_faults as faults
 
 
 @pytest.mark.slow
 @pytest.mark.zoo
 def test_killed_runs_resume_to_the_end_without_losing_state(zoo_dir, tmp_path):
-    faults = bench()
     run = tmp_path / "run"
     run.mkdir()
     overrides = ["experiment=smoke", "victim.spec=zoo:1", f"victim.zoo_dir={zoo_dir}", "experiment.frames_per_batch=500",

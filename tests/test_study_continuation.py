@@ -3,22 +3,12 @@ rebuilds, on a fresh machine, the run folders the next stage resumes, byte for b
 
 from __future__ import annotations
 
-import importlib.util
 import os
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture
-def study(monkeypatch):
-    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))  # bench_study imports bench_learning
-    spec = importlib.util.spec_from_file_location("bench_study", REPO / "benchmarks" / "bench_study.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from benchmarks import bench_study as study
 
 
 def _sweep(root: Path) -> list[Path]:
@@ -37,7 +27,7 @@ def _sweep(root: Path) -> list[Path]:
     return runs
 
 
-def test_continuation_state_rebuilds_the_runs(study, tmp_path):
+def test_continuation_state_rebuilds_the_runs(tmp_path):
     runs = _sweep(tmp_path / "sweep")
     out = tmp_path / "results"
     study.publish(runs, out)
@@ -60,12 +50,12 @@ def test_continuation_state_rebuilds_the_runs(study, tmp_path):
     assert sorted(p.name for p in (out / "continuation").iterdir()) == ["0.pt.xz", "multirun.yaml"]
 
 
-def test_restore_without_state_fails_loudly(study, tmp_path):
+def test_restore_without_state_fails_loudly(tmp_path):
     with pytest.raises(SystemExit, match="holds no continuation state"):
         study.restore_continuation(tmp_path / "results", tmp_path / "sweep")
 
 
-def test_separation_pools_each_interval_by_episodes(study, tmp_path):
+def test_separation_pools_each_interval_by_episodes(tmp_path):
     """Interval rates weight each batch by its episodes; the table gives each method over seeds and the Welch
     difference of the second minus the first."""
     import json
@@ -91,7 +81,7 @@ def test_separation_pools_each_interval_by_episodes(study, tmp_path):
     assert "| 0.5M-0.75M | 30.0 +- 14.1 | 40.0 +- 14.1 | +10.0 [" in markdown
 
 
-def test_continue_starts_the_pairs_the_grid_lacks(study, tmp_path):
+def test_continue_starts_the_pairs_the_grid_lacks(tmp_path):
     """``--continue --seeds 0 1 2`` on a grid of seeds 0 and 1: one new run per method, numbered after the
     grid's jobs, with the overrides of a run of its method but its own seed, frames and layout."""
     import argparse
