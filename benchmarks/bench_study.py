@@ -37,7 +37,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # this checkout's package (the study may run from a pinned worktree)
 from torchrl_ere import statistics as stats  # noqa: E402
-from torchrl_ere.provenance import provenance  # noqa: E402
+from torchrl_ere.provenance import provenance, write_json  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results"
 PAPER_FRAMES = 20_000_000
@@ -530,7 +530,7 @@ def main(argv: list[str] | None = None) -> int:
     result["interval_estimates"] = estimates
     rate = "non_loss_rate" if args.game == "SumoAnts" else "win_rate"  # the paper's metric per game
     result["separation"] = separation(described, args.runs_dir, methods, rate)
-    (out / "study.json").write_text(json.dumps(result, indent=1) + "\n")
+    write_json(out / "study.json", result)
     (out / "separation.md").write_text(separation_markdown(result["separation"], methods, rate))
     print((out / "report.md").read_text())
     print((out / "separation.md").read_text())

@@ -19,9 +19,6 @@ from torchrl_ere import provenance as prov
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted((REPO / "benchmarks").glob("bench_*.py"))  # benchmarks/device/ has an owner of its own
-RAW_JSON_WRITES = {"bench_study.py"}
-"""Scripts that may still write JSON themselves (with the provenance embedded): bench_study.py, run from a
-pinned copy by a long study, moves to ``write_json`` when the study allows."""
 OLD_SPELLINGS = re.compile(r"cpu_count\"|loadavg|load_avg|load_before|load_after|load_average_1min|load_average_before")
 
 
@@ -59,9 +56,8 @@ def test_every_result_is_written_with_its_provenance(script):
     assert called & {"write_result", "started", "provenance"}, f"{script.name} records no provenance"
     if "write_result" not in called:  # a file merged over runs embeds each run's provenance
         assert called & {"started", "provenance"}, f"{script.name} writes with write_json but takes no provenance"
-    if script.name not in RAW_JSON_WRITES:
-        assert called & {"write_result", "write_json"}, f"{script.name} writes no result through torchrl_ere.provenance"
-        assert not raw_json_writes(tree), f"{script.name}: JSON written directly at lines {raw_json_writes(tree)}"
+    assert called & {"write_result", "write_json"}, f"{script.name} writes no result through torchrl_ere.provenance"
+    assert not raw_json_writes(tree), f"{script.name}: JSON written directly at lines {raw_json_writes(tree)}"
     own_machine = sorted(c for c in called if c.startswith("platform.") or c == "os.getloadavg")
     assert not own_machine, f"{script.name} describes the machine itself ({own_machine}), not with provenance's"
     assert not OLD_SPELLINGS.search(source), f"{script.name}: {OLD_SPELLINGS.search(source).group()}"
