@@ -13,7 +13,7 @@ from typing import Any, NamedTuple
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
-from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+from torchrl.data import LazyTensorStorage, ReplayBuffer, RoundRobinWriter, SamplerWithoutReplacement
 from torchrl.envs import Compose, EnvBase, ParallelEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
@@ -180,9 +180,14 @@ def make_objective(cfg: TrainConfig, actor, critic, env: EnvBase) -> tuple[Objec
 
 
 def make_buffer(size: int, minibatch: int, device: torch.device) -> ReplayBuffer:
-    """A buffer holding exactly one (revised) batch; every epoch samples it without replacement."""
-    return ReplayBuffer(storage=LazyTensorStorage(size, device=device),
-                        sampler=SamplerWithoutReplacement(drop_last=True), batch_size=minibatch)
+    """A buffer holding exactly one (revised) batch; every epoch samples it without replacement.
+
+    Compilable storage and writer: their counters are plain values, not ``multiprocessing.Value`` (the buffer
+    never leaves this process), so a buffer per batch makes no named semaphores, which a killed run would leak.
+    """
+    return ReplayBuffer(storage=LazyTensorStorage(size, device=device, compilable=True),
+                        writer=RoundRobinWriter(compilable=True), sampler=SamplerWithoutReplacement(drop_last=True),
+                        batch_size=minibatch)
 
 
 def make_logger(cfg: TrainConfig, run_dir, run_name: str):
