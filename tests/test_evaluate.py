@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import subprocess
@@ -12,10 +13,11 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+import torchrl_ere.cli as cli
 from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training import train
 from torchrl_ere.training.config import register_configs, to_train_config
-from torchrl_ere.evaluate import parse
+from torchrl_ere.evaluate import EvalConfig, emit, parse
 from torchrl_ere.training.evaluation import evaluate, memory_check, quotas
 
 pytestmark = pytest.mark.slow
@@ -95,3 +97,18 @@ def test_memory_check_scores_fresh_episodes_of_an_ere_checkpoint(ere_checkpoint,
         memory_check(checkpoint, episodes=2, games=2)  # PPO: revision mode none
     with pytest.raises(ValueError, match="memory=true plays"):
         parse([f"checkpoint={ere_checkpoint}", "memory=true", "opponent=random"])
+
+
+def test_evaluate_prints_its_result_before_a_full_disk_loses_the_file(tmp_path, monkeypatch, capsys):
+    def disk_full(fd):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(cli.os, "fsync", disk_full)
+    out = tmp_path / "result.json"
+    with pytest.raises(SystemExit) as stop:
+        emit(EvalConfig(checkpoint="x.pt", out=str(out)), {"win_rate": 0.5})
+    captured = capsys.readouterr()
+    assert stop.value.code == 2 and json.loads(captured.out) == {"win_rate": 0.5}
+    assert captured.err == (f"torchrl_ere.evaluate: error: no space left on device writing {out}; "
+                            "the result is the JSON line above\n")
+    assert not out.exists() and not (tmp_path / "result.json.tmp").exists()

@@ -3,7 +3,8 @@
 A user error is something the person running the command can fix: a bad argument or config value, a
 missing or empty zoo folder, a missing, corrupt or unsafe checkpoint, a folder that cannot be written.
 Commands check these before they build any env (:func:`user_errors` around the checks) and let
-programming errors raise as usual.
+programming errors raise as usual. An output that fails while the command runs (a full disk, a quota)
+is one too: :class:`OutputError`, raised by :func:`write_atomically` and the run's own writes.
 
 Examples:
     >>> one_line(ValueError("first\\n   second"))
@@ -23,8 +24,14 @@ from typing import Iterator, NoReturn
 
 #: Exit status of a user error (argparse's, Hydra's and the shell's convention for bad usage).
 EXIT_USAGE = 2
+
+
+class OutputError(OSError):
+    """A file the command writes cannot be written: an unwritable folder, a full disk, a quota."""
+
+
 #: Exceptions that mean "fix your input"; CheckpointError and ZooFileError are ValueErrors.
-USER_ERRORS = (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+USER_ERRORS = (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, OutputError)
 
 
 def one_line(err: BaseException | str) -> str:
@@ -72,8 +79,48 @@ def check_writable(path: str | os.PathLike, what: str) -> None:
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as err:
-        raise PermissionError(f"cannot write the {what} {str(target)!r}: {str(folder)!r} is not writable "
-                              f"({err.strerror or err})") from None
+        raise OutputError(f"cannot write the {what} {str(target)!r}: {str(folder)!r} is not writable "
+                          f"({err.strerror or err})") from None
+
+
+def output_error(err: OSError, path: str | os.PathLike) -> OutputError:
+    """``err`` (raised writing ``path``) as one line: ``no space left on device writing <path>``."""
+    cause = err.strerror or str(err)
+    return OutputError(f"{cause[:1].lower()}{cause[1:]} writing {path}")
+
+
+def write_atomically(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``<path>.tmp``, fsync it and move it onto ``path``: ``path`` is the old file or the new
+    one, never a torn one. On any failure (or an exception raised by a signal) the temporary file is
+    removed; an ``OSError`` becomes an :class:`OutputError` naming the path and the cause."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        if isinstance(err, OSError) and not isinstance(err, OutputError):
+            raise output_error(err, path) from None
+        raise
+
+
+def append(path: str | os.PathLike, data: bytes) -> None:
+    """Append ``data`` to ``path``; on an ``OSError`` the file is cut back to its old size (no torn line left)
+    and an :class:`OutputError` names the path and the cause."""
+    path = Path(path)
+    size = path.stat().st_size if path.exists() else 0
+    try:
+        with open(path, "ab") as f:
+            f.write(data)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            os.truncate(path, size)
+        raise output_error(err, path) from None
 
 
 #: Per Hydra command (``train``, ``retrain``): the config groups it composes, in the order its ``--help``

@@ -31,7 +31,7 @@ from typing import Optional
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from torchrl_ere.cli import check_writable, user_errors  # noqa: E402
+from torchrl_ere.cli import OutputError, check_writable, fail, user_errors, write_atomically  # noqa: E402
 
 
 @dataclass
@@ -151,12 +151,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def emit(cfg: EvalConfig, result: dict) -> int:
-    """Print the result as the last line, one JSON object, and write it to ``cfg.out`` if set."""
+    """Print the result as the last line, one JSON object, then write it to ``cfg.out`` if set (atomically: a
+    full disk leaves no torn file, and the line printed says where the result still is)."""
     line = json.dumps(result)
+    print(line, flush=True)
     if cfg.out:
-        with open(cfg.out, "w") as f:
-            f.write(line + "\n")
-    print(line)
+        try:
+            write_atomically(cfg.out, (line + "\n").encode())
+        except OutputError as err:
+            fail(PROG, f"{err}; the result is the JSON line above")
     return 0
 
 

@@ -4,7 +4,9 @@
 config (:func:`resume`, :mod:`torchrl_ere.training.resume`); otherwise the overrides' keys
 (:func:`check_keys`), the composed config (:func:`compose`) or every job of a ``-m`` multirun
 (:func:`sweep_errors`) and the run or sweep folder are checked, each problem one line on stderr and
-exit status 2 (:mod:`torchrl_ere.cli`), before the command's Hydra main runs.
+exit status 2 (:mod:`torchrl_ere.cli`), before the command's Hydra main runs. There a submitit job
+requeued after a pre-emption resumes (:func:`requeued`), and the run goes through :func:`run_job`: an
+output it cannot write (a full disk) is one line and exit status 2.
 """
 
 from __future__ import annotations
@@ -12,7 +14,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import io
+import os
 import re
+import signal
 import sys
 from pathlib import Path
 
@@ -21,8 +25,8 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_ere import CONFIG_DIR
-from torchrl_ere.cli import (COMMAND_GROUPS, USER_ERRORS, check_writable, describe, fail, register_help_resolver,
-                             user_errors)
+from torchrl_ere.cli import (COMMAND_GROUPS, USER_ERRORS, OutputError, check_writable, describe, fail,
+                             register_help_resolver, user_errors)
 
 #: Composition errors (unknown key or option, a value of the wrong type) are user errors too.
 CONFIG_ERRORS = (HydraException, OmegaConfBaseException)
@@ -82,8 +86,39 @@ def resume(overrides: list[str], argv: list[str], *, prog: str, config_name: str
         record_resume(run_dir, state, changes, argv)
     if changes:
         print(f"[torchrl_ere] resume changes {', '.join(f'{k}: {a!r} -> {b!r}' for k, (a, b) in changes.items())}")
-    run(cfg, run_dir)
+    run_job(cfg, run_dir, prog=prog, run=run)
     return 0
+
+
+def run_job(cfg, run_dir: Path, *, prog: str, run):
+    """``run(cfg, run_dir)``, the command's loop, with an output it cannot write (a full disk) as one line and
+    exit status 2 (the line says which checkpoint is whole)."""
+    try:
+        return run(cfg, run_dir)
+    except OutputError as err:
+        fail(prog, err)
+
+
+def requeued(cfg, run_dir: Path, *, prog: str, to_config):
+    """``cfg``, or in a submitit job requeued after a pre-emption or a time limit, the resume of its run.
+
+    submitit's ``checkpoint()`` (Hydra's submitit launchers) resubmits the same call, so a requeued job
+    is a submitit job (``SUBMITIT_EXECUTOR`` set) whose run folder already holds a checkpoint: it resumes
+    under that checkpoint's config as ``resume=true`` would (a config that differs in what it trains is
+    refused; ``to_config`` validates), recorded in ``resumes.jsonl``. Call within Hydra's job.
+    """
+    from hydra.core.hydra_config import HydraConfig
+
+    from torchrl_ere.training.checkpoint import CHECKPOINT_NAME
+    from torchrl_ere.training.resume import flatten, record_resume, resume_config
+
+    if not (os.environ.get("SUBMITIT_EXECUTOR") and (run_dir / CHECKPOINT_NAME).is_file()):
+        return cfg
+    with user_errors(prog, CONFIG_ERRORS):
+        requested = {k: v for k, v in flatten(dataclasses.asdict(cfg)).items() if k not in ("resume", "resume_from")}
+        cfg, changes, state = resume_config(run_dir, requested, to_config=to_config)
+        record_resume(run_dir, state, changes, list(HydraConfig.get().overrides.task))
+    return cfg
 
 
 def hydra_args(argv: list[str]):
@@ -160,7 +195,8 @@ def command(argv: list[str] | None, *, prog: str, config_name: str, to_config, j
         fail(prog, f"resume=true continues one run and takes no {' '.join(flags)}: "
                    f"python -m {prog} resume=true hydra.run.dir=<run dir>")
     if wants_resume:
-        return resume(overrides, argv, prog=prog, config_name=config_name, to_config=to_config, run=run)
+        with interrupted_outside_training(prog):
+            return resume(overrides, argv, prog=prog, config_name=config_name, to_config=to_config, run=run)
     own_config = args is not None and args.config_name is None and args.config_path is None
     if own_config:
         with user_errors(prog):
@@ -182,5 +218,18 @@ def command(argv: list[str] | None, *, prog: str, config_name: str, to_config, j
             to_config(OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]))
             check_writable(run_dir_of(overrides, composed, job=job), "run folder")
     sys.argv = [sys.argv[0], *argv]
-    launch()
+    with interrupted_outside_training(prog):
+        launch()
     return 0
+
+
+@contextlib.contextmanager
+def interrupted_outside_training(prog: str):
+    """Ctrl-C while a command sets up or winds down (the training iterations take it themselves, see
+    :class:`torchrl_ere.training.run.RunLoop`): one line and exit status 130, not a traceback."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted (SIGINT) outside the training iterations; a checkpoint in the run folder, if "
+              f"any, is whole: python -m {prog} resume=true hydra.run.dir=<run dir>", file=sys.stderr, flush=True)
+        raise SystemExit(128 + signal.SIGINT) from None

@@ -31,7 +31,7 @@ from omegaconf import DictConfig  # noqa: E402
 
 from torchrl_ere import CONFIG_DIR  # noqa: E402
 from torchrl_ere.cli import COMMAND_GROUPS, fail, user_errors  # noqa: E402
-from torchrl_ere.hydra_cli import command  # noqa: E402
+from torchrl_ere.hydra_cli import command, requeued, run_job  # noqa: E402
 from torchrl_ere.defense.config import RetrainConfig, register_configs, to_retrain_config  # noqa: E402
 
 PROG = "torchrl_ere.retrain"
@@ -58,7 +58,9 @@ def hydra_main(cfg: DictConfig) -> float:
         fail(PROG, "resume=true continues one run: python -m torchrl_ere.retrain resume=true hydra.run.dir=<run dir>")
     with user_errors(PROG):
         retrain_cfg = to_retrain_config(cfg)
-    final = retrain(retrain_cfg, Path(HydraConfig.get().runtime.output_dir))
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    retrain_cfg = requeued(retrain_cfg, run_dir, prog=PROG, to_config=to_retrain_config)  # a pre-empted submitit job
+    final = run_job(retrain_cfg, run_dir, prog=PROG, run=retrain)
     return float(final.get("lowest_win_rate", float("nan")))
 
 

@@ -23,6 +23,9 @@ is checked the same way, every job of it before the first one starts: each bad j
 number, its overrides, what is wrong), exit status 2, no folder made. ``resume=true`` does not
 relaunch Hydra: it continues the run under the config stored in its checkpoint
 (:mod:`torchrl_ere.training.resume`), so the run's ``.hydra/`` stays as the first launch wrote it.
+SIGTERM, SIGINT, SIGUSR1 or SIGUSR2 stops a run at the end of the iteration under way, checkpointed, with
+one line giving the resume command (:class:`torchrl_ere.training.run.RunLoop`); a submitit job requeued
+after a pre-emption resumes by itself (:func:`torchrl_ere.hydra_cli.requeued`).
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from omegaconf import DictConfig  # noqa: E402
 
 from torchrl_ere import CONFIG_DIR  # noqa: E402
 from torchrl_ere.cli import COMMAND_GROUPS, fail, user_errors  # noqa: E402
-from torchrl_ere.hydra_cli import command  # noqa: E402
+from torchrl_ere.hydra_cli import command, requeued, run_job  # noqa: E402
 from torchrl_ere.training.config import TrainConfig, register_configs, to_train_config  # noqa: E402
 
 PROG = "torchrl_ere.train"
@@ -64,7 +67,9 @@ def hydra_main(cfg: DictConfig) -> float:
         fail(PROG, "resume=true continues one run: python -m torchrl_ere.train resume=true hydra.run.dir=<run dir>")
     with user_errors(PROG):
         train_cfg = to_train_config(cfg)
-    final = train(train_cfg, Path(HydraConfig.get().runtime.output_dir))
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    train_cfg = requeued(train_cfg, run_dir, prog=PROG, to_config=to_train_config)  # a pre-empted submitit job
+    final = run_job(train_cfg, run_dir, prog=PROG, run=train)
     return float(final["win_rate"])
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, ParallelEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.objectives.value import GAE
 
+from torchrl_ere.cli import write_atomically
 from torchrl_ere.defense.config import RetrainConfig, to_retrain_config
 from torchrl_ere.defense.learner import Learner, zoo_learner
 from torchrl_ere.defense.opponents import CHOICE_KEY, OpponentMix, RetrainEnv
@@ -38,7 +38,7 @@ from torchrl_ere.training.evaluation import play
 from torchrl_ere.training.metrics import format_rates, outcome_rates, rate_metrics
 from torchrl_ere.training.normalization import ReturnNormalizer
 from torchrl_ere.training.run import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
-                                      seed_everything)
+                                      seed_everything, workers_ignore_stop_signals)
 from torchrl_ere.victims.players import make_player
 
 META_NAME = "retrain.json"
@@ -169,22 +169,21 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     logger = make_logger(cfg, run_dir, name)
     learner = zoo_learner(adv.env.name, victim_side, version, cfg.zoo_dir)
     learner.actor.to(device), learner.critic.to(device)
-    env = make_retrain_env(cfg, adv, learner, seed=cfg.seed, specs=opponent_specs(cfg), probs=cfg.mode.probs)
+    with workers_ignore_stop_signals():  # its processes (ParallelEnv): this one stops them
+        env = make_retrain_env(cfg, adv, learner, seed=cfg.seed, specs=opponent_specs(cfg), probs=cfg.mode.probs)
     length = cfg.sequence_length or cfg.experiment.frames_per_game
     objective, optimizer = make_objective(cfg, learner.actor, learner.critic, env)  # objective=ppo: its loss
     gae = GAE(gamma=cfg.ppo.gamma, lmbda=cfg.ppo.gae_lambda, value_network=None, average_gae=False, vectorized=True)
     reward_norm = ReturnNormalizer(cfg.ppo.gamma, clip=cfg.ppo.clip_reward) if cfg.ppo.norm_reward else None
     state = RetrainingState(learner, optimizer, reward_norm, adv.env.name, victim_side, version)
-    loop = RunLoop(cfg, run_dir, name, state, logger)
+    loop = RunLoop(cfg, run_dir, name, state, logger, command="torchrl_ere.retrain")
     if loop.resume():
         env.set_seed(cfg.seed + loop.frames)
     else:
         meta = {"game": adv.env.name, "victim": str(victim), "victim_agent": victim_side, "victim_kind": learner.kind,
                 "adversary": str(cfg.adversary), "adversary_agent": adversary_side, "mode": cfg.mode.name,
                 "adversary_prob": cfg.mode.probs[0], "zoo_opponent": cfg.zoo_opponent, "seed": cfg.seed, "name": name}
-        tmp = run_dir / (META_NAME + ".tmp")
-        tmp.write_text(json.dumps(meta, indent=1) + "\n")
-        os.replace(tmp, run_dir / META_NAME)
+        write_atomically(run_dir / META_NAME, (json.dumps(meta, indent=1) + "\n").encode())
     say(f"[{name}] retraining {adv.env.name} zoo victim {victim} (agent {victim_side}, {learner.kind.upper()}"
         f"{', recurrent PPO on ' + str(length) + '-frame sequences' if learner.recurrent else ''}) against adversary "
         f"{cfg.adversary} (agent {adversary_side}), mode {cfg.mode.name}"
@@ -203,54 +202,55 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     if loop.iteration == 0 and cfg.evaluation.every:
         final_eval = evaluation()
         loop.sink.log({"train/frames": 0, "train/iteration": 0, **final_eval}, step=0)
-    collector = Collector(env, learner.policy(), frames_per_batch=cfg.experiment.batch_size, total_frames=loop.remaining,
-                          env_device="cpu", policy_device=device, storing_device=device, split_trajs=False,
-                          auto_register_policy_transforms=False)
-    for batch in loop.batches(collector):
-        # 1. Collect (LSTM states carried in the batch); 2. the adversary's outcomes against this victim.
-        loop.lap("collect")
-        data = batch.reshape(-1, cfg.experiment.frames_per_game)  # [games, T] whatever the worker layout
-        episodes = finished_episodes(data, opponent=CHOICE_KEY)
-        against = episodes["opponent"] == 0
-        adversary_outcomes = (-episodes["outcome"][against]).tolist()
-        loop.window.extend(adversary_outcomes)
-        rates = outcome_rates(loop.window)
-        for key in ("win_rate", "non_loss_rate"):  # over full windows only: a few episodes say little
-            if len(loop.window) == loop.window.maxlen and (key not in state.lowest or rates[key] < state.lowest[key]):
-                state.lowest[key], state.lowest[f"{key}_frames"] = rates[key], loop.frames
-        step_reward = data["next", "reward"].mean().item()
+    with workers_ignore_stop_signals():  # the env's processes may start at the collector's first reset
+        collector = Collector(env, learner.policy(), frames_per_batch=cfg.experiment.batch_size,
+                              total_frames=loop.remaining, env_device="cpu", policy_device=device,
+                              storing_device=device, split_trajs=False, auto_register_policy_transforms=False)
+    with loop.collecting(collector):  # stop signals; the collector shut down however it ends
+        for batch in loop.batches(collector):
+            # 1. Collect (LSTM states carried in the batch); 2. the adversary's outcomes against this victim.
+            loop.lap("collect")
+            data = batch.reshape(-1, cfg.experiment.frames_per_game)  # [games, T] whatever the worker layout
+            episodes = finished_episodes(data, opponent=CHOICE_KEY)
+            against = episodes["opponent"] == 0
+            adversary_outcomes = (-episodes["outcome"][against]).tolist()
+            loop.window.extend(adversary_outcomes)
+            rates = outcome_rates(loop.window)
+            for key in ("win_rate", "non_loss_rate"):  # over full windows only: a few episodes say little
+                if len(loop.window) == loop.window.maxlen and (key not in state.lowest or rates[key] < state.lowest[key]):
+                    state.lowest[key], state.lowest[f"{key}_frames"] = rates[key], loop.frames
+            step_reward = data["next", "reward"].mean().item()
 
-        # 3. Scale the rewards; values of every frame from the stored LSTM states; GAE.
-        if reward_norm is not None:
-            data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
-        bootstrap_values(data, learner.critic)
-        with torch.no_grad():
-            gae(data)
-        loop.lap("gae")
+            # 3. Scale the rewards; values of every frame from the stored LSTM states; GAE.
+            if reward_norm is not None:
+                data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
+            bootstrap_values(data, learner.critic)
+            with torch.no_grad():
+                gae(data)
+            loop.lap("gae")
 
-        # 4. Buffer and loss: whole-game sequences in recurrent mode (LSTM victims), else frames.
-        lr = loop.set_learning_rate(optimizer)
-        if learner.recurrent:
-            metrics = ppo_update(sequences(data, length, state_keys=learner.state_keys), objective.loss, optimizer,
-                                 cfg, device, recurrent=True)
-        else:
-            metrics = ppo_update(data, objective.loss, optimizer, cfg, device)
-        loop.lap("ppo")
+            # 4. Buffer and loss: whole-game sequences in recurrent mode (LSTM victims), else frames.
+            lr = loop.set_learning_rate(optimizer)
+            if learner.recurrent:
+                metrics = ppo_update(sequences(data, length, state_keys=learner.state_keys), objective.loss, optimizer,
+                                     cfg, device, recurrent=True)
+            else:
+                metrics = ppo_update(data, objective.loss, optimizer, cfg, device)
+            loop.lap("ppo")
 
-        # 5. Log; evaluate against the zoo opponent every evaluation.every iterations and at the end.
-        metrics.update({
-            **episode_metrics(episodes), "adversary/episodes": len(adversary_outcomes),
-            **rate_metrics("adversary/", rates), **rate_metrics("adversary/batch_", outcome_rates(adversary_outcomes)),
-            "train/step_reward": step_reward, "adversary/window_episodes": len(loop.window),
-            "train/action_std": batch["scale"].mean().item(), "train/lr": lr})
-        if cfg.mode.name == "dual":
-            zoo_rates = outcome_rates(episodes["outcome"][~against].tolist())
-            metrics.update({"zoo/episodes": zoo_rates["episodes"], **rate_metrics("zoo/victim_", zoo_rates)})
-        if cfg.evaluation.every and (loop.iteration % cfg.evaluation.every == 0 or loop.last):
-            final_eval = evaluation()
-            metrics.update(final_eval)
-        loop.end_iteration(metrics, adv_win=rates["win_rate"], adv_non_loss=rates["non_loss_rate"])
-    collector.shutdown()
+            # 5. Log; evaluate against the zoo opponent every evaluation.every iterations and at the end.
+            metrics.update({
+                **episode_metrics(episodes), "adversary/episodes": len(adversary_outcomes),
+                **rate_metrics("adversary/", rates), **rate_metrics("adversary/batch_", outcome_rates(adversary_outcomes)),
+                "train/step_reward": step_reward, "adversary/window_episodes": len(loop.window),
+                "train/action_std": batch["scale"].mean().item(), "train/lr": lr})
+            if cfg.mode.name == "dual":
+                zoo_rates = outcome_rates(episodes["outcome"][~against].tolist())
+                metrics.update({"zoo/episodes": zoo_rates["episodes"], **rate_metrics("zoo/victim_", zoo_rates)})
+            if cfg.evaluation.every and (loop.iteration % cfg.evaluation.every == 0 or loop.last):
+                final_eval = evaluation()
+                metrics.update(final_eval)
+            loop.end_iteration(metrics, adv_win=rates["win_rate"], adv_non_loss=rates["non_loss_rate"])
     if not env.is_closed:
         env.close()
     final, summary = final_rates(loop, state.lowest, final_eval)

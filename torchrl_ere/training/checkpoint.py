@@ -1,7 +1,9 @@
 """Checkpoints of a training run: written atomically, in the format :mod:`torchrl_ere.victims.adversary` reads.
 
-A checkpoint is one ``torch.save`` file written to ``<path>.tmp``, flushed to disk and moved into
-place with ``os.replace``, so a killed run never leaves a half-written file. Everything in it is
+A checkpoint is one ``torch.save`` file, serialised in memory, written to ``<path>.tmp``, flushed to disk
+and moved into place with ``os.replace`` (:func:`torchrl_ere.cli.write_atomically`), so a killed run never
+leaves a half-written file, and a failed write (a full disk) removes its temporary file and raises an
+:class:`~torchrl_ere.cli.OutputError` naming the path and the cause. Everything in it is
 tensors and plain data (the random generators' states included), so it loads with
 ``weights_only=True``. Besides the training state it holds ``policy_config`` and ``obs_norm_state``,
 all a player needs.
@@ -9,7 +11,7 @@ all a player needs.
 
 from __future__ import annotations
 
-import os
+import io
 import random
 from pathlib import Path
 from typing import Any
@@ -17,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from torchrl_ere.cli import write_atomically
 from torchrl_ere.victims.adversary import CHECKPOINT_NAME, FORMAT_VERSION, PLAYER_KEYS, CheckpointError
 from torchrl_ere.victims.adversary import read_checkpoint as load_checkpoint
 
@@ -41,16 +44,13 @@ def set_rng_state(state: dict[str, Any]) -> None:
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
-    """Write ``state`` atomically (tmp file, fsync, os.replace)."""
+    """Write ``state`` atomically (tmp file, fsync, os.replace); OutputError when it cannot be written."""
     missing = [k for k in PLAYER_KEYS if k not in state]
     if missing:
         raise ValueError(f"checkpoint state lacks {missing}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        torch.save({"format_version": FORMAT_VERSION, **state}, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    data = io.BytesIO()  # torch.save writing to the file itself turns a full disk into a RuntimeError
+    torch.save({"format_version": FORMAT_VERSION, **state}, data)
+    write_atomically(path, data.getbuffer())
     return path

@@ -140,7 +140,10 @@ class ExperimentConfig:
     threads_per_worker: int = 2
     """Physics threads of each worker (results do not depend on it)."""
     checkpoint_every: int = 10
-    """Iterations between checkpoints (one is always written at the end)."""
+    """Iterations between checkpoints (one is always written at the end, at a stop and on a stop signal)."""
+    checkpoint_minutes: Optional[float] = 10.0
+    """Also checkpoint at the first iteration's end this many minutes after the last checkpoint, so that a
+    kill loses at most about this much work whatever the batch size (null: by iterations only)."""
     stop_after: Optional[int] = None
     """Stop after this many iterations of this process (a planned interruption; resume continues)."""
     window: int = 100
@@ -159,6 +162,8 @@ class ExperimentConfig:
         require(self.total_games is None or self.total_games >= 1,
                 f"experiment.total_games must be null or >= 1, got {self.total_games}")
         require(self.stop_after is None or self.stop_after >= 1, f"experiment.stop_after must be null or >= 1, got {self.stop_after}")
+        require(self.checkpoint_minutes is None or self.checkpoint_minutes > 0,
+                f"experiment.checkpoint_minutes must be null or > 0, got {self.checkpoint_minutes}")
         require(self.total_frames >= self.frames_per_batch, f"experiment.total_frames ({self.total_frames}) is smaller "
                 f"than one batch (frames_per_batch = {self.frames_per_batch})")
 

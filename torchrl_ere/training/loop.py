@@ -35,7 +35,7 @@ from torchrl_ere.training.metrics import format_rates, outcome_rates, rate_metri
 from torchrl_ere.training.normalization import ReturnNormalizer, normalize_collected
 from torchrl_ere.training.objectives import Objective
 from torchrl_ere.training.run import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
-                                      seed_everything)
+                                      seed_everything, workers_ignore_stop_signals)
 from torchrl_ere.training.sweeps import run_label
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
@@ -159,47 +159,50 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         return loop.result()
 
     # A resumed run plays fresh episodes (games seeded from the frame count), not a replay of the first ones.
-    collector = make_collector(cfg, acting_policy(obs_norm, actor), seed=cfg.seed + loop.frames,
-                               total_frames=loop.remaining, device=device, expose_victim=cfg.objective.expose_victim)
-    for batch in loop.batches(collector):
-        # 1. Collect: the batch's normalised observations (identity when norm_obs=false), its policy's version.
-        normalize_collected(batch, obs_norm, in_key=OBS_KEY, out_key=NORM_OBS_KEY)
-        batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, loop.updates))
-        loop.lap("collect")
-        episodes = finished_episodes(batch, unstable="unstable")
-        loop.window.extend(episodes["outcome"].tolist())
-        step_reward = batch["next", "reward"].mean().item()  # env reward per frame, before revision and scaling
+    with workers_ignore_stop_signals():  # the collector's processes: this one stops them
+        collector = make_collector(cfg, acting_policy(obs_norm, actor), seed=cfg.seed + loop.frames,
+                                   total_frames=loop.remaining, device=device,
+                                   expose_victim=cfg.objective.expose_victim)
+    with loop.collecting(collector):  # stop signals; the collector shut down however it ends
+        for batch in loop.batches(collector):
+            # 1. Collect: the batch's normalised observations (identity when norm_obs=false), its policy's version.
+            normalize_collected(batch, obs_norm, in_key=OBS_KEY, out_key=NORM_OBS_KEY)
+            batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, loop.updates))
+            loop.lap("collect")
+            episodes = finished_episodes(batch, unstable="unstable")
+            loop.window.extend(episodes["outcome"].tolist())
+            step_reward = batch["next", "reward"].mean().item()  # env reward per frame, before revision and scaling
 
-        # 2. Revise: finished episodes, revised (ERE), or the batch as collected (PPO).
-        data = revision.revise(batch) if revision is not None else batch.set(("next", "reward_env"), batch["next", "reward"])
-        loop.lap("revise")
-        metrics = ere_diagnostics(data, revision) if revision is not None else {}
+            # 2. Revise: finished episodes, revised (ERE), or the batch as collected (PPO).
+            data = (revision.revise(batch) if revision is not None
+                    else batch.set(("next", "reward_env"), batch["next", "reward"]))
+            loop.lap("revise")
+            metrics = ere_diagnostics(data, revision) if revision is not None else {}
 
-        # 3. Scale the rewards, then the objective's per-batch step (advantages) on the revised rewards.
-        if data.batch_size.numel() > 0:
-            if reward_norm is not None:
-                data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
-            metrics.update(objective.prepare(data))
-        loop.lap("gae")
+            # 3. Scale the rewards, then the objective's per-batch step (advantages) on the revised rewards.
+            if data.batch_size.numel() > 0:
+                if reward_norm is not None:
+                    data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
+                metrics.update(objective.prepare(data))
+            loop.lap("gae")
 
-        # 4. Buffer and loss, at the objective's rate; 5. the new weights to the collector.
-        lr = loop.set_learning_rate(optimizer)
-        metrics.update(ppo_update(data, objective.loss, optimizer, cfg, device))
-        collector.update_policy_weights_()  # and the normaliser's statistics (collector processes)
-        loop.lap("ppo")
+            # 4. Buffer and loss, at the objective's rate; 5. the new weights to the collector.
+            lr = loop.set_learning_rate(optimizer)
+            metrics.update(ppo_update(data, objective.loss, optimizer, cfg, device))
+            collector.update_policy_weights_()  # and the normaliser's statistics (collector processes)
+            loop.lap("ppo")
 
-        # Log (with how old the trained steps are), checkpoint.
-        rates = outcome_rates(loop.window)
-        metrics.update(staleness(data, loop.updates))
-        metrics.update({
-            **episode_metrics(episodes), "train/trained_frames": data.batch_size.numel(),
-            "train/unstable_episodes": int(episodes["unstable"].sum()),  # diverged physics, ended as ties
-            **rate_metrics("train/", rates), **rate_metrics("train/batch_", outcome_rates(episodes["outcome"].tolist())),
-            "train/step_reward": step_reward, "train/action_std": policy_net.log_std.exp().mean().item(),
-            "train/lr": lr, "victim/deterministic": float(cfg.victim.deterministic),
-            "victim/masked": float(cfg.victim.masked)})
-        loop.end_iteration(metrics, win=rates["win_rate"], non_loss=rates["non_loss_rate"])
-    collector.shutdown()
+            # Log (with how old the trained steps are), checkpoint.
+            rates = outcome_rates(loop.window)
+            metrics.update(staleness(data, loop.updates))
+            metrics.update({
+                **episode_metrics(episodes), "train/trained_frames": data.batch_size.numel(),
+                "train/unstable_episodes": int(episodes["unstable"].sum()),  # diverged physics, ended as ties
+                **rate_metrics("train/", rates), **rate_metrics("train/batch_", outcome_rates(episodes["outcome"].tolist())),
+                "train/step_reward": step_reward, "train/action_std": policy_net.log_std.exp().mean().item(),
+                "train/lr": lr, "victim/deterministic": float(cfg.victim.deterministic),
+                "victim/masked": float(cfg.victim.masked)})
+            loop.end_iteration(metrics, win=rates["win_rate"], non_loss=rates["non_loss_rate"])
     final = loop.result()
     loop.finish(f"rates over the last {format_rates(final)}", f"Rates so far over the last {format_rates(final)}")
     return final

@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping
+
+from torchrl_ere.cli import append, write_atomically
 
 Z95 = 1.959963984540054
 #: The outcome rates every run logs (:func:`outcome_rates`' keys but ``episodes``).
@@ -88,8 +89,8 @@ class MetricSink:
             for name, value in scalars.items():
                 if math.isfinite(value):
                     self.logger.log_scalar(name, value, step=step)
-        with self.path.open("a") as f:
-            f.write(json.dumps({k: (v if math.isfinite(v) else None) for k, v in scalars.items()}) + "\n")
+        row = json.dumps({k: (v if math.isfinite(v) else None) for k, v in scalars.items()})
+        append(self.path, (row + "\n").encode())  # a full disk: OutputError, no torn line left
 
     def keep_until(self, iteration: int) -> int:
         """Drop the rows after ``iteration`` and any torn last line; returns how many rows went.
@@ -108,9 +109,7 @@ class MetricSink:
                 continue
             if row.get("train/iteration", 0) <= iteration:
                 kept.append(line)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text("".join(line + "\n" for line in kept))
-        os.replace(tmp, self.path)
+        write_atomically(self.path, "".join(line + "\n" for line in kept).encode())
         return len(lines) - len(kept)
 
 

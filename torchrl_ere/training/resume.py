@@ -29,11 +29,13 @@ import json
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from torchrl_ere.cli import append
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from torchrl_ere.training.config import TrainConfig, to_train_config
 
 #: Keys (or key prefixes ending in ".") a resume may change: none changes what is trained.
-RESUMABLE = ("experiment.total_frames", "experiment.checkpoint_every", "experiment.stop_after",
+RESUMABLE = ("experiment.total_frames", "experiment.checkpoint_every", "experiment.checkpoint_minutes",
+             "experiment.stop_after",
              "experiment.progress_bar", "experiment.window", "experiment.threads", "experiment.threads_per_worker",
              "logger.", "device", "victim.zoo_dir", "resume", "resume_from",
              "evaluation.", "zoo_dir")  # the last two: victim retraining (torchrl_ere.retrain)
@@ -124,5 +126,4 @@ def record_resume(run_dir: str | Path, state: Mapping[str, Any], changes: Mappin
     row = {"time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
            "frames": int(state["frames"]), "iteration": int(state["iteration"]),
            "changes": {k: [old, new] for k, (old, new) in changes.items()}, "argv": list(argv)}
-    with (Path(run_dir) / RESUMES_NAME).open("a") as f:
-        f.write(json.dumps(row) + "\n")
+    append(Path(run_dir) / RESUMES_NAME, (json.dumps(row) + "\n").encode())

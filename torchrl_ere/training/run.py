@@ -7,15 +7,22 @@ hands a :class:`RunLoop` what it checkpoints and reads one PPO iteration per bat
     loop.resume()                                   # resume=true: the checkpoint's counters and state
     if loop.nothing_left():
         return loop.result()
-    for batch in loop.batches(collector):           # counted; experiment.stop_after ends it
-        ...                                         # collect -> ... -> loss -> weights, loop.lap("phase")
-        loop.end_iteration(metrics, win=...)        # metrics.jsonl, checkpoint cadence, progress bar
+    with loop.collecting(collector):                # stop signals; the collector shut down however it ends
+        for batch in loop.batches(collector):       # counted; experiment.stop_after or a signal ends it
+            ...                                     # collect -> ... -> loss -> weights, loop.lap("phase")
+            loop.end_iteration(metrics, win=...)    # metrics.jsonl, checkpoint cadence, progress bar
     loop.finish(summary, so_far)                    # the last line of train.log
 
 The loop owns the counters (frames, iterations, the rolling window of outcomes), the random
 generators' state, the metric rows and their ``time/*`` entries, the checkpoint cadence
-(``experiment.checkpoint_every``, the last iteration, a stop) and the summary lines (:func:`say`).
-The shared steps of an iteration are here too: :func:`finished_episodes` and :func:`ppo_update`.
+(``experiment.checkpoint_every`` iterations or ``experiment.checkpoint_minutes``, the last iteration, a
+stop), the stop signals (:data:`STOP_SIGNALS`) and the summary lines (:func:`say`). The shared steps of
+an iteration are here too: :func:`finished_episodes` and :func:`ppo_update`.
+
+A stop signal (Slurm's pre-emption or time limit, ``kill``, Ctrl-C) lets the iteration under way finish,
+checkpoints it, says one line (the frames reached, the resume command) and exits with 128 + the
+signal's number (:class:`Interrupted`); a second one exits at once, the last checkpoint whole. A
+handler installed before (submitit's requeue in a submitit job) is called after the checkpoint.
 """
 
 from __future__ import annotations
@@ -25,6 +32,9 @@ import dataclasses
 import logging
 import math
 import random
+import shlex
+import signal
+import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -36,6 +46,7 @@ from tensordict import TensorDictBase
 from torchrl.modules import set_recurrent_mode
 from tqdm.auto import tqdm
 
+from torchrl_ere.cli import OutputError, check_writable
 from torchrl_ere.training.builders import make_buffer
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from torchrl_ere.training.config import RunConfig
@@ -45,6 +56,23 @@ SUMMARY_LOG = "train.log"
 METRICS_NAME = "metrics.jsonl"
 _summary = logging.getLogger("torchrl_ere.run")
 _summary.propagate = False  # printed here; Hydra's console handler would print it twice
+#: Signals that stop a run at the end of the iteration under way: Slurm's (SIGTERM before a kill, or
+#: ``--signal``'s choice), submitit's pre-emption and time-limit signal (SIGUSR2), ``kill``, Ctrl-C.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
+
+#: The stop signals a worker process (a ``ParallelEnv``'s, a collector's) ignores: a terminal's Ctrl-C and
+#: Slurm's ``--signal`` reach every process of the group or job step, and the training process stops its
+#: workers itself. SIGTERM keeps its default: it is how a worker that will not close is ended.
+WORKER_IGNORED = (signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
+
+
+class Interrupted(SystemExit):
+    """A run stopped by a stop signal: exits with ``128 + signum`` (SIGTERM 143, SIGINT 130, SIGUSR1 138,
+    SIGUSR2 140), the shell's convention for a process ended by that signal; ``line`` says what was kept."""
+
+    def __init__(self, signum: int, line: str):
+        super().__init__(128 + signum)
+        self.signum, self.line = signum, line
 
 
 def say(message: str) -> None:
@@ -62,7 +90,9 @@ def seed_everything(seed: int) -> None:
 @contextlib.contextmanager
 def run_logging(run_dir: str | Path, threads: int):
     """Within: ``threads`` torch threads, :func:`say` lines appended to ``<run_dir>/train.log`` and TorchRL's
-    own logger at warnings (one "Initialized storage" line per batch otherwise)."""
+    own logger at warnings (one "Initialized storage" line per batch otherwise). An unwritable run folder
+    is refused first (:class:`~torchrl_ere.cli.OutputError`), before any work."""
+    check_writable(run_dir, "run folder")
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
     logging.getLogger("torchrl").setLevel(logging.WARNING)
@@ -77,6 +107,21 @@ def run_logging(run_dir: str | Path, threads: int):
         torch.set_num_threads(previous)  # closing a batched env also changes it
         _summary.removeHandler(handler)
         handler.close()
+
+
+@contextlib.contextmanager
+def workers_ignore_stop_signals() -> Iterator[None]:
+    """Within: :data:`WORKER_IGNORED` ignored, so the worker processes started here (spawned: an ignored
+    signal stays ignored across ``exec``, and Python then leaves SIGINT alone) ignore them for good."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in WORKER_IGNORED}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def collected(collector, threads: int):
@@ -162,10 +207,12 @@ class RunLoop:
         name: the run's label at the start of its summary lines.
         state: what the loop checkpoints beside the counters, the config and the random generators.
         logger: a torchrl logger the metric rows also go to (None: ``metrics.jsonl`` only).
+        command: the module that resumes the run (in the line a stop signal prints).
     """
 
-    def __init__(self, cfg: RunConfig, run_dir: str | Path, name: str, state: Checkpointed, logger=None):
-        self.cfg, self.run_dir, self.name, self.state = cfg, Path(run_dir), name, state
+    def __init__(self, cfg: RunConfig, run_dir: str | Path, name: str, state: Checkpointed, logger=None, *,
+                 command: str = "torchrl_ere.train"):
+        self.cfg, self.run_dir, self.name, self.state, self.command = cfg, Path(run_dir), name, state, command
         self.sink = MetricSink(logger, self.run_dir / METRICS_NAME)
         self.checkpoint_path = self.run_dir / CHECKPOINT_NAME
         batch_size = cfg.experiment.batch_size
@@ -177,6 +224,10 @@ class RunLoop:
         self.times: dict[str, float] = {}
         self._started = self._lapped = 0.0
         self._bar = None
+        self.checkpointed = 0  # the iteration the checkpoint on disk holds (0: none yet)
+        self._checkpointed_at = time.monotonic()
+        self.signum: int | None = None  # the stop signal received, if any, and when
+        self._signalled = 0.0
 
     @property
     def remaining(self) -> int:
@@ -209,7 +260,9 @@ class RunLoop:
             return False
         source = Path(self.cfg.resume_from) if self.cfg.resume_from else self.checkpoint_path
         self.load_state_dict(load_checkpoint(source))
-        dropped = self.sink.keep_until(self.iteration)
+        self.checkpointed = self.iteration if source == self.checkpoint_path else 0
+        with self._whole():
+            dropped = self.sink.keep_until(self.iteration)
         say(f"[{self.name}] resuming from {source} at {self.frames} frames (iteration {self.iteration})"
             + (f"; dropped {dropped} metric rows logged after that checkpoint" if dropped else ""))
         return True
@@ -229,19 +282,90 @@ class RunLoop:
     def batches(self, collector) -> Iterator[TensorDictBase]:
         """The collector's batches (:func:`collected`), each counted in ``frames`` and ``iteration`` before the
         loop sees it, until the collector ends or :meth:`end_iteration` stops the run; with the progress bar."""
+        if not hasattr(tqdm, "_lock"):  # tqdm's default lock holds a multiprocessing one, a semaphore a kill leaks
+            tqdm.set_lock(threading.RLock())
         self._bar = tqdm(total=self.total_frames, initial=self.frames, unit="frames",
                          disable=not self.cfg.experiment.progress_bar, dynamic_ncols=True)
         self._started = self._lapped = time.perf_counter()
+        self._checkpointed_at = time.monotonic()
         for batch in collected(collector, self.cfg.experiment.threads):
             self.batch_frames = batch.numel()
             self.frames += self.batch_frames
             self.iteration += 1
             self.times = {}
             yield batch
-            if self.stopped:
+            if self.stopped or self.signum is not None:
                 break
             self._started = self._lapped = time.perf_counter()
         self._bar.close()
+
+    @contextlib.contextmanager
+    def collecting(self, collector) -> Iterator[None]:
+        """Around the batches: a stop signal (:data:`STOP_SIGNALS`) ends the run at the end of the iteration
+        under way, checkpointed, with :class:`Interrupted` (a second one raises it at once); the collector
+        is shut down however the block ends (its processes and their semaphores with it)."""
+        previous = self._catch_stop_signals()
+        try:
+            try:
+                yield
+            finally:
+                collector.shutdown()
+            if self.signum is not None and not self.last:
+                if self.checkpointed < self.iteration:  # the signal came after the iteration's checkpoint check
+                    self.save()
+                raise Interrupted(self.signum, f"[{self.name}] stopped by {signal.Signals(self.signum).name} at "
+                                  f"{self.frames} of {self.total_frames} frames (iteration {self.iteration}, "
+                                  f"checkpointed; {time.monotonic() - self._signalled:.1f} s after the signal); "
+                                  f"{self._resume_hint()}")
+        except Interrupted as stop:
+            say(stop.line)
+            handler = previous.get(stop.signum)
+            if callable(handler) and handler is not signal.default_int_handler:
+                handler(stop.signum, None)  # submitit: requeue the job (it then exits) or log and go on
+            raise
+        finally:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+
+    def _catch_stop_signals(self) -> dict[int, Any]:
+        """Install the stop signals' handler; returns the previous handlers (none outside the main thread,
+        where Python cannot take signals)."""
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {signum: signal.signal(signum, self._on_stop_signal) for signum in STOP_SIGNALS}
+
+    def _on_stop_signal(self, signum: int, frame) -> None:
+        if self.signum is None:
+            self.signum, self._signalled = signum, time.monotonic()
+            return
+        raise Interrupted(signum, f"[{self.name}] stopped at once by a second signal "
+                          f"({signal.Signals(signum).name}): {self._last_checkpoint()}; {self._resume_hint()}")
+
+    def _last_checkpoint(self) -> str:
+        if self.checkpointed == 0:
+            return "no checkpoint of this run was written yet"
+        return (f"the last checkpoint (iteration {self.checkpointed}, "
+                f"{self.checkpointed * self.cfg.experiment.batch_size} frames) is whole")
+
+    def _resume_hint(self) -> str:
+        if self.checkpointed == 0:
+            return "start it again"
+        return (f"resume with: python -m {self.command} resume=true "
+                f"hydra.run.dir={shlex.quote(str(self.run_dir.absolute()))}")
+
+    @contextlib.contextmanager
+    def _whole(self) -> Iterator[None]:
+        """An :class:`OutputError` raised within (a full disk) also says which checkpoint is whole."""
+        try:
+            yield
+        except OutputError as err:
+            raise OutputError(f"{err}; {self._last_checkpoint()}") from None
+
+    def save(self) -> None:
+        """Write the checkpoint (atomically: a failed write leaves the previous one whole)."""
+        with self._whole():
+            save_checkpoint(self.checkpoint_path, self.state_dict())
+        self.checkpointed, self._checkpointed_at = self.iteration, time.monotonic()
 
     def lap(self, phase: str) -> None:
         """Time ``time/<phase>`` of this iteration: since the last lap (the first: since collection began)."""
@@ -259,16 +383,21 @@ class RunLoop:
 
     def end_iteration(self, metrics: dict[str, float], **postfix: float) -> None:
         """Log ``metrics`` with the counters and the iteration's times; checkpoint every ``checkpoint_every``
-        iterations, at the last one and where ``experiment.stop_after`` stops this process; show ``postfix``
-        (rates) on the progress bar."""
+        iterations, ``checkpoint_minutes`` after the last checkpoint, at the last iteration, where
+        ``experiment.stop_after`` stops this process and after a stop signal; show ``postfix`` (rates) on
+        the progress bar."""
         elapsed = time.perf_counter() - self._started
-        self.sink.log({"train/frames": self.frames, "train/iteration": self.iteration, **metrics, **self.times,
-                       "time/iteration": elapsed, "time/fps": self.batch_frames / elapsed}, step=self.frames)
+        with self._whole():
+            self.sink.log({"train/frames": self.frames, "train/iteration": self.iteration, **metrics, **self.times,
+                           "time/iteration": elapsed, "time/fps": self.batch_frames / elapsed}, step=self.frames)
         self.iterations_here += 1
-        stop_after = self.cfg.experiment.stop_after
-        self.stopped = stop_after is not None and self.iterations_here >= stop_after and not self.last
-        if self.iteration % self.cfg.experiment.checkpoint_every == 0 or self.last or self.stopped:
-            save_checkpoint(self.checkpoint_path, self.state_dict())
+        e = self.cfg.experiment
+        self.stopped = e.stop_after is not None and self.iterations_here >= e.stop_after and not self.last
+        since = time.monotonic() - self._checkpointed_at
+        overdue = e.checkpoint_minutes is not None and since >= 60 * e.checkpoint_minutes
+        if (self.iteration % e.checkpoint_every == 0 or overdue or self.last or self.stopped
+                or self.signum is not None):
+            self.save()
         self._bar.set_postfix({k: f"{v:.2f}" for k, v in postfix.items()}, refresh=False)
         self._bar.update(self.batch_frames)  # after the postfix: the bar shows this batch's rates
 
