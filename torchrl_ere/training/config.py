@@ -142,8 +142,9 @@ class ExperimentConfig:
     checkpoint_every: int = 10
     """Iterations between checkpoints (one is always written at the end, at a stop and on a stop signal)."""
     checkpoint_minutes: Optional[float] = 10.0
-    """Also checkpoint at the first iteration's end this many minutes after the last checkpoint, so that a
-    kill loses at most about this much work whatever the batch size (null: by iterations only)."""
+    """Also checkpoint at the end of the first iteration that ends this many minutes or more after the last
+    checkpoint, so that a kill loses at most about this much work whatever the batch size (null: by
+    iterations only)."""
     stop_after: Optional[int] = None
     """Stop after this many iterations of this process (a planned interruption; resume continues)."""
     window: int = 100
