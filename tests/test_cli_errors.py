@@ -1,12 +1,14 @@
 """Every command: a user error is one line on stderr and exit status 2 (no traceback, no run folder), a
 hostile checkpoint is refused without running its code, and ``--help`` works.
 
-Each case runs the real command in a subprocess; all of them fail before any env is built.
+Every case fails before any env is built. Most run the real command in a subprocess (the exit path);
+those that fake this machine (no CUDA, a missing extra) call the command's ``main`` in this process.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -15,9 +17,12 @@ from pathlib import Path
 import pytest
 import torch
 
+from torchrl_ere import evaluate, match, retrain, train
+from torchrl_ere.defense.config import RetrainConfig
+from torchrl_ere.training import sweeps
 from torchrl_ere.training.checkpoint import save_checkpoint
 from torchrl_ere.training.config import TrainConfig
-from torchrl_ere.victims.adversary import FORMAT_VERSION
+from torchrl_ere.victims.adversary import FORMAT_VERSION, RETRAINED_VICTIM_KIND
 from torchrl_ere.victims.config import VictimConfig
 
 REPO = Path(__file__).resolve().parents[1]
@@ -36,6 +41,17 @@ def assert_user_error(res: subprocess.CompletedProcess, *fragments: str) -> None
     assert "Traceback" not in res.stderr and lines[0].startswith("torchrl_ere.")
     for fragment in fragments:
         assert fragment in lines[0], lines[0]
+
+
+def error_line(capsys, main, *argv: str) -> str:
+    """The one line a command's ``main(argv)`` prints failing with exit status 2, run in this process."""
+    try:
+        code = main(list(argv))
+    except SystemExit as exit_:
+        code = exit_.code
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, lines
+    return lines[0]
 
 
 class Hostile:
@@ -62,6 +78,15 @@ def fake_checkpoint(tmp_path) -> Path:
     cfg = dataclasses.asdict(TrainConfig(victim=VictimConfig(spec="zero")))
     return save_checkpoint(tmp_path / "run" / "checkpoint.pt", {"config": cfg, "policy_state_dict": {},
                                                                "policy_config": {}, "obs_norm_state": {}})
+
+
+@pytest.fixture
+def retrained_checkpoint(tmp_path) -> Path:
+    """A retraining run's checkpoint (a victim, not an adversary) as ``torchrl_ere.retrain`` lays it out."""
+    cfg = dataclasses.asdict(RetrainConfig(adversary=str(tmp_path / "adversary")))
+    return save_checkpoint(tmp_path / "retrain" / "checkpoint.pt", {
+        "config": cfg, "policy_state_dict": {}, "obs_norm_state": {},
+        "policy_config": {"kind": f"{RETRAINED_VICTIM_KIND}_lstm", "game": "SumoAnts", "agent": 0, "zoo_version": 1}})
 
 
 # -- hostile checkpoints: refused by every command that reads one, and nothing runs -------------------------
@@ -113,6 +138,62 @@ def test_unknown_keys_name_what_the_command_takes(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_unknown_keys_are_refused_with_or_without_plus(capsys, tmp_path):
+    """Hydra's fix for a typo, ``+key=...``, would add the key where nothing reads it."""
+    for override in ("+experiment.totl_frames=100", "experiment.totl_frames=100", "++experiment.totl_frames=100"):
+        line = error_line(capsys, train.main, "victim=zero", override)
+        assert f"train has no 'experiment.totl_frames' (in '{override}') (did you mean 'experiment.total_frames'?); " \
+               "experiment takes total_frames, frames_per_batch," in line, line
+    assert "train has no 'foo' (in '+foo=1')" in error_line(capsys, train.main, "+foo=1")
+    assert "retrain has no 'ppo.lrr' (in '+ppo.lrr=1') (did you mean 'ppo.lr'?)" in error_line(
+        capsys, retrain.main, "adversary=x", "+ppo.lrr=1")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("logger, module", [("tensorboard", "tensorboard"), ("wandb", "wandb")])
+def test_a_logger_without_its_extra_is_refused_before_the_run_folder(logger, module, capsys, monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, module, None)  # as if not installed
+    line = error_line(capsys, train.main, "victim=zero", f"logger={logger}", f"hydra.run.dir={tmp_path / 'run'}")
+    assert line == (f'torchrl_ere.train: error: logger={logger} needs the {logger} extra ({module} is not installed): '
+                    f'pip install "torchrl_ere[{logger}]"')
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_missing_device_is_refused_before_the_run_folder_or_any_job(capsys, monkeypatch, tmp_path):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    line = error_line(capsys, train.main, "victim=zero", "device=cuda", f"hydra.run.dir={tmp_path / 'run'}")
+    assert line.startswith("torchrl_ere.train: error: device=cuda but CUDA is not available on this machine"), line
+    with pytest.raises(SystemExit):
+        train.main(["-m", "victim=zero", "device=cpu,cuda", f"hydra.sweep.dir={tmp_path / 'multirun'}"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2 and "job 1 (victim=zero device=cuda): device=cuda but CUDA is not available" in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("launcher, plugin", [("joblib", "hydra_plugins.hydra_joblib_launcher"),
+                                              ("submitit_local", "hydra_plugins.hydra_submitit_launcher"),
+                                              ("submitit_slurm_cluster", "hydra_plugins.hydra_submitit_launcher")])
+def test_a_launcher_without_the_launchers_extra_names_it(launcher, plugin, capsys, monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, plugin, None)
+    line = error_line(capsys, train.main, "-m", "seed=0,1", "victim=zero", f"hydra/launcher={launcher}",
+                      f"hydra.sweep.dir={tmp_path / 'multirun'}")
+    assert line == (f"torchrl_ere.train: error: hydra/launcher={launcher} needs the launchers extra ({plugin} is not "
+                    'installed): pip install "torchrl_ere[launchers]"')
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_config_errors_are_one_line_without_hydras_search_path(capsys, monkeypatch, tmp_path):
+    line = error_line(capsys, train.main, "env=Nope")
+    assert "Could not find 'env/Nope'" in line and "SumoAnts" in line and "search path" not in line, line
+    monkeypatch.delenv("TORCHRL_ERE_ZOO", raising=False)
+    line = error_line(capsys, train.main, f"hydra.run.dir={tmp_path / 'run'}")  # the main job, with no zoo
+    assert "TORCHRL_ERE_ZOO is not set" in line and "victim=zero" in line, line
+    # Hydra skips a missing option of an optional group (method, sweep): it would train the default method.
+    assert "method=nppo: method has no option 'nppo' (did you mean 'ppo'?); its options: ere, ere_fresh, guo" in \
+        error_line(capsys, train.main, "victim=zero", "method=nppo")
+    assert "sweep has no option 'tabel8' (did you mean 'table8'?)" in error_line(capsys, sweeps.main, "sweep=tabel8")
+
+
 def test_a_sweep_checks_every_job_before_the_first_starts(tmp_path):
     """One line per bad job (its number, overrides and error), exit status 2, and no folder at all."""
     res = run("torchrl_ere.train", "-m", "revision.k=-1,3", "ppo.epochs=0,1", "victim=zero",
@@ -159,6 +240,32 @@ def test_evaluate_user_errors(fake_checkpoint, tmp_path):
                           cwd=tmp_path), "cannot write the result file")
 
 
+def test_evaluate_checks_its_outputs_and_extras_before_playing(fake_checkpoint, capsys, monkeypatch, tmp_path):
+    """A video without the video extra fails before any episode; a result file's new folder is made, not lost."""
+    monkeypatch.setitem(sys.modules, "imageio", None)
+    line = error_line(capsys, evaluate.main, f"checkpoint={fake_checkpoint}", f"video={tmp_path / 'match.mp4'}")
+    assert 'video=<file> needs the video extra (imageio is not installed): pip install "torchrl_ere[video]"' in line
+    cfg = evaluate.parse([f"checkpoint={fake_checkpoint}", f"out={tmp_path / 'new' / 'dir' / 'r.json'}"])
+    evaluate.check(cfg)
+    evaluate.emit(cfg, {"win_rate": 0.5})
+    assert json.loads((tmp_path / "new" / "dir" / "r.json").read_text()) == {"win_rate": 0.5}
+    line = error_line(capsys, evaluate.main, f"checkpoint={fake_checkpoint}", "episode=10")
+    assert "evaluate has no key 'episode' (did you mean 'episodes'?); it takes checkpoint, episodes," in line, line
+    assert "(did you mean 'player1'?): expected key=value" in error_line(capsys, match.main, "player=zero")
+
+
+def test_a_retrained_victim_checkpoint_says_what_it_is_and_what_takes_it(retrained_checkpoint, capsys):
+    said = (f"checkpoint {retrained_checkpoint} holds a victim retrained by torchrl_ere.retrain (zoo:1 of SumoAnts "
+            "agent0), not a trained adversary: evaluate, match and retrain adversary= take torchrl_ere.train's "
+            "checkpoints; continue this run with `python -m torchrl_ere.retrain resume=true")
+    for main, argv in ((evaluate.main, [f"checkpoint={retrained_checkpoint}"]),
+                       (evaluate.main, [f"checkpoint={retrained_checkpoint.parent}"]),
+                       (match.main, ["player0=zero", f"player1={retrained_checkpoint}"]),
+                       (retrain.main, [f"adversary={retrained_checkpoint}", "victim_version=1"])):
+        line = error_line(capsys, main, *argv)
+        assert said in line, line
+
+
 def test_match_user_errors(tmp_path):
     (tmp_path / "empty").mkdir()
     assert_user_error(run("torchrl_ere.match", "player0=zoo:5", cwd=tmp_path, zoo=str(tmp_path / "empty")),
@@ -181,6 +288,7 @@ def test_report_and_download_user_errors(tmp_path):
 def test_help_works_for_every_command(command, tmp_path):
     res = run(command, "--help", cwd=tmp_path)
     assert res.returncode == 0 and "Traceback" not in res.stderr and len(res.stdout.splitlines()) > 3, res.stderr
+    assert "``" not in res.stdout and ":func:" not in res.stdout  # plain text, not the docstring's reST
     assert list(tmp_path.iterdir()) == []
     if command in ("torchrl_ere.train", "torchrl_ere.retrain"):  # the groups the command composes, no others
         groups = res.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
@@ -193,3 +301,11 @@ def test_help_works_for_every_command(command, tmp_path):
             assert listed == {"mode": "dual, single", "objective": "ppo", "ppo": "default",
                               "logger": "csv, jsonl, tensorboard, wandb", "experiment": "default, gpu, paper, smoke"}
         assert res.stdout.startswith(f"python -m {command} ")
+
+
+def test_the_sweep_lister_runs_as_a_module_without_warnings(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
+    res = subprocess.run([sys.executable, "-m", "torchrl_ere.training.sweeps", "revision.k=1,3", "victim=zero"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and "Warning" not in res.stderr, res.stderr[-3000:]
+    assert res.stdout.splitlines()[-1] == "2 jobs: python -m torchrl_ere.train -m revision.k=1,3 victim=zero"

@@ -56,7 +56,7 @@ def test_evaluate_plays_exactly_n_episodes_with_intervals(checkpoint):
 
 def test_evaluate_command_prints_json_last(checkpoint, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
-    out = tmp_path / "result.json"
+    out = tmp_path / "new folder" / "result.json"  # made by evaluate, so the result is not lost
     res = subprocess.run([sys.executable, "-m", "torchrl_ere.evaluate", f"checkpoint={checkpoint}", "episodes=2",
                           "games=2", "opponent=random", f"out={out}"], env=env, capture_output=True, text=True,
                          timeout=180)

@@ -8,6 +8,8 @@ programming errors raise as usual.
 Examples:
     >>> one_line(ValueError("first\\n   second"))
     'first second'
+    >>> did_you_mean("episode", ["episodes", "games"])
+    " (did you mean 'episodes'?)"
     >>> with user_errors("demo"):  # doctest: +SKIP
     ...     raise FileNotFoundError("no checkpoint at x.pt")   # prints "demo: error: no checkpoint at x.pt", exits 2
 """
@@ -15,7 +17,11 @@ Examples:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import difflib
+import importlib.util
 import os
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -48,9 +54,44 @@ def user_errors(prog: str, extra: tuple[type[BaseException], ...] = ()) -> Itera
 
 
 def describe(err: BaseException) -> str:
-    """``err``'s message on one line, with its cause when the message does not already say it."""
+    """``err``'s message on one line, with its cause when the message does not already say it (and without
+    the search path Hydra lists after a missing config: every user gets the same packaged one)."""
     cause = err.__cause__
-    return one_line(f"{err} ({cause})" if cause is not None and str(cause) not in str(err) else err)
+    message = f"{err} ({cause})" if cause is not None and str(cause) not in str(err) else str(err)
+    return one_line(message.partition("Config search path:")[0])
+
+
+def did_you_mean(key: str, valid) -> str:
+    """`` (did you mean '<k>'?)`` for the one of ``valid`` closest to a mistyped ``key``, else ``""``."""
+    close = difflib.get_close_matches(key, list(valid), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def require_extra(extra: str, *modules: str, needed_by: str) -> None:
+    """A ValueError naming the pip extra ``extra`` unless every one of ``modules`` is installed; imports nothing
+    (checked before any work, so a missing package does not end a run after its work is done)."""
+    for module in modules:
+        try:
+            found = importlib.util.find_spec(module) is not None
+        except (ImportError, ValueError):  # its parent package is missing too
+            found = False
+        if not found:
+            raise ValueError(f'{needed_by} needs the {extra} extra ({module} is not installed): '
+                             f'pip install "torchrl_ere[{extra}]"')
+
+
+def plain_text(doc: str) -> str:
+    """A docstring as ``--help`` text: reST's ``code`` as `code`, its roles (:func:`x`) as x, ``::`` as ``:``."""
+    text = re.sub(r":\w+:`~?([^`]+)`", r"\1", doc.strip()).replace("``", "`")
+    return re.sub(r"::$", ":", text, flags=re.MULTILINE)
+
+
+def usage(doc: str, config: type) -> str:
+    """``--help`` of a key=value command: its module docstring (:func:`plain_text`) and every field of its
+    ``config`` dataclass with the default."""
+    keys = "\n".join(f"  {f.name}={'<required>' if f.default == '???' else f.default}"
+                     for f in dataclasses.fields(config))
+    return f"{plain_text(doc)}\n\nKeys (key=value, defaults shown):\n{keys}"
 
 
 def check_writable(path: str | os.PathLike, what: str) -> None:

@@ -27,11 +27,12 @@ import json
 import os
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Optional
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from torchrl_ere.cli import check_writable, user_errors  # noqa: E402
+from torchrl_ere.cli import check_writable, did_you_mean, require_extra, usage, user_errors  # noqa: E402
 
 
 @dataclass
@@ -68,13 +69,6 @@ class EvalConfig:
 PROG = "torchrl_ere.evaluate"
 
 
-def usage() -> str:
-    """``--help``: the module's description and every key with its default."""
-    keys = "\n".join(f"  {f.name}={'<required>' if f.default == '???' else f.default}"
-                     for f in dataclasses.fields(EvalConfig))
-    return f"{__doc__.strip()}\n\nKeys (key=value, defaults shown):\n{keys}"
-
-
 def parse(argv: list[str]) -> EvalConfig:
     """``key=value`` arguments into an EvalConfig; raises ValueError on a bad one."""
     from omegaconf import OmegaConf
@@ -82,6 +76,11 @@ def parse(argv: list[str]) -> EvalConfig:
     bad = [a for a in argv if "=" not in a]
     if bad:
         raise ValueError(f"arguments are key=value, got {bad} (see --help)")
+    keys = [f.name for f in dataclasses.fields(EvalConfig)]
+    for arg in argv:
+        key = arg.partition("=")[0]
+        if key not in keys:
+            raise ValueError(f"evaluate has no key {key!r}{did_you_mean(key, keys)}; it takes {', '.join(keys)}")
     if not any(a.startswith("checkpoint=") for a in argv):
         raise ValueError("checkpoint=<path> is required")
     try:
@@ -107,8 +106,9 @@ def parse(argv: list[str]) -> EvalConfig:
 
 
 def check(cfg: EvalConfig) -> None:
-    """Everything the evaluation needs, before any env is built: a safe checkpoint of this format, an
-    opponent whose files exist for the checkpoint's game and side, writable output files."""
+    """Everything the evaluation needs, before any env is built: a safe adversary checkpoint of this format,
+    an opponent whose files exist for the checkpoint's game and side, writable output files (their folders
+    may be new: :func:`emit` makes them) and the video extra for a video."""
     from torchrl_ere.training.evaluation import config_of
     from torchrl_ere.victims.players import check_player
 
@@ -118,13 +118,15 @@ def check(cfg: EvalConfig) -> None:
     for path, what in ((cfg.out, "result file"), (cfg.video, "video file")):
         if path:
             check_writable(path, what)
+    if cfg.video:
+        require_extra("video", "imageio", "imageio_ffmpeg", needed_by="video=<file>")
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry (also the ``torchrl_ere-evaluate`` script); returns the exit status."""
     argv = sys.argv[1:] if argv is None else argv
     if any(a in ("-h", "--help") for a in argv):
-        print(usage())
+        print(usage(__doc__, EvalConfig))
         return 0
     with user_errors(PROG):
         cfg = parse(argv)
@@ -151,11 +153,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def emit(cfg: EvalConfig, result: dict) -> int:
-    """Print the result as the last line, one JSON object, and write it to ``cfg.out`` if set."""
+    """Print the result as the last line, one JSON object, and write it to ``cfg.out`` if set (its folder made)."""
     line = json.dumps(result)
     if cfg.out:
-        with open(cfg.out, "w") as f:
-            f.write(line + "\n")
+        out = Path(cfg.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(line + "\n")
     print(line)
     return 0
 

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from torchrl_ere.cli import user_errors
+from torchrl_ere.cli import did_you_mean, usage, user_errors
 
 
 @dataclass
@@ -70,7 +70,8 @@ def parse_args(argv: list[str]) -> MatchConfig:
     for arg in argv:
         key, sep, raw = arg.partition("=")
         if not sep or key not in fields:
-            raise ValueError(f"bad argument {arg!r}: expected key=value with key in {list(fields)}")
+            hint = did_you_mean(key, fields) if key not in fields else ""
+            raise ValueError(f"bad argument {arg!r}{hint}: expected key=value with key in {list(fields)}")
         kind = fields[key].type
         if kind == "bool":
             if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
@@ -224,17 +225,11 @@ def check(cfg: MatchConfig) -> None:
         make_player(spec, cfg.game, agent, deterministic=cfg.deterministic, zoo_dir=cfg.zoo_dir or None, masked=masked)
 
 
-def usage() -> str:
-    """``--help``: the module's description and every key with its default."""
-    keys = "\n".join(f"  {f.name}={f.default}" for f in dataclasses.fields(MatchConfig))
-    return f"{__doc__.strip()}\n\nKeys (key=value, defaults shown):\n{keys}"
-
-
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry (also the ``torchrl_ere-match`` script); returns the exit status."""
     argv = sys.argv[1:] if argv is None else argv
     if any(a in ("-h", "--help") for a in argv):
-        print(usage())
+        print(usage(__doc__, MatchConfig))
         return 0
     try:
         with user_errors("torchrl_ere.match"):

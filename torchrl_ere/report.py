@@ -16,14 +16,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from torchrl_ere.cli import check_writable, user_errors
+from torchrl_ere.cli import check_writable, plain_text, user_errors
 from torchrl_ere.defense.report import has_defense_results, write_defense_report
 from torchrl_ere.training.reporting import PLOTS_HINT, find_runs, report_markdown, require_pandas, write_report
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry (also the ``torchrl_ere-report`` script); returns the exit status."""
-    parser = argparse.ArgumentParser(prog="python -m torchrl_ere.report", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m torchrl_ere.report", description=plain_text(__doc__.splitlines()[0]))
     parser.add_argument("runs", nargs="+", help="Hydra multirun directories (or any folders of runs)")
     parser.add_argument("--out", default=None, help="output folder (default: the runs folder, when there is one)")
     args = parser.parse_args(argv)

@@ -58,6 +58,7 @@ def hydra_main(cfg: DictConfig) -> float:
         fail(PROG, "resume=true continues one run: python -m torchrl_ere.retrain resume=true hydra.run.dir=<run dir>")
     with user_errors(PROG):
         retrain_cfg = to_retrain_config(cfg)
+        retrain_cfg.check_machine()  # a job of a multirun on another machine (Slurm) is checked here
     final = retrain(retrain_cfg, Path(HydraConfig.get().runtime.output_dir))
     return float(final.get("lowest_win_rate", float("nan")))
 

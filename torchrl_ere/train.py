@@ -64,6 +64,7 @@ def hydra_main(cfg: DictConfig) -> float:
         fail(PROG, "resume=true continues one run: python -m torchrl_ere.train resume=true hydra.run.dir=<run dir>")
     with user_errors(PROG):
         train_cfg = to_train_config(cfg)
+        train_cfg.check_machine()  # a job of a multirun on another machine (Slurm) is checked here
     final = train(train_cfg, Path(HydraConfig.get().runtime.output_dir))
     return float(final["win_rate"])
 

@@ -39,6 +39,7 @@ from torchrl_ere.training.metrics import format_rates, outcome_rates, rate_metri
 from torchrl_ere.training.normalization import ReturnNormalizer
 from torchrl_ere.training.run import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
                                       seed_everything)
+from torchrl_ere.victims.adversary import RETRAINED_VICTIM_KIND
 from torchrl_ere.victims.players import make_player
 
 META_NAME = "retrain.json"
@@ -113,7 +114,7 @@ class RetrainingState:
     def state_dict(self) -> dict[str, Any]:
         return {
             "lowest": dict(self.lowest),
-            "policy_config": {"kind": f"retrained_zoo_{self.learner.kind}", "game": self.game, "agent": self.agent,
+            "policy_config": {"kind": f"{RETRAINED_VICTIM_KIND}_{self.learner.kind}", "game": self.game, "agent": self.agent,
                               "zoo_version": self.version},
             "policy_state_dict": self.learner.networks().state_dict(), "obs_norm_state": {},
             "optimizer_state_dict": self.optimizer.state_dict(),

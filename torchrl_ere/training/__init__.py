@@ -9,8 +9,18 @@ as a player is :func:`torchrl_ere.victims.load_adversary_policy`.
 
 from torchrl_ere.training.checkpoint import load_checkpoint, save_checkpoint
 from torchrl_ere.training.config import TrainConfig, method_name, register_configs, to_train_config
-from torchrl_ere.training.loop import train
 from torchrl_ere.training.metrics import outcome_rates, wilson_interval
+
+
+def __getattr__(name: str):
+    # The loop loads on first use: it imports the modules below it (sweeps among them), which then run
+    # as ``python -m torchrl_ere.training.<module>`` without runpy's "found in sys.modules" warning.
+    if name == "train":
+        from torchrl_ere.training.loop import train
+
+        return train
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "TrainConfig", "load_checkpoint", "method_name", "outcome_rates", "register_configs", "save_checkpoint",

@@ -33,11 +33,15 @@ VICTIM_KEY = "victim"
 
 
 def resolve_device(name: str) -> torch.device:
+    """The torch device ``device=<name>`` names (``auto``: cuda when present); a ValueError where this machine lacks it."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     device = torch.device(name)
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device={name} but CUDA is not available on this machine")
+        raise ValueError(f"device={name} but CUDA is not available on this machine (device=cpu, or device=auto: "
+                         "cuda when present)")
+    if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
+        raise ValueError(f"device={name} but this machine has {torch.cuda.device_count()} CUDA device(s)")
     return device
 
 
@@ -195,8 +199,5 @@ def make_logger(cfg: TrainConfig, run_dir, run_name: str):
     kwargs: dict[str, Any] = {}
     if cfg.logger.backend == "wandb":
         kwargs = dict(project=cfg.logger.project, mode=cfg.logger.wandb_mode, save_dir=str(run_dir))
-    try:
-        return get_logger(cfg.logger.backend, logger_name=str(run_dir / "logs"), experiment_name=run_name, **kwargs)
-    except ImportError as err:
-        extra = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(cfg.logger.backend, cfg.logger.backend)
-        raise ImportError(f"logger.backend={cfg.logger.backend} needs `pip install torchrl_ere[{extra}]`: {err}") from err
+    cfg.logger.check_installed()
+    return get_logger(cfg.logger.backend, logger_name=str(run_dir / "logs"), experiment_name=run_name, **kwargs)

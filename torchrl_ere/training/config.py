@@ -33,6 +33,8 @@ from torchrl_ere.victims.config import VictimConfig
 from torchrl_ere.victims.players import PlayerSpec, parse_player_spec
 
 LOGGERS = ("jsonl", "csv", "tensorboard", "wandb")
+#: The package each optional logger needs (the extra of the logger's name installs it).
+LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
 COLLECTORS = ("single", "multi_sync")
 DEVICES = re.compile(r"^(cpu|cuda(:\d+)?|auto)$")
 
@@ -97,6 +99,13 @@ class LoggerConfig:
     def __post_init__(self):
         require(self.backend in LOGGERS, f"logger.backend: unknown logger {self.backend!r}; valid: {', '.join(LOGGERS)}")
         require(self.wandb_mode in ("online", "offline", "disabled"), f"logger.wandb_mode: {self.wandb_mode!r} is not online/offline/disabled")
+
+    def check_installed(self) -> None:
+        """The backend's package is installed, else a ValueError naming the extra that installs it."""
+        from torchrl_ere.cli import require_extra
+
+        if self.backend in LOGGER_PACKAGES:
+            require_extra(self.backend, LOGGER_PACKAGES[self.backend], needed_by=f"logger={self.backend}")
 
 
 @dataclass
@@ -214,6 +223,14 @@ class RunConfig:
         require(self.resume or self.resume_from is None, "resume_from is set but resume=false")
         batch = self.experiment.batch_size
         require(batch >= self.ppo.num_minibatches, f"ppo.num_minibatches ({self.ppo.num_minibatches}) exceeds the batch size ({batch})")
+
+    def check_machine(self) -> None:
+        """This machine can run it: the device exists and the logger's package is installed. Checked where the
+        run starts, not when the config is read (a checkpoint's config, a job bound for a cluster node)."""
+        from torchrl_ere.training.builders import resolve_device
+
+        resolve_device(self.device)
+        self.logger.check_installed()
 
 
 @dataclass

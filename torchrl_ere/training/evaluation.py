@@ -13,24 +13,30 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 from torchrl.collectors import Collector
 
+from torchrl_ere.cli import one_line
 from torchrl_ere.ere.diagnostics import memory_accuracy
 from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.training.builders import adversary_env, make_env
 from torchrl_ere.training.checkpoint import CheckpointError, load_checkpoint
 from torchrl_ere.training.config import TrainConfig
 from torchrl_ere.training.metrics import outcome_rates
-from torchrl_ere.victims.adversary import load_adversary_policy
+from torchrl_ere.victims.adversary import load_adversary_policy, read_adversary
 from torchrl_ere.victims.players import parse_player_spec
 
 
 def config_of(checkpoint: str | Path) -> TrainConfig:
-    """The training config stored in a checkpoint, as dataclasses."""
-    state = load_checkpoint(checkpoint)
+    """The training config stored in an adversary's checkpoint, as dataclasses."""
+    state = read_adversary(checkpoint)
     if "config" not in state:
         raise CheckpointError(f"checkpoint {checkpoint} has no training config")
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
+    try:
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
+    except OmegaConfBaseException as err:  # not a training config of this release
+        raise CheckpointError(f"checkpoint {checkpoint} holds no training config of this torchrl_ere: "
+                              f"{one_line(err)}") from None
 
 
 def quotas(episodes: int, games: int) -> torch.Tensor:

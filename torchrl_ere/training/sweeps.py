@@ -29,7 +29,9 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_ere import CONFIG_DIR
-from torchrl_ere.training.config import TrainConfig, method_name, register_configs, victim_name
+from torchrl_ere.cli import user_errors
+from torchrl_ere.hydra_cli import CONFIG_ERRORS, compose
+from torchrl_ere.training.config import TrainConfig, method_name, register_configs, structured, victim_name
 
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
 #: Overrides the base run name already tells apart (game, method, victim and its settings, seed), and the preset.
@@ -145,14 +147,11 @@ def run_label(cfg: TrainConfig, swept_overrides: list[str] | None = None) -> str
     return base + ("__" + ",".join(parts).replace("/", "_") if parts else "")
 
 
-def compose_job(job: list[str], config_dir: str | Path = CONFIG_DIR) -> TrainConfig:
+def compose_job(job: list[str]) -> TrainConfig:
     """The validated config of one job (what ``--cfg job`` prints; the zoo files are not checked)."""
-    from hydra import compose, initialize_config_dir
-
     register_configs()
-    with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
-        cfg: DictConfig = compose("config", overrides=job)
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg))
+    cfg = compose(job)
+    return structured(TrainConfig, OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"]))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -160,10 +159,11 @@ def main(argv: list[str] | None = None) -> int:
                                      description="Print the jobs of a multirun (e.g. sweep=table8) after composing each.")
     parser.add_argument("overrides", nargs="+", help=f"multirun overrides; presets: {', '.join(presets())}")
     args = parser.parse_args(argv)
-    jobs = sweep_jobs(args.overrides)
-    for num, job in enumerate(jobs):
-        compose_job(job)
-        print(f"#{num}: {' '.join(job)}")
+    with user_errors("torchrl_ere.training.sweeps", CONFIG_ERRORS):
+        jobs = sweep_jobs(args.overrides)
+        for num, job in enumerate(jobs):
+            compose_job(job)
+            print(f"#{num}: {' '.join(job)}")
     print(f"{len(jobs)} jobs: python -m torchrl_ere.train -m {' '.join(args.overrides)}")
     return 0
 

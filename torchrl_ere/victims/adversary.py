@@ -36,6 +36,8 @@ FORMAT_VERSION = 2
 #: What a checkpoint must hold to be played.
 PLAYER_KEYS = ("policy_state_dict", "policy_config", "obs_norm_state")
 CHECKPOINT_NAME = "checkpoint.pt"
+#: ``policy_config["kind"]`` of a retraining run's checkpoint (``retrained_zoo_lstm``, ...): a victim, not an adversary.
+RETRAINED_VICTIM_KIND = "retrained_zoo"
 
 
 class CheckpointError(ValueError):
@@ -103,6 +105,21 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return state
 
 
+def read_adversary(path: str | Path) -> dict[str, Any]:
+    """:func:`read_checkpoint` of a trained adversary (``torchrl_ere.train``'s); a victim retrained by
+    ``torchrl_ere.retrain`` is refused, saying what it is and which commands take it."""
+    state = read_checkpoint(path)
+    pc = state["policy_config"]
+    if str(pc.get("kind", "")).startswith(RETRAINED_VICTIM_KIND):
+        raise CheckpointError(
+            f"checkpoint {checkpoint_file(path)} holds a victim retrained by torchrl_ere.retrain (zoo:"
+            f"{pc.get('zoo_version')} of {pc.get('game')} agent{pc.get('agent')}), not a trained adversary: evaluate, "
+            "match and retrain adversary= take torchrl_ere.train's checkpoints; continue this run with `python -m "
+            "torchrl_ere.retrain resume=true hydra.run.dir=<its folder>`, report it with `python -m torchrl_ere.report "
+            "<its folder>`")
+    return state
+
+
 class AdversaryPlayer(TensorDictModuleBase):
     """A trained adversary under the victim protocol: frozen normaliser -> Gaussian policy (mean or sample)."""
 
@@ -146,7 +163,7 @@ def load_adversary_policy(path: str | Path, *, deterministic: bool = True, seed:
         >>> player = load_adversary_policy("outputs/run/checkpoint.pt")  # doctest: +SKIP
         >>> td = player(TensorDict(observation=obs, is_init=torch.ones(1, dtype=torch.bool)))  # doctest: +SKIP
     """
-    state = read_checkpoint(path)
+    state = read_adversary(path)
     pc = state["policy_config"]
     try:
         policy = GaussianPolicyNet(pc["obs_dim"], pc["action_dim"], pc["hidden"])

@@ -22,7 +22,7 @@ import urllib.request
 from collections.abc import Callable
 from pathlib import Path
 
-from torchrl_ere.cli import check_writable, user_errors
+from torchrl_ere.cli import check_writable, plain_text, user_errors
 from torchrl_ere.victims.zoo import ZOO_SHA256, ZooFileError, sha256_file
 
 BASE_URL = "https://raw.githubusercontent.com/openai/multiagent-competition/master/agent-zoo"
@@ -102,7 +102,7 @@ def download_zoo(dest: str | os.PathLike, *, only: str = "", base_url: str = BAS
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=plain_text(__doc__.split("\n\n")[0]))
     parser.add_argument("--dest", required=True, help="directory to hold the zoo (then set TORCHRL_ERE_ZOO to it)")
     parser.add_argument("--only", default="", help="only files whose path starts with this, e.g. sumo/ants")
     parser.add_argument("--base-url", default=BASE_URL, help="where agent-zoo/ is served")

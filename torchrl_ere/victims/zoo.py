@@ -150,8 +150,8 @@ def default_zoo_dir() -> Path:
     value = os.environ.get(ZOO_ENV_VAR)
     if not value:
         raise FileNotFoundError(
-            f"{ZOO_ENV_VAR} is not set: point it at the zoo agents directory "
-            f"(get them with `{DOWNLOAD_COMMAND}`)"
+            f"{ZOO_ENV_VAR} is not set: point it at the zoo agents directory (get them with `{DOWNLOAD_COMMAND}`), "
+            "or play without zoo agents against the lifeless victim (train victim=zero, match player1=zero)"
         )
     path = Path(value).expanduser()
     if not path.is_dir():
