@@ -58,6 +58,7 @@ def hydra_main(cfg: DictConfig) -> float:
         fail(PROG, "resume=true continues one run: python -m torchrl_ere.retrain resume=true hydra.run.dir=<run dir>")
     with user_errors(PROG):
         retrain_cfg = to_retrain_config(cfg)
+        retrain_cfg.check_machine()  # a job of a multirun on another machine (Slurm) is checked here
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     retrain_cfg = requeued(retrain_cfg, run_dir, prog=PROG, to_config=to_retrain_config)  # a pre-empted submitit job
     final = run_job(retrain_cfg, run_dir, prog=PROG, run=retrain)

@@ -67,6 +67,7 @@ def hydra_main(cfg: DictConfig) -> float:
         fail(PROG, "resume=true continues one run: python -m torchrl_ere.train resume=true hydra.run.dir=<run dir>")
     with user_errors(PROG):
         train_cfg = to_train_config(cfg)
+        train_cfg.check_machine()  # a job of a multirun on another machine (Slurm) is checked here
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     train_cfg = requeued(train_cfg, run_dir, prog=PROG, to_config=to_train_config)  # a pre-empted submitit job
     final = run_job(train_cfg, run_dir, prog=PROG, run=train)
