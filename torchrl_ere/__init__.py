@@ -38,10 +38,13 @@ CONFIG_DIR = _config_dir()
 """The Hydra configs (``torchrl_ere.train``'s ``config_path``); add yours with ``--config-dir``."""
 
 
+_ERE_NAMES = ("EpisodicMemory", "EpisodicRewardRevision", "OutcomeInfoReader", "RevisedCollector", "has_steps")
+
+
 def __getattr__(name: str):
     # The method's classes load on first use: ``import torchrl_ere`` (which registers the Gymnasium
     # ids) imports neither torchrl nor MuJoCo.
-    if name in ("EpisodicMemory", "EpisodicRewardRevision", "RevisedCollector"):
+    if name in _ERE_NAMES:
         from torchrl_ere import ere
 
         value = getattr(ere, name)
@@ -50,4 +53,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["CONFIG_DIR", "EpisodicMemory", "EpisodicRewardRevision", "RevisedCollector", "__version__"]
+__all__ = ["CONFIG_DIR", *_ERE_NAMES, "__version__"]

@@ -112,8 +112,8 @@ def memory_accuracy(revision: EpisodicRewardRevision, batch: TensorDictBase, *, 
     h = revision._predict(idx.states, idx.index).to(target.device)
     out.update(_fit_measures(h, target, outcome, position, "memory/heldout_"))
     if refit and callable(getattr(revision.memory, "fit", None)):
-        fitted = copy.deepcopy(revision)
-        fitted.memory.fit(idx.states, idx.index, target)
-        h = fitted._predict(idx.states, idx.index).to(target.device)
+        fitted = copy.deepcopy(revision.memory)
+        fitted.fit(idx.states, idx.index, target)
+        h = revision._predict(idx.states, idx.index, memory=fitted).to(target.device)
         out.update(_fit_measures(h, target, outcome, position, "memory/insample_"))
     return out

@@ -41,6 +41,13 @@ def check_revision_args(*, k: int = 3, group_size: int = 100, eps: float = 0.1, 
         raise ValueError(f"revision coefficient eps must be a finite number >= 0, got {eps!r}")
 
 
+def has_steps(data: TensorDictBase) -> bool:
+    """Whether a revised batch holds a step to train on. It holds none while every episode is still running
+    (``unfinished="hold"``): skip GAE and the update then. ``data.numel()`` cannot tell, tensordict bounds it
+    below by 1."""
+    return data.batch_size.numel() > 0
+
+
 ERE_KEYS = (("ere", "h_score"), ("ere", "delta"), ("ere", "revised"))
 #: Finished episodes after which a run whose every outcome was a tie is warned about (once).
 TIE_WARNING_EPISODES = 100
@@ -189,7 +196,7 @@ class EpisodicRewardRevision(Transform):
         if self._is_revised(tensordict):
             return tensordict
         out = self._revise(tensordict)
-        return out if out.batch_size.numel() > 0 else None
+        return out if has_steps(out) else None
 
     def revise(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Revise one collected batch; returns its finished episodes, flat, in finishing order."""
@@ -400,9 +407,10 @@ class EpisodicRewardRevision(Transform):
         out["ere/unrevised_change_absmax"] = untouched.abs().max().item() if untouched.numel() else math.nan
         return out
 
-    def _to_memory(self, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
+    @staticmethod
+    def _to_memory(memory: nn.Module, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
         """States (as the memory's dtype) and index tensors on the memory's device."""
-        param = next(self.memory.parameters(), None)
+        param = next(memory.parameters(), None)
         if param is not None:
             device, dtype = param.device, param.dtype
         else:
@@ -410,18 +418,17 @@ class EpisodicRewardRevision(Transform):
         return (states.to(device, dtype), *(t.to(device) for t in tensors))
 
     @torch.no_grad()
-    def _predict(self, states: Tensor, index: Tensor) -> Tensor:
-        """h = M(p) for every pattern; uses the memory's ``score_indexed`` when it has one."""
+    def _predict(self, states: Tensor, index: Tensor, memory: nn.Module | None = None) -> Tensor:
+        """h = M(p) for every pattern, with ``memory`` (default: the revision's); uses the memory's
+        ``score_indexed`` when it has one."""
         if index.shape[0] == 0:
             return states.new_zeros(0)
-        states, index = self._to_memory(states, index)
-        score_indexed = getattr(self.memory, "score_indexed", None)
+        memory = self.memory if memory is None else memory
+        states, index = self._to_memory(memory, states, index)
+        score_indexed = getattr(memory, "score_indexed", None)
         if callable(score_indexed):
             return self._checked(score_indexed(states, index), index.shape[0])
-        return self._scores(states[index])
-
-    def _scores(self, patterns: Tensor) -> Tensor:
-        return self._checked(self.memory(patterns), patterns.shape[0])
+        return self._checked(memory(states[index]), index.shape[0])
 
     @staticmethod
     def _checked(h: Tensor, n: int) -> Tensor:
@@ -453,6 +460,13 @@ class EpisodicRewardRevision(Transform):
         state = self.state_dict()
         state["episodes._extra_state"] = {"held": None}
         return state
+
+    def __deepcopy__(self, memo):
+        raise TypeError(
+            f"{type(self).__name__} is not deep-copied: it learns in place (memory, group means, held episodes), "
+            "so a copy would learn apart from the object you keep and checkpoint. MultiAsyncCollector(postproc=...) "
+            "copies its postproc: use Collector or MultiSyncCollector(postproc=revision), or call revision(batch) in "
+            "the loop; to clone a revision, load its state_dict() into a new one")
 
     def __repr__(self) -> str:
         return (

@@ -28,6 +28,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_ere.ere.collector import POLICY_VERSION_KEY
+from torchrl_ere.ere.revision import has_steps
 from torchrl_ere.training.builders import (NORM_OBS_KEY, OBS_KEY, acting_policy, make_collector, make_env, make_logger,
                                            make_normalizer, make_objective, make_policy, resolve_device)
 from torchrl_ere.training.config import TrainConfig, method_name, to_train_config
@@ -64,7 +65,7 @@ def staleness(data: TensorDictBase, version: int) -> dict[str, float]:
 def ere_diagnostics(data: TensorDictBase, revision) -> dict[str, float]:
     """The revision's own ``ere/`` metrics (memory loss, share revised, delta) plus the mean reward change."""
     out = dict(revision.diagnostics())
-    if data.batch_size.numel() > 0:
+    if has_steps(data):
         out["ere/mean_revision"] = (data["next", "reward"] - data["next", "reward_env"]).mean().item()
     return out
 
@@ -176,7 +177,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         metrics = ere_diagnostics(data, revision) if revision is not None else {}
 
         # 3. Scale the rewards, then the objective's per-batch step (advantages) on the revised rewards.
-        if data.batch_size.numel() > 0:
+        if has_steps(data):
             if reward_norm is not None:
                 data.set(("next", "reward"), reward_norm(data["next", "reward"], data["next", "done"]))
             metrics.update(objective.prepare(data))
