@@ -1,5 +1,5 @@
-# The main job (no overrides): SumoAnts, ERE adversary against zoo victim 1, about ten minutes on a
-# 2-core CPU. Every group is the config class of the component it builds (torchrl_ere.training.config
+# The main job (no overrides): SumoAnts, ERE adversary against zoo victim 1, 4.5-7.5 minutes on a
+# 2-core CPU to itself. Every group is the config class of the component it builds (torchrl_ere.training.config
 # composes them into TrainConfig, whose dataclass defaults are the paper's); the option files below hold
 # only what differs from those defaults.
 defaults:

@@ -10,9 +10,12 @@ lines (the collector is a ``RevisedCollector``), on a small real game.
 from __future__ import annotations
 
 import collections
+import copy
 import difflib
+import functools
 import math
 import os
+import re
 import subprocess
 import sys
 import sysconfig
@@ -22,15 +25,15 @@ import pytest
 import torch
 from tensordict import TensorDict
 from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
-from torchrl.collectors import Collector
+from torchrl.collectors import Collector, MultiAsyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
+from torchrl.envs import Compose, GymEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value.advantages import GAE
 
-from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, RevisedCollector
+from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, OutcomeInfoReader, RevisedCollector, has_steps
 from torchrl_ere.games import AdversaryEnv
 
 GAME, OBS, ACT = "YouShallNotPassHumans", 380, 17  # a lifeless walker falls within ~100 steps: many episodes
@@ -158,17 +161,18 @@ def test_ppo_mujoco_loop_with_revised_collector(route):
 
 
 OFFICIAL = Path(sysconfig.get_paths()["purelib"]) / "sota-implementations" / "ppo"
+README = Path(__file__).resolve().parents[1] / "README.md"
 # The README's lines: (file, anchor line, replacement lines), for both routes.
 OBS_DIM = 'train_env.observation_spec["observation"].shape[-1]'
-INFO_READER = [
+INFO_READER = [  # the outcome from Gymnasium's info, failing at once where the env reports none
     ("utils_mujoco.py", "from torchrl.envs.libs.gym import GymEnv\n",
-     "from torchrl.envs.libs.gym import GymEnv, default_info_dict_reader\n"),
+     "from torchrl.envs.libs.gym import GymEnv\nfrom torchrl_ere import OutcomeInfoReader\n"),
     ("utils_mujoco.py", "            env_name, device=device, from_pixels=from_pixels, pixels_only=False\n        )\n",
      "            env_name, device=device, from_pixels=from_pixels, pixels_only=False\n        )\n"
-     "        env.set_info_dict_reader(default_info_dict_reader([\"outcome\"]))\n"),
+     "        env.set_info_dict_reader(OutcomeInfoReader())\n"),
 ]
 DROP_IN = {
-    "fresh": [  # 4 lines: the revision as the collector's postproc, unfinished episodes trained at once
+    "fresh": [  # the revision as the collector's postproc, unfinished episodes trained at once
         ("ppo_mujoco.py", "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n",
          "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n"
          "from torchrl_ere import EpisodicMemory, EpisodicRewardRevision\n"),
@@ -176,7 +180,7 @@ DROP_IN = {
          "    collector = Collector(\n"
          f"        postproc=EpisodicRewardRevision(EpisodicMemory({OBS_DIM}), unfinished=\"train\"),\n"),
         *INFO_READER],
-    "held": [  # 5 lines: a RevisedCollector, whole episodes revised, batches one update old
+    "held": [  # a RevisedCollector, whole episodes revised, batches one update old
         ("ppo_mujoco.py", "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n",
          "from utils_mujoco import eval_model, get_vecnorm_state, make_env, make_ppo_models\n"
          "from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, RevisedCollector\n"),
@@ -185,6 +189,14 @@ DROP_IN = {
          f"        revision=EpisodicRewardRevision(EpisodicMemory({OBS_DIM})),\n"),
         *INFO_READER],
 }
+
+
+def changed_lines(original: str, text: str) -> int:
+    """``diff -u original text | grep -c '^[+-][^+-]'``: every removed and every added line."""
+    diff = difflib.unified_diff(original.splitlines(), text.splitlines(), lineterm="")
+    return sum(1 for line in diff if re.match(r"[+-][^+-]", line))
+
+
 CONFIG = """\
 env: {env_name: torchrl_ere/YouShallNotPassHumans-adversary-v0, backend: gym, config_overrides: null, num_envs: 1,
       batch_mode: parallel, normalize_observation: true, max_episode_steps: null}
@@ -199,11 +211,24 @@ checkpoint: {path: null, interval: 0}
 """
 
 
+@pytest.mark.parametrize("route, lines", [("fresh", 4), ("held", 6)])
+def test_the_readme_prints_the_tested_lines_and_their_count(route, lines):
+    """Every line the drop-in test writes into the script is in the README, with the count the README
+    states, counted as it says (``diff -u``, removed and added lines)."""
+    readme = README.read_text()
+    for _, anchor, replacement in DROP_IN[route]:
+        for line in replacement.splitlines():
+            assert line.strip() in readme, line
+    assert f"*{route.capitalize()}* ({lines} changed lines" in readme
+    original = "".join(anchor for _, anchor, _ in DROP_IN[route])
+    assert changed_lines(original, "".join(replacement for _, _, replacement in DROP_IN[route])) == lines
+
+
 @pytest.mark.slow
 @pytest.mark.zoo
-@pytest.mark.parametrize("route, lines", [("fresh", 4), ("held", 5)])
+@pytest.mark.parametrize("route, lines", [("fresh", 4), ("held", 6)])
 def test_official_ppo_mujoco_script_trains_with_ere(tmp_path, zoo_dir, route, lines):
-    """torchrl's own ppo_mujoco.py, from site-packages, with the README's four (or five) lines, end to end."""
+    """torchrl's own ppo_mujoco.py, from site-packages, with the README's lines, end to end."""
     if not (OFFICIAL / "ppo_mujoco.py").is_file():
         pytest.skip(f"torchrl's sota-implementations are not installed ({OFFICIAL})")
     changed = 0
@@ -215,8 +240,7 @@ def test_official_ppo_mujoco_script_trains_with_ere(tmp_path, zoo_dir, route, li
                 assert text.count(anchor) == 1, f"{name} changed upstream: {anchor!r} not found once"
                 text = text.replace(anchor, replacement)
         (tmp_path / name).write_text(text)
-        diff = difflib.ndiff(original.splitlines(), text.splitlines())
-        changed += sum(1 for line in diff if line.startswith("+ "))
+        changed += changed_lines(original, text)
     assert changed == lines
     (tmp_path / "config_mujoco.yaml").write_text(CONFIG)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "TORCHRL_ERE_ZOO": str(zoo_dir),
@@ -287,3 +311,99 @@ def test_train_without_a_finished_episode(tmp_path):
     assert final["frames"] == 80 and [r["train/trained_frames"] for r in rows_] == [0, 0]
     assert [r["train/episodes"] for r in rows_] == [0, 0]
     assert not any(k.startswith("loss/") for r in rows_ for k in r)  # the PPO update was skipped
+
+
+def test_has_steps_tells_an_empty_revised_batch():
+    batch = make_env().rollout(10, break_when_any_done=False)  # no episode finishes
+    batch["collector", "traj_ids"] = torch.arange(2).unsqueeze(-1).expand(2, 10).clone()
+    empty = _revision()(batch)
+    assert not has_steps(empty) and empty.batch_size == (0,)
+    finished = batch.clone()
+    finished["next", "done"][:, -1] = True
+    assert has_steps(_revision()(finished))
+
+
+def test_the_readme_loop_trains_through_batches_without_a_finished_episode():
+    """The README's loop, run as printed, with unfinished="hold": its first batches (2 games x 10 steps)
+    hold every step, later ones finish the lifeless walker's episodes (GAE fails on an empty batch)."""
+    readme = README.read_text()
+    start = readme.index("from torchrl_ere import EpisodicMemory, EpisodicRewardRevision, has_steps")
+    snippet = readme[start:readme.index("```", start)]
+    trained = []
+
+    class Buffer(ReplayBuffer):
+        def extend(self, data):
+            trained.append(data.batch_size.numel())
+            return super().extend(data)
+
+    actor, critic = make_models()
+    loss_module = ClipPPOLoss(actor_network=actor, critic_network=critic)
+    namespace = {
+        "obs_dim": OBS, "ppo_epochs": 1, "loss_module": loss_module,
+        "optim": torch.optim.Adam(loss_module.parameters(), lr=3e-4),
+        "collector": Collector(make_env(), actor, frames_per_batch=20, total_frames=400,
+                               auto_register_policy_transforms=False),
+        "gae": GAE(gamma=0.99, lmbda=0.95, value_network=critic),
+        "rb": Buffer(storage=LazyTensorStorage(400), sampler=SamplerWithoutReplacement(), batch_size=16),
+    }
+    exec(compile(snippet, str(README), "exec"), namespace)
+    revision = namespace["revision"]
+    assert revision.unfinished == "hold" and trained and all(n > 0 for n in trained)
+    assert sum(trained) + revision.held_steps == 400 and len(trained) < 20  # some batches were skipped
+
+
+def test_outcome_info_reader_fails_at_the_first_info_without_an_outcome():
+    import gymnasium
+
+    class Once(gymnasium.Env):  # reports the outcome at reset and at its first step only
+        observation_space = gymnasium.spaces.Box(-1, 1, (2,))
+        action_space = gymnasium.spaces.Box(-1, 1, (1,))
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self.t = 0
+            return self.observation_space.sample() * 0, {"outcome": 0}
+
+        def step(self, action):
+            self.t += 1
+            return self.observation_space.sample() * 0, 0.0, False, False, {"outcome": 0} if self.t == 1 else {}
+
+    from torchrl.envs import GymWrapper
+
+    env = GymWrapper(Once()).set_info_dict_reader(OutcomeInfoReader())
+    td = env.rollout(1)
+    assert td["next", "outcome"].dtype == torch.int64
+    with pytest.raises(KeyError, match="does not report outcomes"):
+        env.rollout(2)
+    # TorchRL's own reader fills the missing outcome with 0 (a tie): the silent case this replaces.
+    cheetah = GymEnv("HalfCheetah-v5").set_info_dict_reader(OutcomeInfoReader())
+    with pytest.raises(KeyError, match=r"has no 'outcome'.*info: \['x_position'"):
+        cheetah.reset()
+    with pytest.raises(ValueError, match=r"must be \+1 \(win\), -1 \(loss\) or 0 \(tie\), got 0.5"):
+        OutcomeInfoReader()({"outcome": 0.5}, TensorDict())
+    with pytest.raises(TypeError, match="non-empty string"):
+        OutcomeInfoReader("")
+
+
+def test_outcome_info_reader_reads_the_adversary_ids():
+    env = GymEnv("torchrl_ere/YouShallNotPassHumans-adversary-v0", victim="zero")
+    env = env.set_info_dict_reader(OutcomeInfoReader())
+    env.set_seed(0)
+    td = env.rollout(500, break_when_any_done=True)  # the lifeless walker falls: the blocker wins
+    outcome = td["next", "outcome"].reshape(-1)
+    assert td["next", "done"][-1].item() and outcome[-1].item() == 1 and not outcome[:-1].any()
+
+
+def test_a_revision_is_not_deep_copied():
+    revision = _revision()
+    with pytest.raises(TypeError, match="MultiAsyncCollector"):
+        copy.deepcopy(revision)
+
+
+@pytest.mark.slow
+def test_multi_async_collector_refuses_the_revision_as_postproc():
+    """MultiAsyncCollector deep-copies its postproc: the copy would train, the user's revision never."""
+    revision = _revision()
+    with pytest.raises(TypeError, match="not deep-copied"):
+        MultiAsyncCollector([functools.partial(GymEnv, "Pendulum-v1")] * 2, None, frames_per_batch=20,
+                            total_frames=40, postproc=revision)

@@ -1,7 +1,7 @@
 """Train an adversary with PPO, with or without ERE: ``python -m torchrl_ere.train [overrides]``.
 
-With no overrides this is the main job: SumoAnts, ERE against zoo victim 1, about ten minutes on a
-2-core CPU, ending with the final win, tie and non-loss rates. Config groups (``conf/``; add your own with ``--config-dir <dir>``) map one to one
+With no overrides this is the main job: SumoAnts, ERE against zoo victim 1, 4.5-7.5 minutes on a
+2-core CPU to itself, ending with the final win, tie and non-loss rates. Config groups (``conf/``; add your own with ``--config-dir <dir>``) map one to one
 to components: ``env``, ``victim``, ``revision``, ``memory``, ``objective``, ``ppo``, ``logger``, ``experiment``.
 ``method`` picks a revision and an objective together (``ppo``, ``ere``, ``necsa``, ``guo``, ``wu``);
 ``sweep`` holds the paper's multiruns (``-m sweep=table8``; see :mod:`torchrl_ere.training.sweeps`).

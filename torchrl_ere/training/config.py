@@ -132,7 +132,7 @@ class ExperimentConfig:
     TorchRL) over more frames but give each game fewer consecutive steps per batch (the PPO horizon,
     ``frames_per_game``: 128 here) and so hold ERE's unfinished episodes over more updates: at 4,096
     frames per batch, 128 games train faster, yet ERE then needs more frames and more time to learn
-    (bench_training.py, bench_learning.py; README, Speed)."""
+    (bench_training.py, bench_learning.py; docs/speed.md)."""
     total_games: Optional[int] = None
     """Games in all, split evenly over the workers (rounded up to a multiple of them); overrides
     ``games_per_worker``. It fixes the PPO horizon ``frames_per_batch / total_games`` whatever the core
