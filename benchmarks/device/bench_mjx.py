@@ -1,17 +1,22 @@
 """The measurements of benchmarks/device/check.sh, one stage per call, each printing one JSON line.
 
 Stages:
+    imports                           imports every module the other stages need; names what fails (exit 1)
     info                              versions and JAX's devices
     steps GAME N STEPS [PHYSICS]      AdversaryEnv with the zoo victim (zoo:1), random adversary actions:
                                       compile/first-call seconds, env steps/s (N games x STEPS steps after
                                       a warm-up), physics substeps/s of the bare backend
-    outcomes GAME EPISODES [PHYSICS]  zoo1 against zoo1 (deterministic), EPISODES games side by side, one
-                                      episode each: win/tie rates
-    train GAME N METHOD [BATCHES]     python -m torchrl_ere.train experiment=gpu (MJX, everything on the GPU;
-                                      on the CPU when no GPU is there) with N games x 32 steps per batch:
-                                      training frames/s after the first batch (which compiles)
+    outcomes GAME EPISODES [PHYSICS [MAX_STEPS]]
+                                      zoo1 against zoo1 (deterministic), EPISODES games side by side, one
+                                      episode each: win/tie rates (episodes cut after MAX_STEPS steps count
+                                      as unfinished: a quick try)
+    train GAME N METHOD [BATCHES [STEPS]]
+                                      python -m torchrl_ere.train experiment=gpu (MJX, everything on the GPU;
+                                      on the CPU when no GPU is there), BATCHES (3) batches of N games x
+                                      STEPS (32) steps: training frames/s after the first batch (which compiles)
 
-Run from the repository root with the repo on PYTHONPATH and TORCHRL_ERE_ZOO set.
+Run from the repository root with the repo on PYTHONPATH and TORCHRL_ERE_ZOO set. The stages import
+their third-party modules themselves, so that ``imports`` reports any of them missing.
 """
 
 from __future__ import annotations
@@ -21,16 +26,38 @@ import os
 import sys
 import time
 
-import numpy as np
-import torch
+#: What the stages import (the train stage through ``python -m torchrl_ere.train``), third-party first.
+MODULES = ("numpy", "torch", "jax", "mujoco", "mujoco.mjx", "tensordict", "torchrl", "hydra", "omegaconf", "yaml",
+           "tqdm", "gymnasium", "torchrl_ere.games", "torchrl_ere.games.physics_mjx", "torchrl_ere.victims",
+           "torchrl_ere.ere", "torchrl_ere.training.loop", "torchrl_ere.training.metrics", "torchrl_ere.train")
 
 
 def _emit(stage: str, **result) -> None:
     print(json.dumps({"stage": stage, **result}), flush=True)
 
 
+def imports() -> None:
+    """Import :data:`MODULES`; one line names the modules missing and every import that failed (then exit 1),
+    so that a machine lacking a package costs seconds, not the stages' budget."""
+    import importlib
+
+    t0 = time.perf_counter()
+    missing, failed = set(), {}
+    for name in MODULES:
+        try:
+            importlib.import_module(name)
+        except Exception as err:  # ModuleNotFoundError, or whatever a broken install raises
+            failed[name] = f"{type(err).__name__}: {err}"
+            if isinstance(err, ModuleNotFoundError) and err.name:
+                missing.add(err.name)
+    _emit("imports", modules=len(MODULES), missing=sorted(missing), failed=failed, s=round(time.perf_counter() - t0, 1))
+    if failed:
+        raise SystemExit(1)
+
+
 def info() -> None:
     import mujoco
+    import torch
 
     out = {"torch": torch.__version__, "mujoco": mujoco.__version__, "cuda": torch.cuda.is_available()}
     try:
@@ -49,6 +76,8 @@ def _victim(game: str, agent: int, seed: int):
 
 
 def steps(game: str, n: int, count: int, physics: str = "mjx") -> None:
+    import numpy as np
+
     from torchrl_ere.games import AdversaryEnv
     from torchrl_ere.games.registry import default_adversary
 
@@ -77,11 +106,12 @@ def steps(game: str, n: int, count: int, physics: str = "mjx") -> None:
     env.close()
 
 
-def outcomes(game: str, episodes: int, physics: str = "mjx") -> None:
+def outcomes(game: str, episodes: int, physics: str = "mjx", max_steps: int | None = None) -> None:
+    import numpy as np
+    import torch
     from tensordict import TensorDict
 
     from torchrl_ere.games import make_game
-
     from torchrl_ere.games.arrays import to_numpy
 
     threads = os.cpu_count() if physics == "mujoco" else 1
@@ -94,8 +124,10 @@ def outcomes(game: str, episodes: int, physics: str = "mjx") -> None:
     winner = np.full(episodes, -1)
     is_init = torch.ones(episodes, 1, dtype=torch.bool, device=device)
     tds = [TensorDict(batch_size=[episodes], device=device) for _ in players]
+    step = 0
     with torch.no_grad():
-        while not finished.all():
+        while not finished.all() and (max_steps is None or step < max_steps):
+            step += 1
             actions = []
             for agent, player in enumerate(players):
                 td = tds[agent]
@@ -110,20 +142,22 @@ def outcomes(game: str, episodes: int, physics: str = "mjx") -> None:
             finished |= ended
             obs = games.reset_games(games.needs_reset) if games.needs_reset.any() else result.observations
     elapsed = time.perf_counter() - t0
-    _emit("outcomes", game=game, physics=physics, episodes=episodes, elapsed_s=round(elapsed, 1),
+    _emit("outcomes", game=game, physics=physics, episodes=episodes, steps=step, elapsed_s=round(elapsed, 1),
           agent0_wins=float((winner == 0).mean()), agent1_wins=float((winner == 1).mean()),
-          ties=float((winner < 0).mean()))
+          ties=float((finished & (winner < 0)).mean()), unfinished=float((~finished).mean()))
     games.close()
 
 
-def train(game: str, n: int, method: str, batches: int = 3) -> None:
+def train(game: str, n: int, method: str, batches: int = 3, steps: int = 32) -> None:
     import subprocess
     import tempfile
+
+    import torch
 
     from torchrl_ere.training.metrics import read_metrics
 
     device = "cuda" if torch.cuda.is_available() else "cpu"
-    batch = n * 32
+    batch = n * steps
     with tempfile.TemporaryDirectory() as run_dir:
         command = [sys.executable, "-m", "torchrl_ere.train", "experiment=gpu", f"env={game}", f"method={method}",
                    f"device={device}", f"experiment.total_games={n}", f"experiment.frames_per_batch={batch}",
@@ -148,13 +182,15 @@ def train(game: str, n: int, method: str, batches: int = 3) -> None:
 
 if __name__ == "__main__":
     stage, *args = sys.argv[1:]
-    if stage == "info":
+    if stage == "imports":
+        imports()
+    elif stage == "info":
         info()
     elif stage == "steps":
         steps(args[0], int(args[1]), int(args[2]), *args[3:])
     elif stage == "outcomes":
-        outcomes(args[0], int(args[1]), *args[2:])
+        outcomes(args[0], int(args[1]), *args[2:3], *map(int, args[3:]))
     elif stage == "train":
         train(args[0], int(args[1]), args[2], *map(int, args[3:]))
     else:
-        raise SystemExit(f"unknown stage {stage!r}: info, steps, outcomes or train")
+        raise SystemExit(f"unknown stage {stage!r}: imports, info, steps, outcomes or train")
