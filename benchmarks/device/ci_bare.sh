@@ -3,8 +3,9 @@
 # JAX and numpy (CPU builds, no --system-site-packages), what prepare.sh prepares for its Python, and
 # check.sh installing that from the carry alone, then running one stage of each kind at tiny sizes
 # (SumoAnts: env steps on both backends, PPO and ERE training, outcome rates on both backends). Fails
-# unless every stage wrote its result and none an error. .ci/run calls it; alone (4 minutes of CPU: 10 to
-# 12 minutes on the 2-core VM under a load of 5-6, of which 3-4 to compile SumoAnts at N=4 without a cache):
+# unless every stage wrote its result and none an error. .ci/run calls it after the MJX tests, whose
+# compiled scene it reuses (about 6 minutes on the 2-core VM under a load of 4); alone, without a JAX
+# cache, 4 minutes of CPU (12 minutes under a load of 5-6, 3 of them compiling SumoAnts at N=4):
 #   TORCHRL_ERE_ZOO=../shared/zoo bash benchmarks/device/ci_bare.sh
 # TORCHRL_ERE_JAX_CACHE, if set, is JAX's compilation cache (CI: the MJX tests', which compile the same scene).
 set -euo pipefail
@@ -42,3 +43,4 @@ if bad or expected - kinds:
              f"missing {sorted(map(str, expected - kinds))}")
 print(f"ci_bare.sh: every stage of the device check ran in the bare venv ({len(rows)} lines)")
 PY
+echo "ci_bare.sh: $SECONDS s"
