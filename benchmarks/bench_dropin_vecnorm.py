@@ -17,7 +17,6 @@ Run: ``python benchmarks/bench_dropin_vecnorm.py`` (writes ``benchmarks/results/
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -27,10 +26,14 @@ from torchrl.collectors import Collector
 from torchrl.envs import ClipTransform, Compose, RenameTransform, RewardSum, StepCounter, TransformedEnv, VecNorm
 from torchrl.envs.utils import RandomPolicy
 
-from torchrl_ere import EpisodicMemory, EpisodicRewardRevision
-from torchrl_ere.ere import memory_accuracy
-from torchrl_ere.games import AdversaryEnv, default_adversary
-from torchrl_ere.victims import make_player
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
+from benchmarks import started  # noqa: E402
+from torchrl_ere import EpisodicMemory, EpisodicRewardRevision  # noqa: E402
+from torchrl_ere.ere import memory_accuracy  # noqa: E402
+from torchrl_ere.games import AdversaryEnv, default_adversary  # noqa: E402
+from torchrl_ere.provenance import write_result  # noqa: E402
+from torchrl_ere.victims import make_player  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "bench_dropin_vecnorm.json"
 REPORTED = ("episodes", "win_episodes", "loss_episodes", "heldout_auc", "heldout_auc_early", "heldout_auc_late",
@@ -46,6 +49,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--heldout-batches", type=int, default=8)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
+    record = started(__file__, argv)
     torch.manual_seed(0)
     adversary = default_adversary(args.game)
     victim = make_player("zoo:1", args.game, agent=1 - adversary, deterministic=False, seed=0)
@@ -78,12 +82,9 @@ def main(argv=None) -> dict:
         print(f"memory on {name} observations, held-out {int(out[name]['episodes'])} episodes: "
               + ", ".join(f"{key.removeprefix('heldout_')} {out[name][key]:.3f}" for key in REPORTED[3:]))
     out["seconds"] = round(time.perf_counter() - start, 1)
-    command = "python benchmarks/bench_dropin_vecnorm.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    out = {"command": command.strip(), **out}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    write_result(args.out, out, record=record)
     print(f"{out['share_of_observations_clipped']:.2%} of normalised observation entries clipped at +-10; "
-          f"{out['seconds']} s\nwrote {args.out}\nreproduce: {out['command']}")
+          f"{out['seconds']} s\nwrote {args.out}\nreproduce: {record['command']}")
     return out
 
 
