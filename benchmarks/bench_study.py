@@ -105,10 +105,10 @@ def new_run_command(runs: list[Path], run_dir: Path, method: str, seed: int, arg
 
 
 def method_of_dir(run: Path) -> str | None:
+    """The ``method=`` override saved in a run folder (:func:`method_in`)."""
     import yaml
 
-    overrides = yaml.safe_load((run / ".hydra" / "overrides.yaml").read_text())
-    return next((o.partition("=")[2] for o in overrides if o.startswith("method=")), None)
+    return method_in(yaml.safe_load((run / ".hydra" / "overrides.yaml").read_text()))
 
 
 def seed_of_dir(run: Path) -> int:
@@ -199,9 +199,14 @@ def has_memory(run: Path) -> bool:
     return yaml.safe_load((run / ".hydra" / "config.yaml").read_text())["revision"]["mode"] not in ("none", "necsa")
 
 
+def method_in(overrides: list[str]) -> str | None:
+    """The ``method=`` choice among Hydra overrides (the method group composes several config nodes)."""
+    return next((o.partition("=")[2] for o in overrides if o.lstrip("+~").startswith("method=")), None)
+
+
 def method_of(run) -> str | None:
-    """The ``method=`` override of a ``reporting.Run`` (the method group composes several config nodes)."""
-    return next((o.partition("=")[2] for o in run.overrides if o.lstrip("+~").startswith("method=")), None)
+    """The ``method=`` override of a ``reporting.Run``."""
+    return method_in(run.overrides)
 
 
 #: What each run's metrics say about its trained data and, for ERE, its revision (means over the run's
