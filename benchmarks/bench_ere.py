@@ -27,7 +27,9 @@ from tensordict import TensorDict
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # this checkout's torchrl_ere and benchmarks, installed or not
 from benchmarks import started  # noqa: E402
-from torchrl_ere.ere import EpisodeAssembler, EpisodicMemory, EpisodicRewardRevision, pattern_index  # noqa: E402
+from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision  # noqa: E402
+from torchrl_ere.ere.episodes import EpisodeAssembler  # noqa: E402
+from torchrl_ere.ere.patterns import pattern_index  # noqa: E402
 from torchrl_ere.provenance import load_average, write_result  # noqa: E402
 
 
@@ -62,9 +64,9 @@ def _instrument(revision: EpisodicRewardRevision) -> dict[str, list[float]]:
             return out
         return wrapper
 
-    revision.episodes.split_rows = timed("assemble", revision.episodes.split_rows)
+    revision.assembler.split_rows = timed("assemble", revision.assembler.split_rows)
     revision.memory.fit = timed("fit", revision.memory.fit)
-    revision._predict = timed("predict", revision._predict)
+    revision.score = timed("predict", revision.score)
     module.pattern_index = timed("patterns", module.pattern_index)
     return phases
 

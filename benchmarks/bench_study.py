@@ -196,7 +196,10 @@ def has_memory(run: Path) -> bool:
     """The run learns an episodic memory (an ERE revision mode, not none or NECSA's table)."""
     import yaml
 
-    return yaml.safe_load((run / ".hydra" / "config.yaml").read_text())["revision"]["mode"] not in ("none", "necsa")
+    from torchrl_ere.ere.config import RevisionConfig
+
+    mode = yaml.safe_load((run / ".hydra" / "config.yaml").read_text())["revision"]["mode"]
+    return RevisionConfig(mode=mode).learns_memory
 
 
 def method_in(overrides: list[str]) -> str | None:

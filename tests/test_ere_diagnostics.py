@@ -7,13 +7,12 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
-from torch import nn
 
-from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision, NecsaMemory, NecsaRevision
+from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision, FixedScore, NecsaMemory, NecsaRevision
 from torchrl_ere.ere.diagnostics import auc, average_ranks, memory_accuracy
 
 
-class FirstState(nn.Module):
+class FirstState(FixedScore):
     """h(p) = the first entry of the pattern's first state: scores chosen by the batch's observations."""
 
     def forward(self, patterns):
@@ -67,7 +66,8 @@ def test_memory_accuracy_exact_on_hand_computed_batch(batch):
     # delta = h - 10/7: won patterns with delta > 0 are h = 2, 3; lost ones with delta < 0 are h = 1, -1.
     assert (m["heldout_win_up_frac"], m["heldout_loss_down_frac"]) == (0.5, pytest.approx(2 / 3))
     assert (m["heldout_h_mean_win"], m["heldout_h_mean_loss"]) == (1.5, pytest.approx(2.5 / 3))
-    assert not any(k.startswith("insample_") for k in m)  # a scoring function without fit
+    insample = {k.removeprefix("insample_"): v for k, v in m.items() if k.startswith("insample_")}
+    assert insample == {k.removeprefix("heldout_"): v for k, v in m.items() if k.startswith("heldout_")}  # never learns
 
 
 def test_memory_accuracy_leaves_the_revision_untouched(batch):

@@ -9,7 +9,9 @@ import torchrl_ere.ere.feedback
 import torchrl_ere.ere.memory
 import torchrl_ere.ere.patterns
 import torchrl_ere.ere.revision
-from torchrl_ere.ere import GroupMean, conditional_revision, episode_layout, extract_patterns
+from torchrl_ere.ere import extract_patterns
+from torchrl_ere.ere.feedback import GroupMean, conditional_revision
+from torchrl_ere.ere.patterns import episode_layout
 
 
 def _stream(lengths):
@@ -150,7 +152,7 @@ def test_conditional_revision_cases():
         "two_case": ([0.5, -0.5, 0, 0, 0, 0], [1, 1, 0, 0, 0, 0]),
         "all_case": ([0.5, -0.5, -0.5, 0.5, 0.5, 0], [1, 1, 1, 1, 1, 0]),
         "historical_score": ([1.0, -1.0, 1.0, -1.0, 0, 0], [1, 1, 1, 1, 0, 0]),
-        "none": ([0.0] * 6, [0] * 6),
+        "memory_only": ([0.0] * 6, [0] * 6),
     }
     for mode, (expected, mask) in cases.items():
         revised, revised_mask = conditional_revision(reward, h, delta, outcome, has, eps=0.5, mode=mode)

@@ -10,11 +10,11 @@ from hypothesis import strategies as st
 from tensordict import TensorDict
 from torch import nn
 
-from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision
+from torchrl_ere.ere import EpisodicMemory, EpisodicRewardRevision, FixedScore
 
 
 
-class SumScore(nn.Module):
+class SumScore(FixedScore):
     """Fixed scoring module: h(p) = sum over the pattern of w[j, d] * p[j, d]."""
 
     def __init__(self, weight=None):
@@ -69,7 +69,7 @@ HAND = {
                  [1, 1, 1, 0, 1, 1, 0, 1, 0, 1, 1, 0]),
     "historical_score": ([1, 3, 4.5, 2, -3, -4.5, -3, 1, 1, 0, 0, 0],
                          [0, 1, 1, 0, 1, 1, 0, 0, 0, 0, 0, 0]),
-    "none": ([1, 0, 0, 2, 0, 0, -3, 1, 1, 0, 0, 0], [0] * 12),
+    "memory_only": ([1, 0, 0, 2, 0, 0, -3, 1, 1, 0, 0, 0], [0] * 12),
 }
 
 
@@ -226,7 +226,7 @@ def reference_revision(stream, n_envs, horizon, k, group_size, eps, mode, scorer
     n_envs=st.integers(1, 3),
     k=st.integers(1, 4),
     group_size=st.integers(1, 4),
-    mode=st.sampled_from(["two_case", "all_case", "historical_score", "none"]),
+    mode=st.sampled_from(["two_case", "all_case", "historical_score", "memory_only"]),
 )
 def test_property_revision_equals_per_episode_reference(data, n_envs, k, group_size, mode):
     lengths = [data.draw(st.lists(st.integers(1, 7), min_size=1, max_size=5)) for _ in range(n_envs)]
@@ -311,21 +311,24 @@ def test_state_dict_round_trip_mid_episode():
     original(batch[:, :3])
     held = original.held_steps
     resumable = original.resumable_state_dict()
-    assert resumable["episodes._extra_state"] == {"held": None} and original.held_steps == held  # nothing dropped
+    assert resumable["assembler._extra_state"] == {"held": None} and original.held_steps == held  # nothing dropped
     fresh = make(5)
     fresh.load_state_dict(resumable)
     assert fresh.held_steps == 0 and all(torch.equal(p, q) for p, q in zip(original.memory.parameters(),
                                                                            fresh.memory.parameters()))
     assert original.drop_held() == held > 0 and original.held_steps == 0
-    assert original.state_dict()["episodes._extra_state"]["held"] is None
+    assert original.state_dict()["assembler._extra_state"]["held"] is None
+    old_names = {key.replace("assembler.", "episodes.", 1): value for key, value in original.state_dict().items()}
+    make(7).load_state_dict(old_names)  # a state dict of an earlier release, whose assembler was "episodes"
 
 
-def test_already_revised_data_passes_through_forward_but_not_revise():
+def test_every_entry_point_passes_already_revised_data_through():
     revision = EpisodicRewardRevision(SumScore())
     out = revision(four_episodes())
-    assert revision(out) is out
-    with pytest.raises(ValueError, match="already carries"):
-        revision.revise(out)
+    assert revision(out) is out and revision.revise(out) is out and revision._inv_call(out) is out
+    assert revision.group.episodes.item() == 4  # revised once
+    empty = revision(four_episodes()[:1])  # an unfinished fragment: nothing to train
+    assert empty.batch_size == (0,) and revision._inv_call(four_episodes()[1:2]) is None
 
 
 def test_bad_arguments():
@@ -350,6 +353,8 @@ def test_bad_arguments():
             EpisodicMemory(2, **kwargs)
     with pytest.raises(TypeError, match="nn.Module"):
         EpisodicRewardRevision(lambda p: p.sum((1, 2)))
+    with pytest.raises(TypeError, match="PatternMemory.*got Linear.*FixedScore"):
+        EpisodicRewardRevision(nn.Linear(3, 1))  # a module that scores but has no fit/score_indexed
 
 
 def test_bad_inputs():
@@ -375,7 +380,7 @@ def test_bad_inputs():
         revision(bad)
     with pytest.raises(ValueError, match="batch of steps"):
         revision(good[0])
-    wrong = EpisodicRewardRevision(nn.Linear(1, 2))
+    wrong = EpisodicRewardRevision(FixedScore(nn.Linear(1, 2)))
     with pytest.raises(ValueError, match="memory must map patterns"):
         wrong(good[:5])  # one finished episode and an unfinished fragment
     assert wrong.held_steps == 0 and wrong.group.episodes.item() == 0  # a failed call changes nothing
@@ -434,10 +439,10 @@ def test_memory_is_fitted_first_then_predicts_and_sees_each_state_once():
     torch.testing.assert_close(out["ere", "h_score"].squeeze(-1)[steps], expected, rtol=0, atol=1e-6)
 
 
-def test_mode_none_leaves_rewards_but_still_trains_the_memory_for_logging():
+def test_mode_memory_only_leaves_rewards_but_still_trains_the_memory_for_logging():
     torch.manual_seed(0)
     memory = EpisodicMemory(1, hidden=8, mlp=8, fit_steps=2, fit_batch_size=None)
-    revision = EpisodicRewardRevision(memory, k=3, mode="none")
+    revision = EpisodicRewardRevision(memory, k=3, mode="memory_only")
     before = [p.detach().clone() for p in memory.parameters()]
     out = revision(four_episodes())
     assert torch.equal(out["next", "reward"], out["next", "reward_env"]) and not out["ere", "revised"].any()

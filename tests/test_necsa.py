@@ -11,7 +11,8 @@ from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
 from torchrl_ere import CONFIG_DIR
-from torchrl_ere.ere import GridAbstraction, NecsaConfig, NecsaMemory, NecsaRevision, RevisionConfig
+from torchrl_ere.ere import NecsaConfig, NecsaMemory, NecsaRevision, RevisionConfig
+from torchrl_ere.ere.necsa import GridAbstraction
 from torchrl_ere.ere.necsa import PRIME_A, PRIME_B
 from torchrl_ere.training.config import TrainConfig, register_configs
 

@@ -20,7 +20,7 @@ EXPECTED = {
     "table9": {"env": GAMES, "revision.k": ["1", "3", "5", "7", "10", "20"], "seed": SEEDS},
     "table10": {"env": GAMES, "revision": ["ere", "ere_historical_score"], "seed": SEEDS},
     "table11": {"env": GAMES, "revision": ["ere", "ere_all_case"], "seed": SEEDS},
-    "figure10": {"env": GAMES, "revision.n": ["50", "100", "150", "200", "300"], "seed": SEEDS},
+    "figure10": {"env": GAMES, "revision.group_size": ["50", "100", "150", "200", "300"], "seed": SEEDS},
     "figure11": {"env": ["YouShallNotPassHumans", "KickAndDefend"], "revision": ["ere", "none"],
                  "objective": ["guo", "wu"], "seed": SEEDS},
 }
@@ -41,7 +41,7 @@ def _check(job: list[str]) -> None:
     assert cfg.env.name == values["env"] and str(cfg.seed) == values["seed"]
     if "method" in values:
         assert method_name(cfg) == values["method"]
-    for key in ("revision.k", "revision.n"):
+    for key in ("revision.k", "revision.group_size"):
         if key in values:
             assert str(getattr(cfg.revision, key.split(".")[1])) == values[key]
     if "revision" in values:

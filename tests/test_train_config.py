@@ -55,7 +55,7 @@ def test_defaults_are_the_main_job_and_the_papers_hyperparameters(fake_zoo):
     cfg = to_train_config(composed())
     assert (cfg.env.name, cfg.env.adversary_agent, cfg.env.reward) == ("SumoAnts", None, "sparse")
     assert cfg.env.sides() == (1, 0)
-    assert (cfg.victim.spec, cfg.revision.mode, cfg.revision.k, cfg.revision.n, cfg.revision.eps) == ("zoo:1", "two_case", 3, 100, 0.1)
+    assert (cfg.victim.spec, cfg.revision.mode, cfg.revision.k, cfg.revision.group_size, cfg.revision.eps) == ("zoo:1", "two_case", 3, 100, 0.1)
     p, o = cfg.ppo, cfg.objective
     assert (p.lr, p.epochs, p.num_minibatches, o.entropy_coeff, p.gamma, p.gae_lambda) == (3e-4, 4, 4, 0.0, 0.99, 0.95)
     assert (o.clip_epsilon, o.critic_coeff, p.max_grad_norm, p.hidden, p.clip_obs, p.clip_reward) == (0.2, 0.5, 0.5, [64, 64], 10.0, 10.0)
@@ -131,7 +131,7 @@ def test_revision_configs_map_to_modes_and_compose_with_the_objective(fake_zoo):
 @pytest.mark.parametrize("override, message", [
     ("revision.k=0", "revision: pattern length k must be an integer >= 1"),
     ("revision.eps=-0.1", "revision: revision coefficient eps must be a finite number >= 0"),
-    ("revision.n=0", "revision: group size n must be an integer >= 1"),
+    ("revision.group_size=0", "revision: group size n must be an integer >= 1"),
     ("revision.mode=three_case", "revision: unknown revision mode 'three_case'"),
     ("revision.unfinished=drop", "revision: unknown revision unfinished='drop'; valid: hold, train"),
     ("memory.encoder=pca", "memory: unknown encoder 'pca'"),

@@ -30,7 +30,25 @@ def compose(overrides: list[str], config_name: str = "config", config_dir: str |
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = hydra_compose(config_name, overrides=kept, return_hydra_config=True)
         check_options(cfg, kept, config_name)
+    check_used(cfg, kept)
     return cfg
+
+
+def check_used(cfg: DictConfig, overrides: list[str]) -> None:
+    """No override sets a group or key that the chosen revision does not read (``memory=...`` under NECSA, whose
+    memory is its own table; ``revision.k=5`` with no revision): it would be silently ignored."""
+    if "revision" not in cfg or not isinstance(cfg.revision.get("mode"), str):
+        return
+    from torchrl_ere.ere.config import RevisionConfig
+
+    mode = cfg.revision.mode
+    ignored = RevisionConfig(mode=mode).ignored()
+    for override in overrides:
+        key = override.lstrip("+~").partition("=")[0]
+        unused = next((prefix for prefix in ignored if key == prefix or key.startswith(prefix + ".")), None)
+        if unused is not None:
+            raise ValueError(f"{override}: revision mode {mode!r} does not use {unused}, so it would be ignored; "
+                             f"drop it{' (NECSA keeps its own table: revision.necsa.*)' if mode == 'necsa' else ''}")
 
 
 def check_options(cfg: DictConfig, overrides: list[str], config_name: str) -> None:

@@ -11,7 +11,7 @@ Examples::
     python -m torchrl_ere.train                                   # the main job
     python -m torchrl_ere.train revision=none seed=1              # Gleave et al.'s PPO baseline
     python -m torchrl_ere.train experiment=paper env=KickAndDefend victim.spec=zoo:2
-    python -m torchrl_ere.train -m revision.k=1,3,5 revision.n=50,100 revision.eps=0.05,0.1 seed=0,1,2 \\
+    python -m torchrl_ere.train -m revision.k=1,3,5 revision.group_size=50,100 revision.eps=0.05,0.1 seed=0,1,2 \\
         hydra/launcher=joblib                                     # a sweep, then: python -m torchrl_ere.report multirun/<date>
     python -m torchrl_ere.train -m sweep=table8 hydra/launcher=joblib   # Table 8: PPO / ERE / NECSA, 60 jobs
     python -m torchrl_ere.train resume=true hydra.run.dir=<run dir of a killed run>

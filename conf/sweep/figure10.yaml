@@ -8,5 +8,5 @@ hydra:
   sweeper:
     params:
       env: YouShallNotPassHumans,KickAndDefend,SumoAnts,SumoHumans
-      revision.n: 50,100,150,200,300
+      revision.group_size: 50,100,150,200,300
       seed: 0,1,2,3,4

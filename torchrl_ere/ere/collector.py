@@ -16,6 +16,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
+from torchrl_ere.ere.revision import RewardRevision
+
 
 #: Updates the policy had had when a step was collected (one per yielded batch, as a PPO loop does).
 POLICY_VERSION_KEY = ("collector", "policy_version")
@@ -43,8 +45,8 @@ class RevisedCollector(Collector):
         create_env_fn, policy: as :class:`torchrl.collectors.Collector`.
 
     Keyword Args:
-        revision: an :class:`~torchrl_ere.ere.EpisodicRewardRevision` (anything with ``revise(batch)``
-            returning finished episodes as a flat TensorDict).
+        revision: a :class:`~torchrl_ere.ere.RewardRevision` (:class:`~torchrl_ere.ere.EpisodicRewardRevision`,
+            :class:`~torchrl_ere.ere.NecsaRevision`, or a subclass of your own).
         frames_per_batch: steps per yielded batch.
         total_frames: frames to yield over the run (``-1``: endless).
         **kwargs: other :class:`~torchrl.collectors.Collector` arguments (``split_trajs`` and
@@ -65,8 +67,9 @@ class RevisedCollector(Collector):
 
     def __init__(self, create_env_fn, policy=None, *, revision, frames_per_batch: int, total_frames: int = -1,
                  **kwargs):
-        if not callable(getattr(revision, "revise", None)):
-            raise TypeError(f"revision must have a revise(batch) method, got {type(revision).__name__}")
+        if not isinstance(revision, RewardRevision):
+            raise TypeError(f"revision must be a RewardRevision (EpisodicRewardRevision, NecsaRevision), got "
+                            f"{type(revision).__name__}")
         for name in ("split_trajs", "postproc"):
             if kwargs.get(name):
                 raise ValueError(f"RevisedCollector does not take {name}: the revision revises flat, unpadded "
@@ -88,11 +91,6 @@ class RevisedCollector(Collector):
             raise RuntimeError("an endless RevisedCollector (total_frames=-1) has no length")
         return self.num_batches
 
-    @property
-    def queued_steps(self) -> int:
-        """Revised steps waiting to fill the next batch."""
-        return 0 if self._queue is None else self._queue.shape[0]
-
     def iterator(self) -> Iterator[TensorDictBase]:
         yielded = 0
         if self.num_batches == 0:
@@ -110,7 +108,7 @@ class RevisedCollector(Collector):
         """The batches ``revised`` completes: itself when the revision holds nothing back for training
         (``unfinished="train"``: the collected batch, its ``[B, T]`` layout kept for GAE), else every full
         ``frames_per_batch`` of the queue of finished episodes."""
-        if getattr(self.revision, "unfinished", "hold") == "train":
+        if self.revision.unfinished == "train":
             yield revised
             return
         size = self.revised_frames_per_batch

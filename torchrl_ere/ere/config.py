@@ -2,11 +2,12 @@
 
 Fields are the constructors' keyword arguments with the paper's defaults; ``__post_init__`` runs the
 same validators the constructors run, so a bad value fails when the config is read, before anything
-is built. The Hydra groups ``revision`` and ``memory`` are these classes.
+is built. The Hydra groups ``revision`` and ``memory`` are these classes; a ``memory`` option may instead
+name a class of the user's own with ``_target_`` (:func:`memory_config`).
 
 Examples:
     >>> cfg = RevisionConfig()
-    >>> cfg.k, cfg.n, cfg.eps, cfg.mode
+    >>> cfg.k, cfg.group_size, cfg.eps, cfg.mode
     (3, 100, 0.1, 'two_case')
     >>> RevisionConfig(k=0)
     Traceback (most recent call last):
@@ -19,12 +20,20 @@ Examples:
 
 from __future__ import annotations
 
+import importlib
+import inspect
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Mapping, Optional, Union
+
+from torch import nn
 
 from torchrl_ere.ere.memory import EpisodicMemory, check_memory_args
 from torchrl_ere.ere.necsa import NecsaMemory, NecsaRevision, check_necsa_args
-from torchrl_ere.ere.revision import EpisodicRewardRevision, check_revision_args
+from torchrl_ere.ere.revision import (REVISION_MODES, EpisodicRewardRevision, PatternMemory, RewardRevision,
+                                     check_revision_args)
+
+CONFIG_MODES = ("none", *REVISION_MODES)
+"""The config's revision modes: a transform's, or ``none`` (no revision at all: PPO)."""
 
 
 def _prefixed(group: str, check, **kwargs) -> None:
@@ -37,7 +46,8 @@ def _prefixed(group: str, check, **kwargs) -> None:
 
 @dataclass
 class MemoryConfig:
-    """The episodic memory M and how it learns (``EpisodicMemory`` keyword arguments)."""
+    """The episodic memory M and how it learns (``EpisodicMemory`` keyword arguments): the ``memory=lstm``
+    option, the Table 4 LSTM on the standardised observation."""
 
     hidden: int = 256
     """LSTM hidden size (Table 4)."""
@@ -60,6 +70,53 @@ class MemoryConfig:
     def make(self, obs_dim: int, *, seed: int = 0) -> EpisodicMemory:
         return EpisodicMemory(obs_dim, hidden=self.hidden, mlp=self.mlp, encoder=self.encoder, proj_dim=self.proj_dim,
                               fit_steps=self.fit_steps, fit_batch_size=self.fit_batch_size, lr=self.lr, seed=seed)
+
+
+#: What the ``memory`` group holds: the LSTM's settings, or a user's class as ``{"_target_": ..., **arguments}``.
+MemorySettings = Union[MemoryConfig, dict]
+
+
+def memory_config(node: MemoryConfig | Mapping[str, Any]) -> MemorySettings:
+    """The ``memory`` group as read, validated: a :class:`MemoryConfig`, or a mapping whose ``_target_`` names an
+    ``nn.Module`` class implementing :class:`~torchrl_ere.ere.revision.PatternMemory` (importable, e.g. from
+    ``PYTHONPATH``), built as ``Class(obs_dim, **other keys)``, with ``seed=`` when its constructor takes one.
+    A mapping without ``_target_`` is the LSTM's (a saved config)."""
+    if isinstance(node, MemoryConfig):
+        return node
+    node = dict(node)
+    if "_target_" not in node:
+        unknown = sorted(set(node) - set(MemoryConfig.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"memory: unknown key(s) {', '.join(unknown)} for the LSTM memory; its keys: "
+                             f"{', '.join(MemoryConfig.__dataclass_fields__)} (another class: set memory._target_)")
+        return MemoryConfig(**node)
+    memory_class(node["_target_"])
+    return node
+
+
+def memory_class(target: str) -> type:
+    """The class a ``memory._target_`` names, checked to be a :class:`PatternMemory` ``nn.Module``."""
+    module_name, _, name = str(target).rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module_name), name) if module_name else None
+    except (ImportError, AttributeError) as err:
+        raise ValueError(f"memory._target_={target}: cannot import it ({err})") from None
+    if not (isinstance(cls, type) and issubclass(cls, nn.Module) and all(
+            callable(getattr(cls, method, None)) for method in ("fit", "score_indexed"))):
+        raise ValueError(f"memory._target_={target} is not an nn.Module class with fit(states, index, targets) and "
+                         "score_indexed(states, index) (torchrl_ere.ere.PatternMemory)")
+    return cls
+
+
+def make_memory(memory: MemorySettings, obs_dim: int, *, seed: int = 0) -> PatternMemory:
+    """The memory the ``memory`` group describes, for states of ``obs_dim`` entries."""
+    if isinstance(memory, MemoryConfig):
+        return memory.make(obs_dim, seed=seed)
+    kwargs = {key: value for key, value in memory.items() if key != "_target_"}
+    cls = memory_class(memory["_target_"])
+    if "seed" in inspect.signature(cls).parameters:
+        kwargs.setdefault("seed", seed)
+    return cls(obs_dim, **kwargs)
 
 
 @dataclass
@@ -104,12 +161,13 @@ class RevisionConfig:
     name: str = "ere"
     """Label used in run names and reports."""
     mode: str = "two_case"
-    """two_case (ERE), all_case / historical_score (ablations), none (no revision: Gleave et al.'s PPO), necsa
-    (NECSA's table and unconditional revision, settings in ``necsa``; the ``memory`` group is not used)."""
+    """two_case (ERE), all_case / historical_score (ablations), memory_only (a control: the memory learns, no
+    reward changes), none (no revision: Gleave et al.'s PPO), necsa (NECSA's table and unconditional revision,
+    settings in ``necsa``; the ``memory`` group is not used)."""
     k: int = 3
     """Pattern length in states; k=1 is the 'state' ablation."""
-    n: int = 100
-    """Group size of the running mean of episode returns (Eq. 4)."""
+    group_size: int = 100
+    """n, the episodes per group of the running mean of episode returns (Eq. 4)."""
     eps: float = 0.1
     """Revision strength (Eq. 3)."""
     pad: Optional[str] = None
@@ -121,8 +179,10 @@ class RevisionConfig:
     """NECSA's settings, read when mode=necsa."""
 
     def __post_init__(self):
-        _prefixed("revision", check_revision_args, k=self.k, group_size=self.n, eps=self.eps, mode=self.mode,
-                  pad=self.pad, unfinished=self.unfinished)
+        if self.mode not in CONFIG_MODES:
+            raise ValueError(f"revision: unknown mode {self.mode!r}; valid: {', '.join(CONFIG_MODES)}")
+        _prefixed("revision", check_revision_args, k=self.k, group_size=self.group_size, eps=self.eps,
+                  mode=None if self.mode == "none" else self.mode, pad=self.pad, unfinished=self.unfinished)
         if self.mode == "necsa" and self.pad is not None:
             raise ValueError("revision: mode=necsa takes whole k-step windows only, pad must be null")
 
@@ -130,8 +190,21 @@ class RevisionConfig:
     def enabled(self) -> bool:
         return self.mode != "none"
 
-    def make(self, obs_dim: int, memory: MemoryConfig, *, seed: int = 0,
-             action_dim: int | None = None) -> EpisodicRewardRevision | None:
+    @property
+    def learns_memory(self) -> bool:
+        """Whether the revision scores with the ``memory`` group's learnt memory (not: no revision, NECSA's table)."""
+        return self.mode not in ("none", "necsa")
+
+    def ignored(self) -> tuple[str, ...]:
+        """The groups and keys this revision does not read: setting one is a mistake (the composition refuses it)."""
+        if self.mode == "none":
+            return ("memory", *(f"revision.{key}" for key in ("k", "group_size", "eps", "pad", "unfinished", "necsa")))
+        if self.mode == "necsa":
+            return ("memory", "revision.group_size", "revision.pad")
+        return ("revision.necsa",)
+
+    def make(self, obs_dim: int, memory: MemorySettings, *, seed: int = 0,
+             action_dim: int | None = None) -> RewardRevision | None:
         """The revision transform with its memory; ``None`` when ``mode=none``."""
         if not self.enabled:
             return None
@@ -139,5 +212,5 @@ class RevisionConfig:
             return NecsaRevision(self.necsa.make(obs_dim, action_dim, seed=seed), k=self.k, eps=self.eps,
                                  scale=self.necsa.scale, action_key="action" if self.necsa.action else None,
                                  unfinished=self.unfinished)
-        return EpisodicRewardRevision(memory.make(obs_dim, seed=seed), k=self.k, group_size=self.n, eps=self.eps,
-                                      mode=self.mode, pad=self.pad, unfinished=self.unfinished)
+        return EpisodicRewardRevision(make_memory(memory, obs_dim, seed=seed), k=self.k, group_size=self.group_size,
+                                      eps=self.eps, mode=self.mode, pad=self.pad, unfinished=self.unfinished)

@@ -16,7 +16,6 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
-from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.ere.revision import EpisodicRewardRevision
 
 #: Episode-time thirds over which the win/loss AUC is also reported: (name, low, high) of t / T.
@@ -85,20 +84,12 @@ def memory_accuracy(revision: EpisodicRewardRevision, batch: TensorDictBase, *, 
       ``win_up_frac`` / ``loss_down_frac`` (the share of won / lost episodes' patterns with
       delta = h - mean return above / below 0, which ``two_case`` revises) and ``h_mean_win`` / ``_loss``;
     * in-sample (``insample_``, the same, after the revision's one ``fit`` on these episodes, done on a
-      deep copy of the memory), when ``refit`` and the memory has a ``fit``.
+      deep copy of the memory), when ``refit`` (a memory that does not learn scores the same there).
     """
-    if not isinstance(revision, EpisodicRewardRevision) or revision.mode == "necsa":
+    if not isinstance(revision, EpisodicRewardRevision):
         raise TypeError(f"memory_accuracy needs an EpisodicRewardRevision with a learnt memory, got {revision!r}")
-    revision._check(batch)
-    held = revision.episodes
-    assembler = EpisodeAssembler(traj_key=held.traj_key, done_key=held.done_key, mask_key=held.mask_key)
-    episodes, _, _ = assembler.split_rows(batch)
-    if episodes.shape[0] == 0:
-        raise ValueError("memory_accuracy: no episode finishes in the batch; collect longer")
-    end = episodes.get(revision.done_key).reshape(-1).to(torch.bool)
-    idx = revision._pattern_index(episodes, end)
+    idx, returns, outcome_episode = revision.finished_patterns(batch)
     layout = idx.layout
-    returns, outcome_episode = revision._episode_results(episodes, layout)
     episode = layout.episode[idx.step]
     target, outcome = returns[episode], outcome_episode[episode]
     position = layout.t[idx.step].to(torch.float64) / layout.length[episode].to(torch.float64)
@@ -109,11 +100,11 @@ def memory_accuracy(revision: EpisodicRewardRevision, batch: TensorDictBase, *, 
         "memory/tie_episodes": float((outcome_episode == 0).sum()),
         "memory/return_mean": target.mean().item(), "memory/return_std": target.std(unbiased=False).item(),
     }
-    h = revision._predict(idx.states, idx.index).to(target.device)
+    h = revision.score(idx.states, idx.index).to(target.device)
     out.update(_fit_measures(h, target, outcome, position, "memory/heldout_"))
-    if refit and callable(getattr(revision.memory, "fit", None)):
+    if refit:
         fitted = copy.deepcopy(revision.memory)
         fitted.fit(idx.states, idx.index, target)
-        h = revision._predict(idx.states, idx.index, memory=fitted).to(target.device)
+        h = revision.score(idx.states, idx.index, memory=fitted).to(target.device)
         out.update(_fit_measures(h, target, outcome, position, "memory/insample_"))
     return out

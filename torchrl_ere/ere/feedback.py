@@ -5,14 +5,11 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-MODES = ("two_case", "all_case", "historical_score", "none")
-
-
-def check_mode(mode: str) -> None:
-    """Validate a revision mode."""
-    if mode not in MODES:
-        raise ValueError(f"unknown revision mode {mode!r}; valid: {', '.join(MODES)}")
-
+MODES = ("two_case", "all_case", "historical_score", "memory_only")
+"""Eq. 3's cases: ``two_case`` (the method), the ablations ``all_case`` and ``historical_score``, and
+``memory_only`` (the memory learns and scores, no reward changes: a control)."""
+OUTCOME_CONDITIONED = ("two_case", "historical_score")
+"""The modes that revise only won and lost episodes."""
 
 
 def check_group_size(group_size: int) -> None:
@@ -81,20 +78,21 @@ def conditional_revision(
 
     ``two_case``: r += eps*delta if (win and delta > 0) or (loss and delta < 0); ties never.
     ``all_case``: r += eps*delta wherever a pattern starts. ``historical_score``: two_case with h in
-    place of delta. ``none``: unchanged. ``outcome`` is the step's episode outcome (+1/0/-1).
+    place of delta. ``memory_only``: unchanged. ``outcome`` is the step's episode outcome (+1/0/-1).
     """
-    check_mode(mode)
     shapes = {name: tuple(t.shape) for name, t in (("reward", reward), ("h_score", h_score), ("delta", delta),
                                                     ("outcome", outcome), ("has_pattern", has_pattern))}
     if len(set(shapes.values())) != 1 or reward.ndim != 1:
         raise ValueError(f"conditional_revision needs flat per-step tensors [N] of one shape, got {shapes}")
     signal = h_score if mode == "historical_score" else delta
-    if mode in ("two_case", "historical_score"):
+    if mode in OUTCOME_CONDITIONED:
         mask = ((outcome == 1) & (signal > 0)) | ((outcome == -1) & (signal < 0))
     elif mode == "all_case":
         mask = torch.ones_like(has_pattern)
-    else:
+    elif mode == "memory_only":
         mask = torch.zeros_like(has_pattern)
+    else:
+        raise ValueError(f"unknown revision mode {mode!r}; valid: {', '.join(MODES)}")
     mask = mask & has_pattern
     bonus = torch.where(mask, eps * signal.to(torch.float64), torch.zeros_like(signal, dtype=torch.float64))
     revised = (reward.to(torch.float64) + bonus).to(reward.dtype)

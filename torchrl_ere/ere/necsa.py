@@ -32,7 +32,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor, nn
 
 from torchrl_ere.ere.patterns import PatternIndex, pattern_index
-from torchrl_ere.ere.revision import EpisodicRewardRevision
+from torchrl_ere.ere.revision import RewardRevision
 
 PRIME_A, PRIME_B = 2_147_483_647, 2_147_483_629  # the two largest primes below 2**31
 _SHIFT = 31
@@ -237,15 +237,15 @@ class NecsaMemory(nn.Module):
         return self
 
 
-class NecsaRevision(EpisodicRewardRevision):
-    """NECSA's reward revision on the revision transform's machinery (episode assembly, patterns, keys).
+class NecsaRevision(RewardRevision):
+    """NECSA's reward revision on the shared revision machinery (episode assembly, patterns, outputs).
 
     For every batch of finished episodes: abstract each step's state, score each k-step pattern with
     the table as it was before this batch (NECSA shapes an episode with earlier episodes' scores; a
     pattern seen for the first time gets nothing), revise ``r_t += eps * scale * (score(p_t) - mean
     score)`` at each pattern's first step, then add the batch's patterns with their episodes' returns
     to the table. Patterns are windows of k steps inside an episode (NECSA's states are per step, so
-    the final next-observation is not one). Outputs as :class:`EpisodicRewardRevision`:
+    the final next-observation is not one). Outputs as :class:`~torchrl_ere.ere.EpisodicRewardRevision`:
     ``("ere", "h_score")`` holds the normalised score, ``("ere", "delta")`` score - mean score.
 
     Args:
@@ -256,7 +256,7 @@ class NecsaRevision(EpisodicRewardRevision):
 
     Keyword Args:
         action_key: append this entry (the action) to each step's state; ``None``: observation only.
-        Other keys as :class:`EpisodicRewardRevision`.
+        Other keys as :class:`~torchrl_ere.ere.EpisodicRewardRevision`.
     """
 
     modes = ("necsa",)
@@ -266,12 +266,10 @@ class NecsaRevision(EpisodicRewardRevision):
         if not isinstance(memory, NecsaMemory):
             raise TypeError(f"NecsaRevision needs a NecsaMemory, got {type(memory).__name__}")
         check_necsa_args(scale=scale)
-        super().__init__(memory, k=k, eps=eps, mode="necsa", **keys)
-        del self.group  # NECSA compares with the table's mean score, not a group of episodes
+        super().__init__(memory, k=k, eps=eps, mode="necsa", extra_in_keys=() if action_key is None else (action_key,),
+                         **keys)
         self.scale = float(scale)
         self.action_key = None if action_key is None else unravel_key(action_key)
-        if self.action_key is not None:
-            self.in_keys = [*self.in_keys, self.action_key]
 
     @property
     def coefficient(self) -> float:
@@ -281,10 +279,7 @@ class NecsaRevision(EpisodicRewardRevision):
         states = episodes.get(self.observation_key)
         if self.action_key is not None:
             states = torch.cat([states, episodes.get(self.action_key).to(states.dtype)], -1)
-        idx = pattern_index(states, states, end, self.k)
-        layout = idx.layout
-        inside = layout.t[idx.step] + self.k <= layout.length[layout.episode[idx.step]]  # no final state
-        return PatternIndex(idx.states, idx.index[inside], idx.step[inside], layout)
+        return pattern_index(states, states, end, self.k, final_state=False)
 
     def _feedback(self, idx: PatternIndex, returns: Tensor, outcome: Tensor, reward: Tensor):
         memory, step, layout = self.memory, idx.step, idx.layout

@@ -3,6 +3,7 @@
 An episode of length T has states s_0 .. s_T (its T observations plus the final next-observation).
 Pattern p_t = (s_t, ..., s_{t+k-1}) exists for every step t <= T-1 whose window fits, t+k-1 <= T:
 stride 1, ``min(T, T-k+2)`` patterns, none when T < k-1. Windows never cross an episode boundary.
+Without the final state (``final_state=False``, NECSA's per-step states) a window fits when t+k-1 <= T-1.
 Everything here is index arithmetic on whole batches: no loop over steps, patterns or episodes.
 """
 
@@ -114,9 +115,11 @@ def pattern_index(
     k: int,
     *,
     pad: str | None = None,
+    final_state: bool = True,
 ) -> PatternIndex:
-    """Index every k-step pattern of a batch of episodes (see :func:`extract_patterns`)."""
-    check_pattern_args(k, pad)
+    """Index every k-step pattern of a batch of episodes (see :func:`extract_patterns`); ``k`` and ``pad``
+    as validated by :func:`check_pattern_args` (the revision checks them once, when it is built).
+    ``final_state=False``: windows end at s_{T-1} (the table still holds s_T, no pattern reads it)."""
     obs, next_obs, end = _flatten(observation, next_observation, episode_end)
     layout = episode_layout(end)
     n, e = obs.shape[0], layout.length.shape[0]
@@ -129,7 +132,8 @@ def pattern_index(
     if pad == "edge":
         step = torch.arange(n, device=obs.device)
     else:
-        fits = layout.t + (k - 1) <= layout.length[layout.episode]
+        last = layout.length[layout.episode] - (0 if final_state else 1)  # index of the last usable state
+        fits = layout.t + (k - 1) <= last
         step = fits.nonzero().squeeze(-1)
     offsets = torch.arange(k, device=obs.device)
     index = step_row[step].unsqueeze(-1) + offsets
@@ -169,5 +173,6 @@ def extract_patterns(
         >>> patterns.squeeze(-1).tolist()
         [[0.0, 1.0, 2.0], [1.0, 2.0, 3.0], [3.0, 4.0, 5.0]]
     """
+    check_pattern_args(k, pad)
     idx = pattern_index(observation, next_observation, episode_end, k, pad=pad)
     return idx.patterns(), idx.step

@@ -26,7 +26,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, List, Optional
 
-from torchrl_ere.ere.config import MemoryConfig, RevisionConfig
+from torchrl_ere.ere.config import MemoryConfig, MemorySettings, RevisionConfig, memory_config
 from torchrl_ere.games.config import EnvConfig
 from torchrl_ere.training.objectives import ObjectiveConfig
 from torchrl_ere.victims.config import VictimConfig
@@ -247,12 +247,18 @@ class AttackConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     victim: VictimConfig = field(default_factory=VictimConfig)
     revision: RevisionConfig = field(default_factory=RevisionConfig)
-    memory: MemoryConfig = field(default_factory=MemoryConfig)
+    memory: Any = None
+    """The ``memory`` group (:data:`~torchrl_ere.ere.config.MemorySettings`): the LSTM's :class:`MemoryConfig`
+    (``memory=lstm``, the default) or a user's class by ``_target_``; open in the schema, typed by its option."""
 
 
 @dataclass
 class TrainConfig(RunConfig, AttackConfig):
     """The whole training run (root of the Hydra config): the attack, then the run's fields."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        self.memory: MemorySettings = MemoryConfig() if self.memory is None else memory_config(self.memory)
 
     def check_files(self) -> None:
         """The files the run needs exist (run once at start, not when the config is built)."""
@@ -287,13 +293,29 @@ def victim_name(cfg: TrainConfig) -> str:
     return victim_label(cfg.victim.player, cfg.victim.masked, cfg.victim.deterministic)
 
 
+#: Keys renamed since a config was saved, old -> new (``group.key``): a checkpoint of an earlier release still loads.
+RENAMED_KEYS = {"revision.n": "revision.group_size"}
+
+
+def upgraded(saved: dict[str, Any]) -> dict[str, Any]:
+    """A saved training config (a checkpoint's ``config``) with the keys of :data:`RENAMED_KEYS` renamed."""
+    saved = {group: dict(value) if isinstance(value, dict) else value for group, value in saved.items()}
+    for old, new in RENAMED_KEYS.items():
+        (group, key), (new_group, new_key) = old.split("."), new.split(".")
+        if isinstance(saved.get(group), dict) and key in saved[group]:
+            saved.setdefault(new_group, {})[new_key] = saved[group].pop(key)
+    return saved
+
+
 def register_configs() -> None:
-    """Store the root schema in Hydra's ConfigStore and the ``${method:...}`` / ``${victim:...}`` resolvers
-    (idempotent)."""
+    """Store the root schema and the ``memory=lstm`` option (:class:`MemoryConfig`, so that the LSTM's keys are
+    typed while another option may name a class of the user's own) in Hydra's ConfigStore, and the
+    ``${method:...}`` / ``${victim:...}`` resolvers (idempotent)."""
     from hydra.core.config_store import ConfigStore
     from omegaconf import OmegaConf
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    ConfigStore.instance().store(group="memory", name="lstm", node=MemoryConfig)
     if not OmegaConf.has_resolver("method"):
         OmegaConf.register_new_resolver("method", method_label)
     if not OmegaConf.has_resolver("victim"):

@@ -21,7 +21,7 @@ from torchrl_ere.ere.diagnostics import memory_accuracy
 from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.training.builders import adversary_env, make_env
 from torchrl_ere.training.checkpoint import CheckpointError, load_checkpoint
-from torchrl_ere.training.config import TrainConfig
+from torchrl_ere.training.config import TrainConfig, upgraded
 from torchrl_ere.training.metrics import outcome_rates
 from torchrl_ere.victims.adversary import load_adversary_policy, read_adversary
 from torchrl_ere.victims.players import parse_player_spec
@@ -33,7 +33,7 @@ def config_of(checkpoint: str | Path) -> TrainConfig:
     if "config" not in state:
         raise CheckpointError(f"checkpoint {checkpoint} has no training config")
     try:
-        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), upgraded(state["config"])))
     except OmegaConfBaseException as err:  # not a training config of this release
         raise CheckpointError(f"checkpoint {checkpoint} holds no training config of this torchrl_ere: "
                               f"{one_line(err)}") from None
@@ -132,7 +132,7 @@ def memory_check(checkpoint: str | Path, *, episodes: int = 200, games: int = 16
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     cfg = config_of(checkpoint)
-    if cfg.revision.mode in ("none", "necsa"):
+    if not cfg.revision.learns_memory:
         raise ValueError(f"checkpoint {checkpoint} was trained with revision mode {cfg.revision.mode!r}: "
                          "it has no learnt episodic memory to check")
     state = load_checkpoint(checkpoint)
@@ -144,7 +144,7 @@ def memory_check(checkpoint: str | Path, *, episodes: int = 200, games: int = 16
                    deterministic_victim=cfg.victim.deterministic)
     collector = Collector(env, player, frames_per_batch=games * 200, total_frames=-1, split_trajs=False,
                           auto_register_policy_transforms=False)
-    assembler = EpisodeAssembler(traj_key=revision.episodes.traj_key, done_key=revision.episodes.done_key)
+    assembler = EpisodeAssembler(traj_key=revision.assembler.traj_key, done_key=revision.assembler.done_key)
     finished, count = [], 0
     for batch in collector:
         finished.append(assembler(batch))

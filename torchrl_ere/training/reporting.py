@@ -38,8 +38,10 @@ import yaml
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 
+from torchrl_ere.ere.config import RevisionConfig
 from torchrl_ere.training.config import method_label
 from torchrl_ere.training.metrics import read_metrics, wilson_interval
+from torchrl_ere.training.objectives import ObjectiveConfig
 from torchrl_ere.training.resume import resumable
 
 CURVES = ("train/win_rate", "train/non_loss_rate")
@@ -159,7 +161,8 @@ def method_of(cfg: dict) -> str | None:
     if not cfg:
         return None
     revision, objective = cfg.get("revision") or {}, cfg.get("objective") or {}
-    return method_label(revision.get("name", "ere"), revision.get("mode", "two_case"), objective.get("name", "ppo"))
+    return method_label(revision.get("name", RevisionConfig.name), revision.get("mode", RevisionConfig.mode),
+                        objective.get("name", ObjectiveConfig.name))
 
 
 def _game_and_victim(cfg: dict) -> tuple[str | None, str | None]:

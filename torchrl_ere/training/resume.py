@@ -31,7 +31,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from torchrl_ere.cli import append
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
-from torchrl_ere.training.config import TrainConfig, to_train_config
+from torchrl_ere.training.config import TrainConfig, to_train_config, upgraded
 
 #: Keys (or key prefixes ending in ".") a resume may change: none changes what is trained.
 RESUMABLE = ("experiment.total_frames", "experiment.checkpoint_every", "experiment.checkpoint_minutes",
@@ -103,7 +103,7 @@ def resume_config(run_dir: str | Path, requested: Mapping[str, Any], *, resume_f
     state = load_checkpoint(source)
     if "config" not in state:
         raise ValueError(f"checkpoint {source} holds no training config: it cannot be resumed")
-    saved = flatten(state["config"])
+    saved = flatten(upgraded(state["config"]))
     unknown = sorted(k for k in requested if k not in saved)
     if unknown:
         raise ValueError(f"cannot resume {run_dir}: its config has no key {', '.join(unknown)}")
