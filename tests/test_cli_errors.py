@@ -106,8 +106,8 @@ def test_hostile_checkpoint_is_refused_by_every_command(command, tmp_path):
 # -- train -----------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("overrides, fragments", [
-    (["victim.zoo_dir=/nonexistent/zoo"], ["does not exist", "python -m torchrl_ere.victims.download --dest"]),
-    (["victim.zoo_dir={empty}"], ["empty or incomplete zoo folder", "python -m torchrl_ere.victims.download --dest"]),
+    (["victim.zoo_dir=/nonexistent/zoo"], ["does not exist", "python -m torchrl_ere.download_zoo --dest"]),
+    (["victim.zoo_dir={empty}"], ["empty or incomplete zoo folder", "python -m torchrl_ere.download_zoo --dest"]),
     (["victim.spec=zoo:9"], ["no zoo agent zoo:9 for SumoAnts agent0", "zoo:1, zoo:2, zoo:3, zoo:4"]),
     (["ppo.epochs=0"], ["ppo.epochs must be >= 1"]),
     (["seed=abc"], ["seed=abc"]),
@@ -271,20 +271,20 @@ def test_match_user_errors(tmp_path):
     assert_user_error(run("torchrl_ere.match", "player0=zoo:5", cwd=tmp_path, zoo=str(tmp_path / "empty")),
                       "no zoo agent zoo:5 for SumoAnts agent0")
     assert_user_error(run("torchrl_ere.match", "player0=zoo:1", cwd=tmp_path, zoo=str(tmp_path / "empty")),
-                      "empty or incomplete zoo folder", "python -m torchrl_ere.victims.download --dest")
+                      "empty or incomplete zoo folder", "python -m torchrl_ere.download_zoo --dest")
     assert_user_error(run("torchrl_ere.match", "player1=zoo:1", f"zoo_dir={tmp_path}/none", cwd=tmp_path),
-                      "does not exist", "python -m torchrl_ere.victims.download --dest")
+                      "does not exist", "python -m torchrl_ere.download_zoo --dest")
 
 
 def test_report_and_download_user_errors(tmp_path):
     assert_user_error(run("torchrl_ere.report", str(tmp_path / "none"), cwd=tmp_path), "no such directory")
     (tmp_path / "file").write_text("")
-    assert_user_error(run("torchrl_ere.victims.download", "--dest", f"{tmp_path}/file/zoo", cwd=tmp_path),
+    assert_user_error(run("torchrl_ere.download_zoo", "--dest", f"{tmp_path}/file/zoo", cwd=tmp_path),
                       "cannot write the zoo folder")
 
 
 @pytest.mark.parametrize("command", ["torchrl_ere.train", "torchrl_ere.retrain", "torchrl_ere.evaluate",
-                                     "torchrl_ere.match", "torchrl_ere.report", "torchrl_ere.victims.download"])
+                                     "torchrl_ere.match", "torchrl_ere.report", "torchrl_ere.download_zoo"])
 def test_help_works_for_every_command(command, tmp_path):
     res = run(command, "--help", cwd=tmp_path)
     assert res.returncode == 0 and "Traceback" not in res.stderr and len(res.stdout.splitlines()) > 3, res.stderr

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from torchrl_ere import download_zoo as download_command
 from torchrl_ere.victims import download
 from torchrl_ere.victims.zoo import (
     ZOO_AGENTS,
@@ -77,7 +78,7 @@ def test_registry_every_entry_has_a_checksum_and_roles():
 
 def test_default_zoo_dir(monkeypatch, tmp_path):
     monkeypatch.delenv("TORCHRL_ERE_ZOO", raising=False)
-    with pytest.raises(FileNotFoundError, match="TORCHRL_ERE_ZOO is not set.*torchrl_ere.victims.download"):
+    with pytest.raises(FileNotFoundError, match="TORCHRL_ERE_ZOO is not set.*torchrl_ere.download_zoo"):
         default_zoo_dir()
     monkeypatch.setenv("TORCHRL_ERE_ZOO", str(tmp_path / "nope"))
     with pytest.raises(FileNotFoundError, match="is not a directory"):
@@ -238,7 +239,7 @@ def test_download_main_reports_errors(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(download, "ZOO_SHA256", {"a/b.pkl": "00" * 32})
     (tmp_path / "src" / "a").mkdir(parents=True)
     shutil.copyfile(__file__, tmp_path / "src" / "a" / "b.pkl")
-    rc = download.main(["--dest", str(tmp_path / "zoo"), "--base-url", (tmp_path / "src").as_uri()])
+    rc = download_command.main(["--dest", str(tmp_path / "zoo"), "--base-url", (tmp_path / "src").as_uri()])
     assert rc == 2 and "does not match the published" in capsys.readouterr().err
 
 
@@ -257,10 +258,10 @@ def test_download_without_network_says_how_to_install_by_hand_and_leaves_no_fold
         assert "could not reach example.invalid" in str(err.value) and "TORCHRL_ERE_ZOO" in str(err.value)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["existing"] and not any(existing.iterdir())
     # The command: one line, exit status 2, the host and the way out named.
-    monkeypatch.setattr(download, "download_zoo", functools.partial(download.download_zoo, opener=offline))
-    assert download.main(["--dest", str(tmp_path / "zoo"), "--base-url", "https://example.invalid/agent-zoo"]) == 2
+    monkeypatch.setattr(download_command, "download_zoo", functools.partial(download.download_zoo, opener=offline))
+    assert download_command.main(["--dest", str(tmp_path / "zoo"), "--base-url", "https://example.invalid/agent-zoo"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("torchrl_ere.victims.download: error: could not reach example.invalid")
+    assert len(err) == 1 and err[0].startswith("torchrl_ere.download_zoo: error: could not reach example.invalid")
     assert "copy the 19 zoo files by hand into a folder" in err[0] and "export TORCHRL_ERE_ZOO=<folder>" in err[0]
     assert not (tmp_path / "zoo").exists()
     # A host that answers, without the file: its HTTP status, and still no empty folders.

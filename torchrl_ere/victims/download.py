@@ -1,28 +1,22 @@
 """Download the zoo agents from openai/multiagent-competition and verify their SHA-256.
 
-Usage::
-
-    python -m torchrl_ere.victims.download --dest DIR [--only sumo/ants] [--base-url URL]
-
-Then ``export TORCHRL_ERE_ZOO=DIR``. Files already present with the right checksum are skipped; a
-download is written to a temporary file and renamed only once its checksum matches. A failed download
-leaves no empty folders behind; without internet access, copy the ``agent-zoo/`` tree of
-openai/multiagent-competition by hand into a folder and set ``TORCHRL_ERE_ZOO`` to it.
+The library the ``torchrl_ere-download-zoo`` command (:mod:`torchrl_ere.download_zoo`) runs: files
+already present with the right checksum are skipped; a download is written to a temporary file and
+renamed only once its checksum matches. A failed download leaves no empty folders behind; without
+internet access, copy the ``agent-zoo/`` tree of openai/multiagent-competition by hand into a folder
+and set ``TORCHRL_ERE_ZOO`` to it.
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import os
-import sys
 import urllib.error
 import urllib.parse
 import urllib.request
 from collections.abc import Callable
 from pathlib import Path
 
-from torchrl_ere.cli import check_writable, plain_text, user_errors
 from torchrl_ere.victims.zoo import ZOO_SHA256, ZooFileError, sha256_file
 
 BASE_URL = "https://raw.githubusercontent.com/openai/multiagent-competition/master/agent-zoo"
@@ -100,22 +94,3 @@ def download_zoo(dest: str | os.PathLike, *, only: str = "", base_url: str = BAS
         raise
     return done
 
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=plain_text(__doc__.split("\n\n")[0]))
-    parser.add_argument("--dest", required=True, help="directory to hold the zoo (then set TORCHRL_ERE_ZOO to it)")
-    parser.add_argument("--only", default="", help="only files whose path starts with this, e.g. sumo/ants")
-    parser.add_argument("--base-url", default=BASE_URL, help="where agent-zoo/ is served")
-    args = parser.parse_args(argv)
-    try:
-        with user_errors("torchrl_ere.victims.download", (OSError,)):  # OSError: also an unreachable server
-            check_writable(args.dest, "zoo folder")
-            download_zoo(args.dest, only=args.only, base_url=args.base_url)
-    except SystemExit as exit_:
-        return int(exit_.code)
-    print(f"export TORCHRL_ERE_ZOO={Path(args.dest).resolve()}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -135,11 +135,11 @@ def check_player(spec: str | PlayerSpec, game: str, agent: int, *, zoo_dir: str 
         path = Path(zoo_dir) if zoo_dir else default_zoo_dir()
         if not path.is_dir():
             raise FileNotFoundError(f"zoo directory {str(path)!r} does not exist (victim.zoo_dir / TORCHRL_ERE_ZOO); "
-                                    "get the files with `python -m torchrl_ere.victims.download --dest <dir>`")
+                                    "get the files with `python -m torchrl_ere.download_zoo --dest <dir>`")
         relpath = zoo_agent(game, agent, spec.version).relpath
         if not (path / relpath).is_file():
             raise FileNotFoundError(f"zoo directory {str(path)!r} has no {relpath} (empty or incomplete zoo folder); "
-                                    "get the files with `python -m torchrl_ere.victims.download --dest <dir>`")
+                                    "get the files with `python -m torchrl_ere.download_zoo --dest <dir>`")
     elif spec.kind == "checkpoint" and not Path(spec.path).exists():
         raise FileNotFoundError(f"player spec {spec.path!r} is neither zoo:<version>, "
                                 + ", ".join(k for k in PLAYER_KINDS if k != "zoo") + " nor an existing checkpoint")

@@ -24,7 +24,7 @@ except ImportError:  # pragma: no cover
     from numpy.core.multiarray import _reconstruct
 
 ZOO_ENV_VAR = "TORCHRL_ERE_ZOO"
-DOWNLOAD_COMMAND = "python -m torchrl_ere.victims.download --dest DIR"
+DOWNLOAD_COMMAND = "python -m torchrl_ere.download_zoo --dest DIR"
 
 #: SHA-256 of every file published in openai/multiagent-competition's ``agent-zoo/``.
 ZOO_SHA256: dict[str, str] = {
