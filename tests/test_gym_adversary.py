@@ -34,15 +34,14 @@ def _episode(env, seed, actions):
     return np.stack(observations), rewards, info
 
 
-@pytest.mark.slow  # a fresh interpreter imports torch
-def test_import_registers_every_id_without_mujoco():
+def test_import_registers_every_id_and_loads_neither_torch_nor_mujoco():
     code = ("import sys, gymnasium, torchrl_ere; "
             "ids = [i for i in gymnasium.registry if i.startswith('torchrl_ere/')]; "
-            "print(len(ids), 'mujoco' in sys.modules, 'torchrl' in sys.modules)")
+            "print(len(ids), *(m in sys.modules for m in ('torch', 'mujoco', 'torchrl_ere.gym_adversary')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == [str(2 * len(GAME_NAMES)), "False", "False"]
+    assert out.stdout.split() == [str(2 * len(GAME_NAMES)), "False", "False", "False"]
     assert sorted(ADVERSARY_ENV_IDS) == sorted(ENV_IDS) == sorted(GAME_NAMES)
 
 

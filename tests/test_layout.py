@@ -1,24 +1,45 @@
-"""The packages form a tree: no import circle among torchrl_ere's subpackages and top-level modules.
+"""The packages form layers: every import points down, so nothing below a command imports one.
 
 Every ``import`` statement of every module (function-level ones too: a lazy import is still an arrow)
-is read with :mod:`ast`, and the arrows between the parts (``games``, ``victims``, ``ere``,
-``training``, ``defense``, and the top-level modules ``train``, ``retrain``, ``evaluate``, ``match``,
-``report``, ``cli``, ``gym_adversary``) are collected. The root package ``torchrl_ere/__init__.py``
-is the facade over them all (it registers the Gymnasium ids and re-exports), so it is no node.
+is read with :mod:`ast`, and the arrows between the parts (each subpackage and each top-level module)
+are collected. The rule, :data:`LAYERS` bottom to top: a part imports only parts of lower layers.
+So the games and ERE know nothing of each other nor of the players, training or commands above them;
+nothing below the commands imports a command, or ``hydra_cli``, their shared Hydra entry; and the tree
+has no import circle. Every part must sit in a layer: a new module is placed here, on purpose.
+
+The root package ``torchrl_ere/__init__.py`` is no node (every module imports it first): it may load,
+when it is imported, only the standard library, Gymnasium and the games package (the Gymnasium ids),
+so that ``import torchrl_ere`` or any subpackage loads neither torch, MuJoCo nor a command
+(:data:`ROOT_IMPORTS`, and a fresh interpreter to show it).
 Run as a script to print the arrows: ``python tests/test_layout.py``.
 """
 
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from collections import defaultdict
 from pathlib import Path
 
+import pytest
+
 PACKAGE = Path(__file__).resolve().parents[1] / "torchrl_ere"
-# Arrows that must not exist (from, to): the games know nothing of the players they embed, nor of
-# ERE or its training; ERE knows nothing of the games (and so of MuJoCo) nor of its training.
-FORBIDDEN = {("games", "victims"), ("games", "ere"), ("games", "training"), ("games", "defense"),
-             ("ere", "games"), ("ere", "training"), ("ere", "victims"), ("ere", "defense")}
+COMMANDS = ("train", "retrain", "evaluate", "match", "report", "download_zoo")
+LAYERS = (  # bottom to top
+    ("cli", "provenance", "statistics"),  # what every layer shares: one-line user errors, result records, intervals
+    ("composition",),                     # a command's config composed as Hydra does (the commands, training.sweeps)
+    ("games", "ere"),                     # the games on MuJoCo; the method on TorchRL
+    ("victims",),                         # the players the games embed
+    ("training", "gym_adversary"),        # training an adversary; the adversary as a Gymnasium env
+    ("defense",),                         # retraining the victim, on the training run's frame
+    ("hydra_cli",),                       # the Hydra commands' shared entry
+    COMMANDS,                             # on top: nothing imports them
+)
+LAYER = {part: rank for rank, layer in enumerate(LAYERS) for part in layer}
+#: What the root package may import when it loads (``torchrl_ere.<part>`` names a part).
+ROOT_IMPORTS = {"gymnasium", "torchrl_ere.games"}
 
 
 def parts() -> set[str]:
@@ -27,12 +48,12 @@ def parts() -> set[str]:
         p.stem for p in PACKAGE.glob("*.py") if p.name != "__init__.py"}
 
 
-def imported_modules(path: Path) -> set[str]:
-    """Absolute names of the modules (or ``module.name``) that the file at ``path`` imports."""
+def imported_modules(path: Path, tree: ast.AST | None = None) -> set[str]:
+    """Absolute names of the modules (or ``module.name``) that the file at ``path`` (or ``tree`` of it) imports."""
     module = ".".join(path.relative_to(PACKAGE.parent).with_suffix("").parts)
     package = module.rsplit(".", 1)[0] if path.name != "__init__.py" else module.removesuffix(".__init__")
     names = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for node in ast.walk(tree or ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
             names |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):
@@ -59,38 +80,17 @@ def arrows() -> dict[tuple[str, str], set[str]]:
     return dict(found)
 
 
-def circles(edges) -> list[list[str]]:
-    """The strongly connected parts of more than one node (Tarjan), each a circle of imports."""
-    graph = defaultdict(set)
-    for a, b in edges:
-        graph[a].add(b)
-    index, low, stack, on_stack, out = {}, {}, [], set(), []
-
-    def visit(v):
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on_stack.add(v)
-        for w in sorted(graph[v]):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on_stack:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            component = []
-            while True:
-                w = stack.pop()
-                on_stack.discard(w)
-                component.append(w)
-                if w == v:
-                    break
-            if len(component) > 1:
-                out.append(sorted(component))
-
-    for v in sorted(graph):
-        if v not in index:
-            visit(v)
-    return out
+def root_imports() -> set[str]:
+    """What the root package imports when it loads (its module-level statements; lazy ones excluded)."""
+    path = PACKAGE / "__init__.py"
+    tree = ast.parse(path.read_text(), str(path))
+    eager = ast.Module(body=[node for node in tree.body if isinstance(node, (ast.Import, ast.ImportFrom))],
+                       type_ignores=[])
+    names = set()
+    for name in imported_modules(path, eager):
+        bits = name.split(".")
+        names.add(".".join(bits[:2]) if bits[0] == "torchrl_ere" else bits[0])
+    return names
 
 
 def test_the_scan_sees_the_arrows_that_exist():
@@ -98,20 +98,39 @@ def test_the_scan_sees_the_arrows_that_exist():
     assert {"games", "victims", "ere", "training", "defense", "train", "gym_adversary"} <= parts()
     assert "torchrl_ere/victims/players.py" not in found  # paths are relative to the package
     assert "victims/players.py" in found["victims", "games"] and ("gym_adversary", "victims") in found
-    assert circles({("a", "b"), ("b", "c"), ("c", "a"), ("c", "d")}) == [["a", "b", "c"]]
+    assert ("train", "hydra_cli") in found and ("training", "cli") in found
+    assert {"pathlib", "gymnasium", "torchrl_ere.games"} <= root_imports() and "torchrl_ere.ere" not in root_imports()
 
 
-def test_no_import_circle():
+def test_every_part_sits_in_one_layer():
+    placed = [part for layer in LAYERS for part in layer]
+    assert len(placed) == len(set(placed)), f"a part in two layers: {placed}"
+    assert set(placed) == parts(), (f"parts without a layer: {sorted(parts() - set(placed))}; "
+                                    f"layers naming no part: {sorted(set(placed) - parts())}")
+
+
+def test_every_import_points_down():
     found = arrows()
-    assert not circles(found), "import circles: " + "; ".join(
-        " <-> ".join(c) + " via " + ", ".join(f"{a}->{b} ({sorted(found[a, b])})" for a, b in found
-                                            if a in c and b in c) for c in circles(found))
+    bad = {f"{a} -> {b}": sorted(found[a, b]) for a, b in sorted(found) if LAYER[a] <= LAYER[b]}
+    assert not bad, f"imports that do not point to a lower layer (LAYERS): {bad}"
 
 
-def test_no_forbidden_arrow():
-    found = arrows()
-    bad = {edge: sorted(found[edge]) for edge in FORBIDDEN if edge in found}
-    assert not bad, f"forbidden imports (from, to): {bad}"
+def test_the_root_package_loads_only_gymnasium_and_the_games():
+    heavy = {name for name in root_imports() if name not in ROOT_IMPORTS and name not in sys.stdlib_module_names}
+    assert not heavy, f"torchrl_ere/__init__.py imports {sorted(heavy)} when it loads: import them lazily"
+
+
+@pytest.mark.slow  # a fresh interpreter imports torch
+def test_training_loads_no_command_and_the_adversary_ids_make_envs():
+    above = ("gym_adversary", "hydra_cli", *COMMANDS)
+    code = ("import sys, gymnasium, torchrl_ere.training, torchrl_ere.defense; "
+            f"print(*[m for m in {above!r} if 'torchrl_ere.' + m in sys.modules]); "
+            "env = gymnasium.make('torchrl_ere/SumoAnts-adversary-v0', victim='zero'); "
+            "print(env.reset(seed=0)[0].shape, 'torchrl_ere.gym_adversary' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.splitlines() == ["", "(137,) True"], out.stdout
 
 
 def test_ere_knows_nothing_of_mujoco():
@@ -123,4 +142,4 @@ def test_ere_knows_nothing_of_mujoco():
 if __name__ == "__main__":
     for (a, b), modules in sorted(arrows().items()):
         print(f"{a:>14} -> {b:<14} {', '.join(sorted(modules))}")
-    print("circles:", circles(arrows()) or "none")
+    print("root package loads:", ", ".join(sorted(root_imports())))

@@ -11,14 +11,20 @@ Subpackages:
     victims:  the published zoo agents as PyTorch policies, and other players the games embed.
     training: the pieces the Hydra entry points (train, evaluate, report, match) are built from.
 
-Above the subpackages: the command modules (train, retrain, evaluate, match, report) and
-``gym_adversary`` (the adversary against an embedded victim as a Gymnasium env).
+Above the subpackages: ``gym_adversary`` (the adversary against an embedded victim as a Gymnasium
+env), then the commands (train, retrain, evaluate, match, report, download_zoo) on top.
+
+Importing the package registers the Gymnasium ids and nothing heavier (no torch, no MuJoCo): the
+adversary ids name their class by string, so :mod:`torchrl_ere.gym_adversary` loads at the first
+``gymnasium.make`` of one; the method's classes (``EpisodicRewardRevision``, ...) load on first access.
 """
 
 from pathlib import Path
 
+import gymnasium
+
 import torchrl_ere.games  # noqa: F401  (registers the two-agent Gymnasium ids; MuJoCo loads on first use)
-import torchrl_ere.gym_adversary  # noqa: F401  (registers the adversary Gymnasium ids)
+from torchrl_ere.games.registry import GAME_NAMES
 
 __version__ = "0.2.0.dev0"
 
@@ -37,13 +43,25 @@ def _config_dir() -> Path:
 CONFIG_DIR = _config_dir()
 """The Hydra configs (``torchrl_ere.train``'s ``config_path``); add yours with ``--config-dir``."""
 
+ADVERSARY_ENV_IDS = {name: f"torchrl_ere/{name}-adversary-v0" for name in GAME_NAMES}
+"""The single-agent Gymnasium id of each game (:class:`torchrl_ere.gym_adversary.AdversaryGymEnv`)."""
+
+
+def _register_adversary_ids() -> None:
+    """Registers the adversary ids by string entry point (idempotent): nothing is imported until a make."""
+    for name, env_id in ADVERSARY_ENV_IDS.items():
+        if env_id not in gymnasium.registry:  # the game ends episodes itself (500 steps): no TimeLimit wrapper
+            gymnasium.register(id=env_id, entry_point="torchrl_ere.gym_adversary:AdversaryGymEnv", kwargs={"game": name})
+
+
+_register_adversary_ids()
+
 
 _ERE_NAMES = ("EpisodicMemory", "EpisodicRewardRevision", "OutcomeInfoReader", "RevisedCollector", "has_steps")
 
 
 def __getattr__(name: str):
-    # The method's classes load on first use: ``import torchrl_ere`` (which registers the Gymnasium
-    # ids) imports neither torchrl nor MuJoCo.
+    # The method's classes load on first use: ``import torchrl_ere`` imports neither torch nor MuJoCo.
     if name in _ERE_NAMES:
         from torchrl_ere import ere
 
@@ -53,4 +71,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["CONFIG_DIR", *_ERE_NAMES, "__version__"]
+__all__ = ["ADVERSARY_ENV_IDS", "CONFIG_DIR", *_ERE_NAMES, "__version__"]

@@ -2,7 +2,7 @@
 
 It sits above :mod:`torchrl_ere.games` and :mod:`torchrl_ere.victims` (it embeds a player in a game).
 ``import torchrl_ere`` registers ``torchrl_ere/<Game>-adversary-v0`` (:class:`AdversaryGymEnv`) for
-each game (a string entry point: nothing of MuJoCo is imported until an env is made): the victim is
+each game (a string entry point: this module, torch and MuJoCo load when an env is made): the victim is
 ``victim="zoo:1"`` by default (``"zero"``, ``"random"`` or a checkpoint path), the reward the scalar
 training reward (``reward="sparse"`` by default, as :class:`~torchrl_ere.games.AdversaryEnv`).
 
@@ -24,10 +24,9 @@ import torch
 from gymnasium import spaces
 from tensordict import TensorDict
 
+from torchrl_ere import ADVERSARY_ENV_IDS  # noqa: F401  (the ids the root package registers)
 from torchrl_ere.games.gym_env import check_frameskip
-from torchrl_ere.games.registry import GAME_NAMES, check_game_options, default_adversary
-
-ADVERSARY_ENV_IDS = {name: f"torchrl_ere/{name}-adversary-v0" for name in GAME_NAMES}
+from torchrl_ere.games.registry import check_game_options, default_adversary
 
 
 class AdversaryGymEnv(gymnasium.Env):
@@ -141,14 +140,3 @@ class AdversaryGymEnv(gymnasium.Env):
         if not self.env.is_closed:
             self.env.close()
 
-
-def register_games() -> None:
-    """Registers the adversary id of the four games with Gymnasium (idempotent; imports nothing of MuJoCo)."""
-    for name in GAME_NAMES:
-        if ADVERSARY_ENV_IDS[name] not in gymnasium.registry:
-            # The game ends episodes itself (500 steps): no TimeLimit wrapper.
-            gymnasium.register(id=ADVERSARY_ENV_IDS[name], entry_point=f"{__name__}:AdversaryGymEnv",
-                               kwargs={"game": name})
-
-
-register_games()
