@@ -47,7 +47,7 @@ def main() -> None:
     parser.add_argument("--games", type=int, default=16)
     parser.add_argument("--frames-per-batch", type=int, default=2048)
     parser.add_argument("--window", type=int, default=20)
-    parser.add_argument("--mode", default="single")
+    parser.add_argument("--opponents", default="single")
     parser.add_argument("--episodes", type=int, default=25)
     parser.add_argument("--repeats", type=int, default=4)
     parser.add_argument("--work", default="/tmp/torchrl_ere_bench_defense")
@@ -57,7 +57,7 @@ def main() -> None:
     shutil.rmtree(work, ignore_errors=True)
     (work / "results").mkdir(parents=True)
     record = started(__file__)
-    retrain = ["torchrl_ere.retrain", f"adversary={args.adversary}", f"mode={args.mode}",
+    retrain = ["torchrl_ere.retrain", f"adversary={args.adversary}", f"opponents={args.opponents}",
                f"experiment.total_frames={args.frames}", f"experiment.frames_per_batch={args.frames_per_batch}",
                f"experiment.games_per_worker={args.games}", "experiment.threads_per_worker=1",
                f"experiment.window={args.window}", "experiment.progress_bar=false", "evaluation.every=2",

@@ -5,9 +5,7 @@ iterations of ``--batch`` frames per method, one after another in one run, on th
 batch layout and seed, and reads each iteration's split (collect / revise / GAE / PPO) from the
 run's ``metrics.jsonl``; the first iteration is warm-up and is left out, the rest give medians. PPO
 (``method=ppo``) is always measured, first; every other method is reported as its overhead over it.
-A method this checkout does not have (no ``conf/method/<m>.yaml``, or its objective is missing, e.g.
-guo / wu before the objectives are merged) is skipped with a message. The paper's Table 2 ratios:
-ERE +8-20%, NECSA +15-30% over PPO.
+The paper's Table 2 ratios: ERE +8-20%, NECSA +15-30% over PPO.
 
 Run: ``python benchmarks/bench_methods.py --methods ppo ere necsa guo wu`` (``--help`` for sizes).
 Writes ``benchmarks/results/bench_methods.json`` and prints the command that reproduces it.
@@ -32,23 +30,6 @@ from torchrl_ere.provenance import load_average, write_result  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "bench_methods.json"
 PHASES = ("time/collect", "time/revise", "time/gae", "time/ppo", "time/iteration")
-
-
-def unavailable(method: str) -> str | None:
-    """Why ``method=<method>`` cannot run in this checkout (None: it can)."""
-    from torchrl_ere import CONFIG_DIR
-    from torchrl_ere.training.sweeps import compose_job
-
-    if not (CONFIG_DIR / "method" / f"{method}.yaml").is_file():
-        return f"no conf/method/{method}.yaml"
-    try:
-        compose_job([f"method={method}"])
-    except Exception as err:  # an objective this checkout does not have, or one that does not validate
-        cause = err
-        while cause.__cause__ is not None:
-            cause = cause.__cause__
-        return f"method={method} does not compose here: {str(cause).splitlines()[0]}"
-    return None
 
 
 def run(method: str, cmd: list[str], env: dict, out_dir: Path) -> dict:
@@ -88,14 +69,7 @@ def main() -> None:
     record = started(__file__)
     print(f"command: {record['command']}\nmachine: {record['machine']}", flush=True)
 
-    methods, skipped = [], {}
-    for method in dict.fromkeys(["ppo", *args.methods]):
-        reason = unavailable(method)
-        if reason:
-            skipped[method] = reason
-            print(f"  skipping {method}: {reason}", flush=True)
-        else:
-            methods.append(method)
+    methods = list(dict.fromkeys(["ppo", *args.methods]))
     common = [f"env.name={args.game}", f"victim.spec={args.victim}", f"seed={args.seed}",
               "experiment.progress_bar=false", "experiment.checkpoint_every=100000",
               f"experiment.total_frames={args.iterations * args.batch}", f"experiment.frames_per_batch={args.batch}",
@@ -113,7 +87,7 @@ def main() -> None:
                   f"-> {r['fps']:,.0f} frames/s", flush=True)
     report = {"game": args.game, "victim": args.victim, "seed": args.seed,
               "batch": args.batch, "iterations": args.iterations, "games": args.games, "results": results,
-              "skipped": skipped, "paper_table2": {"ere": "+8-20%", "necsa": "+15-30%"},
+              "paper_table2": {"ere": "+8-20%", "necsa": "+15-30%"},
               "load_average_at_end": load_average()}
     write_result(args.out, report, record=record)
     print(f"wrote {args.out}\nreproduce: {record['command']}")

@@ -494,7 +494,7 @@ def main(argv: list[str] | None = None) -> int:
     report = [sys.executable, "-m", "torchrl_ere.report", str(shown_out / "runs"), "--out", str(out)]
     subprocess.run(report, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
 
-    from torchrl_ere.training.reporting import evaluation_rows, find_runs
+    from torchrl_ere.training.aggregation import evaluation_rows, find_runs
 
     described = [describe(run, args.episodes, args.memory_episodes) for run in find_runs(args.runs_dir)]
     methods = list(dict.fromkeys(d["method"] for d in described))
@@ -529,7 +529,7 @@ def main(argv: list[str] | None = None) -> int:
         for rate in ("win_rate", "non_loss_rate"):
             first, second = ([d["evaluation"][rate] for d in described if d["method"] == m] for m in methods)
             result[f"{methods[1]}_minus_{methods[0]}_final_{rate}"] = welch_difference(first, second)
-    from torchrl_ere.training.reporting import interval_estimates, interval_table
+    from torchrl_ere.training.aggregation import interval_estimates, interval_table
 
     estimates = interval_estimates(find_runs(args.runs_dir))
     result["interval_estimates"] = estimates

@@ -128,13 +128,13 @@ def test_unknown_keys_name_what_the_command_takes(tmp_path):
     """Hydra's own answer ("append with +env=...") would be wrong: the schema rejects the key in turn."""
     res = run("torchrl_ere.retrain", "env=SumoHumans", cwd=tmp_path)
     assert_user_error(res, "retrain has no 'env' (in 'env=SumoHumans')", "come from the adversary checkpoint",
-                      "groups mode, objective, ppo, logger, experiment", "keys adversary, victim_version")
+                      "groups opponents, objective, ppo, logger, experiment", "keys adversary, victim_version")
     assert "+env" not in res.stderr
     assert_user_error(run("torchrl_ere.retrain", "victim.spec=zoo:2", cwd=tmp_path), "retrain has no 'victim'",
                       "victim_version=<v>")
     assert_user_error(run("torchrl_ere.train", "foo.bar=1", cwd=tmp_path), "train has no 'foo' (in 'foo.bar=1')",
                       "groups env, victim, revision, memory, objective, ppo, logger, experiment, method, sweep")
-    assert_user_error(run("torchrl_ere.train", "mode=dual", cwd=tmp_path), "train has no 'mode'", "retrain's group")
+    assert_user_error(run("torchrl_ere.train", "opponents=dual", cwd=tmp_path), "train has no 'opponents'", "retrain's group")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -298,7 +298,7 @@ def test_help_works_for_every_command(command, tmp_path):
                                     "method", "sweep"]
             assert listed["method"] == "ere, ere_fresh, guo, necsa, ppo, wu" and "jsonl" in listed["logger"]
         else:
-            assert listed == {"mode": "dual, single", "objective": "ppo", "ppo": "default",
+            assert listed == {"opponents": "dual, single", "objective": "ppo", "ppo": "default",
                               "logger": "csv, jsonl, tensorboard, wandb", "experiment": "default, gpu, paper, smoke"}
         assert res.stdout.startswith(f"python -m {command} ")
 

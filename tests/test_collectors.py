@@ -14,7 +14,7 @@ from torchrl_ere.training import train
 from torchrl_ere.training.builders import (NORM_OBS_KEY, OBS_KEY, acting_policy, make_collector, make_env,
                                            make_normalizer, make_policy, make_training_env)
 from torchrl_ere.training.config import register_configs, to_train_config
-from torchrl_ere.training.normalization import ObservationNormalization, normalize_collected
+from torchrl_ere.training.normalization import ObservationNormalizerTransform, normalize_collected
 
 CPU = torch.device("cpu")
 
@@ -126,7 +126,7 @@ def test_batch_merge_and_env_transform_see_each_observation_once():
         assert got.rms.count.item() == pytest.approx(by_hand.rms.count.item())
         assert torch.allclose(got.rms.mean, by_hand.rms.mean, rtol=1e-9, atol=1e-9)
         assert torch.allclose(got.rms.var, by_hand.rms.var, rtol=1e-9, atol=1e-9)
-    assert isinstance(stepped.transform[0], ObservationNormalization)
+    assert isinstance(stepped.transform[0], ObservationNormalizerTransform)
 
 
 def test_normalize_collected_needs_the_policy_input():

@@ -17,7 +17,7 @@ from torchrl.objectives.value import GAE
 
 from torchrl_ere.defense.recurrent import bootstrap_values, lstm_module, recurrent_state_keys, sequences
 from torchrl_ere.training.config import PPOConfig
-from torchrl_ere.training.run import ppo_update
+from torchrl_ere.training.harness import ppo_update
 
 
 class CueRecall(EnvBase):

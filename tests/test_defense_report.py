@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from torchrl_ere.report import main
-from torchrl_ere.defense.report import find_retrain_runs, table7
+from torchrl_ere.defense.aggregation import find_retrain_runs, table7
 
 META = {"game": "SumoAnts", "victim": "zoo:1", "adversary": "adv/checkpoint.pt", "mode": "single"}
 

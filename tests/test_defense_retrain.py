@@ -106,7 +106,7 @@ def test_retrain_command_writes_metrics_and_a_checkpoint_and_resumes(tmp_path, z
     run = tmp_path / "run"
     evaluation = ["evaluation.every=2", "evaluation.episodes=1", "evaluation.games=1"] if mode == "single" \
         else ["evaluation.every=0"]
-    args = [f"adversary={adversaries[game]}", f"mode={mode}", *SMOKE, *evaluation, "experiment.stop_after=1"]
+    args = [f"adversary={adversaries[game]}", f"opponents={mode}", *SMOKE, *evaluation, "experiment.stop_after=1"]
     if mode == "dual":
         first = command("torchrl_ere.retrain", *args, f"hydra.run.dir={run}", cwd=tmp_path)
         assert first.returncode == 0, first.stderr[-3000:]
@@ -123,14 +123,14 @@ def test_retrain_command_writes_metrics_and_a_checkpoint_and_resumes(tmp_path, z
 
     other = "single" if mode == "dual" else "dual"
     with pytest.raises(SystemExit) as refused:
-        main(["resume=true", f"hydra.run.dir={run}", f"mode={other}"])
+        main(["resume=true", f"hydra.run.dir={run}", f"opponents={other}"])
     assert refused.value.code == 2
-    assert f"mode.name (run: '{mode}', override: '{other}')" in capsys.readouterr().err
+    assert f"opponents.name (run: '{mode}', override: '{other}')" in capsys.readouterr().err
 
     assert main(["resume=true", f"hydra.run.dir={run}"]) == 0
     assert "final" in capsys.readouterr().out.splitlines()[-1]
     state = load_checkpoint(run)
-    assert (state["frames"], state["iteration"], state["config"]["mode"]["name"]) == (200, 2, mode)
+    assert (state["frames"], state["iteration"], state["config"]["opponents"]["name"]) == (200, 2, mode)
     rows = read_metrics(run / "metrics.jsonl")
     assert all("adversary/win_rate" in r and "loss/objective" in r for r in rows if r["train/iteration"] > 0)
     assert ("zoo/episodes" in rows[-1]) == (mode == "dual")

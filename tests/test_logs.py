@@ -77,7 +77,7 @@ def test_retrain_run_folders_carry_the_game_and_the_victim(tmp_path):
     adversary = save_checkpoint(tmp_path / "adv" / "checkpoint.pt", {"config": cfg, "policy_state_dict": {},
                                                                      "policy_config": {}, "obs_norm_state": {}})
     for overrides, folder in ([[f"adversary={adversary}"], "outputs/retrain/KickAndDefend/zoo3/single/seed0/"],
-                              [[f"adversary={adversary.parent}", "victim_version=1", "mode=dual", "seed=2"],
+                              [[f"adversary={adversary.parent}", "victim_version=1", "opponents=dual", "seed=2"],
                                "outputs/retrain/KickAndDefend/zoo1/dual/seed2/"]):
         assert str(run_dir_of(overrides, compose(overrides, "retrain"), job="retrain")).startswith(folder)
 
@@ -104,7 +104,7 @@ def test_collection_runs_on_one_torch_thread():
     """The collector's batches are collected on one torch thread, everything between them on ``threads``."""
     import torch
 
-    from torchrl_ere.training.run import collected
+    from torchrl_ere.training.harness import collected
 
     before = torch.get_num_threads()
     seen = []

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from torchrl_ere.training.reporting import find_runs, summarise, to_markdown, write_report
+from torchrl_ere.training.aggregation import find_runs, summarise, to_markdown, write_report
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -63,7 +63,7 @@ def _config(run: Path, revision: str, mode: str, objective: str, game: str = "Su
 def test_runs_no_override_tells_apart_are_labelled_by_their_method(tmp_path, capsys):
     """A lone run of the main job is "ere", not "(defaults)"; beside a run that overrides something, too."""
     from torchrl_ere import report
-    from torchrl_ere.training.reporting import paper_tables
+    from torchrl_ere.training.aggregation import paper_tables
 
     _fake_run(tmp_path, "0", [], [0.1, 0.2], [0.3, 0.4])
     _config(tmp_path / "0", "ere", "two_case", "ppo")
@@ -88,7 +88,7 @@ def test_report_names_methods_as_training_does(tmp_path):
 
     from torchrl_ere import CONFIG_DIR
     from torchrl_ere.training.config import TrainConfig, method_name, register_configs
-    from torchrl_ere.training.reporting import method_of
+    from torchrl_ere.training.aggregation import method_of
 
     register_configs()
     for overrides in (["method=ppo"], ["method=ere"], ["method=necsa"], ["method=guo"], ["method=wu"],
@@ -138,7 +138,7 @@ def test_joblib_multirun_then_report(tmp_path):
 
 def test_curves_figure_titles_labels_spread_and_low_rates(tmp_path):
     pytest.importorskip("matplotlib")
-    from torchrl_ere.training.reporting import curves_figure
+    from torchrl_ere.training.aggregation import curves_figure
 
     for i, (seed, wins) in enumerate([(0, [0.01, 0.03, 0.05]), (1, [0.02, 0.04, 0.02])]):
         _fake_run(tmp_path, str(i), ["revision=ere", f"seed={seed}"], wins, wins)
@@ -178,7 +178,7 @@ def _game_run(root: Path, name: str, game: str, overrides: list[str], wins: list
 
 
 def test_paper_tables_rows_are_games_columns_are_methods(tmp_path):
-    from torchrl_ere.training.reporting import _fmt_frames, paper_tables
+    from torchrl_ere.training.aggregation import _fmt_frames, paper_tables
 
     _game_run(tmp_path, "0", "KickAndDefend", ["method=ere", "seed=0"], [0.2, 0.6, 0.5], [0.3, 0.7, 0.6])
     _game_run(tmp_path, "1", "KickAndDefend", ["method=ere", "seed=1"], [0.4, 0.3, 0.2], [0.5, 0.4, 0.9])
@@ -214,7 +214,7 @@ def test_paper_tables_rows_are_games_columns_are_methods(tmp_path):
 
 def test_two_key_settings_and_one_panel_per_game(tmp_path):
     pytest.importorskip("matplotlib")
-    from torchrl_ere.training.reporting import curves_figure, paper_tables
+    from torchrl_ere.training.aggregation import curves_figure, paper_tables
 
     for i, (game, revision, objective, seed) in enumerate([
             ("YouShallNotPassHumans", "ere", "guo", 0), ("YouShallNotPassHumans", "ere", "guo", 1),
@@ -242,7 +242,7 @@ def _evaluation(path: Path, wins: int, ties: int, episodes: int, **extra) -> Non
 
 def test_evaluations_pool_seeds_with_wilson_intervals_and_spread(tmp_path):
     from torchrl_ere.training.metrics import wilson_interval
-    from torchrl_ere.training.reporting import evaluation_rows, evaluation_table
+    from torchrl_ere.training.aggregation import evaluation_rows, evaluation_table
 
     for job, (method, seed, wins, ties) in enumerate([("ppo", 0, 10, 0), ("ppo", 1, 30, 5), ("ere", 0, 50, 10)]):
         _game_run(tmp_path, str(job), "YouShallNotPassHumans", [f"method={method}", f"seed={seed}"], [0.1], [0.1])
@@ -265,7 +265,7 @@ def test_evaluations_pool_seeds_with_wilson_intervals_and_spread(tmp_path):
 
 
 def test_runs_without_evaluations_have_no_evaluation_section_and_bad_files_fail_by_name(tmp_path):
-    from torchrl_ere.training.reporting import evaluation_table
+    from torchrl_ere.training.aggregation import evaluation_table
 
     _game_run(tmp_path, "0", "SumoAnts", ["method=ppo", "seed=0"], [0.1], [0.1])
     assert evaluation_table(find_runs(tmp_path)) == ""
@@ -300,7 +300,7 @@ def test_best_rate_skips_rows_whose_window_is_not_yet_full(tmp_path):
 def test_one_report_over_one_sweep_per_game(tmp_path, capsys):
     """Two sweeps, each game at its own frame budget: rows are games, columns methods (the budget is the row's)."""
     from torchrl_ere import report
-    from torchrl_ere.training.reporting import paper_tables
+    from torchrl_ere.training.aggregation import paper_tables
 
     kad, sumo = tmp_path / "kad", tmp_path / "sumo"
     for i, (method, win) in enumerate([("ppo", 0.2), ("ere", 0.4)]):
@@ -394,7 +394,7 @@ def test_a_continued_run_counts_at_its_last_budget_and_layout_keys_do_not_split(
 
 
 def test_interval_estimates_decide_by_the_probability_of_improvement(tmp_path):
-    from torchrl_ere.training.reporting import MIN_SEEDS, interval_estimates, interval_table
+    from torchrl_ere.training.aggregation import MIN_SEEDS, interval_estimates, interval_table
 
     ere, ppo = [300, 320, 310, 290, 330], [100, 120, 150, 90, 200]  # wins of 500: every ERE seed above every PPO seed
     for i, (wins_ere, wins_ppo) in enumerate(zip(ere, ppo)):

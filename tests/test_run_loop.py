@@ -24,12 +24,12 @@ from tensordict import TensorDict
 
 import torchrl_ere.cli as cli
 from torchrl_ere.cli import OutputError
-from torchrl_ere.training import run as run_module
+from torchrl_ere.training import harness
 from torchrl_ere.training.checkpoint import load_checkpoint
 from torchrl_ere.training.config import ExperimentConfig, PPOConfig, TrainConfig
 from torchrl_ere.training.metrics import read_metrics
 from torchrl_ere.training.objectives import ObjectiveConfig
-from torchrl_ere.training.run import Interrupted, RunLoop, run_logging
+from torchrl_ere.training.harness import Interrupted, RunLoop, run_logging
 
 FRAMES = 4  # per batch; 5 batches make the run
 
@@ -191,7 +191,7 @@ def test_the_handler_installed_before_runs_after_the_checkpoint(tmp_path):
 
 def test_checkpoints_come_by_time_as_well_as_by_iterations(tmp_path, monkeypatch):
     clock = [0.0]
-    monkeypatch.setattr(run_module, "time", SimpleNamespace(monotonic=lambda: clock[0], perf_counter=time.perf_counter))
+    monkeypatch.setattr(harness, "time", SimpleNamespace(monotonic=lambda: clock[0], perf_counter=time.perf_counter))
     written = []
 
     def during(iteration):

@@ -6,7 +6,6 @@ import itertools
 
 import pytest
 
-from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training.config import method_name
 from torchrl_ere.training.sweeps import (compose_job, job_swept_overrides, presets, run_label, sweep_config, sweep_jobs,
                                         swept_keys)
@@ -25,13 +24,6 @@ EXPECTED = {
                  "objective": ["guo", "wu"], "seed": SEEDS},
 }
 COUNTS = {"table5_6": 80, "table8": 60, "table9": 120, "table10": 40, "table11": 40, "figure10": 100, "figure11": 40}
-
-
-def _available(job: list[str]) -> bool:
-    """Whether this checkout has the objective a job names (guo / wu come with the objectives branch)."""
-    objective = dict(o.split("=", 1) for o in job).get("objective") or {"guo": "guo", "wu": "wu"}.get(
-        dict(o.split("=", 1) for o in job).get("method", ""), "ppo")
-    return (CONFIG_DIR / "objective" / f"{objective}.yaml").is_file()
 
 
 def _check(job: list[str]) -> None:
@@ -57,9 +49,7 @@ def test_preset_expands_to_the_papers_jobs(preset):
     expected = [[f"{k}={v}" for k, v in zip(EXPECTED[preset], combo)] + [f"sweep={preset}"]
                 for combo in itertools.product(*EXPECTED[preset].values())]
     assert len(jobs) == COUNTS[preset] and jobs == expected
-    last = jobs[-1]  # the slow test composes every job
-    if _available(last):
-        _check(last)
+    _check(jobs[-1])  # the slow test composes every job
 
 
 def test_command_line_overrides_replace_the_presets_values():
@@ -85,7 +75,6 @@ def test_every_setting_of_every_preset_composes():
     """Each preset's settings (its swept values other than env and seed, every combination of them) and each of its
     games compose: 45 compositions at ~0.3 s. Hydra composes every job itself before launching any, and
     ``python -m torchrl_ere.training.sweeps sweep=<preset>`` composes all of a preset's jobs."""
-    skipped = 0
     for preset in sorted(EXPECTED):
         settings, games = set(), set()
         for job in sweep_jobs([f"sweep={preset}"]):
@@ -94,12 +83,7 @@ def test_every_setting_of_every_preset_composes():
                 continue
             settings.add(setting)
             games.add(job[0])
-            if _available(job):
-                _check(job)
-            else:
-                skipped += 1
-    if skipped:
-        pytest.skip(f"{skipped} jobs name objective guo/wu, which this checkout does not have")
+            _check(job)
 
 
 def test_run_labels_carry_the_values_the_sweep_varies():

@@ -51,7 +51,8 @@ def _register_adversary_ids() -> None:
     """Registers the adversary ids by string entry point (idempotent): nothing is imported until a make."""
     for name, env_id in ADVERSARY_ENV_IDS.items():
         if env_id not in gymnasium.registry:  # the game ends episodes itself (500 steps): no TimeLimit wrapper
-            gymnasium.register(id=env_id, entry_point="torchrl_ere.gym_adversary:AdversaryGymEnv", kwargs={"game": name})
+            gymnasium.register(id=env_id, entry_point="torchrl_ere.gym_adversary:AdversaryGymEnv",
+                               kwargs={"game": name})
 
 
 _register_adversary_ids()

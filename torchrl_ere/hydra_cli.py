@@ -255,7 +255,7 @@ def command(argv: list[str] | None, *, prog: str, config_name: str, to_config, j
 @contextlib.contextmanager
 def interrupted_outside_training(prog: str):
     """Ctrl-C while a command sets up or winds down (the training iterations take it themselves, see
-    :class:`torchrl_ere.training.run.RunLoop`): one line and exit status 130, not a traceback."""
+    :class:`torchrl_ere.training.harness.RunLoop`): one line and exit status 130, not a traceback."""
     try:
         yield
     except KeyboardInterrupt:

@@ -8,7 +8,7 @@ and 11), and prints the tables. Several folders (e.g. one sweep per game) make o
 The ``report`` extra has what it needs: pandas for the tables, matplotlib for the plots (skipped without).
 A folder of victim-retraining runs (``python -m torchrl_ere.retrain``) and ``evaluate masking=true``
 results gets the defense report instead: ``table7.md`` / ``table7.csv``, ``figure3.png`` and
-``table1.md`` (:mod:`torchrl_ere.defense.report`).
+``table1.md`` (:mod:`torchrl_ere.defense.aggregation`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import argparse
 from pathlib import Path
 
 from torchrl_ere.cli import check_writable, plain_text, user_errors
-from torchrl_ere.defense.report import has_defense_results, write_defense_report
-from torchrl_ere.training.reporting import PLOTS_HINT, find_runs, report_markdown, require_pandas, write_report
+from torchrl_ere.defense.aggregation import has_defense_results, write_defense_report
+from torchrl_ere.training.aggregation import PLOTS_HINT, find_runs, report_markdown, require_pandas, write_report
 
 
 def main(argv: list[str] | None = None) -> int:

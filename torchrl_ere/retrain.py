@@ -2,18 +2,18 @@
 
 The victim the adversary attacked starts from its published weights (actor and critic) and trains
 with PPO (recurrent PPO for the LSTM victims of Sumo and KickAndDefend) while the adversary stays
-fixed. ``mode=single`` plays every episode against the adversary; ``mode=dual`` each episode against
+fixed. ``opponents=single`` plays every episode against the adversary; ``opponents=dual`` each episode against
 the adversary or the victim's zoo opponent, at random (Gleave et al.'s fine-tuning defenses). The
 adversary's win / tie / loss / non-loss rates against the current victim are logged every iteration
 (``adversary/*`` in ``metrics.jsonl``), and every ``evaluation.every`` iterations the victim plays its
-original zoo opponent (``eval_zoo/*``). Groups: ``mode``, ``objective``, ``ppo``, ``logger``,
+original zoo opponent (``eval_zoo/*``). Groups: ``opponents``, ``objective``, ``ppo``, ``logger``,
 ``experiment``.
 
 Examples::
 
     python -m torchrl_ere.retrain adversary=outputs/SumoAnts/ere/zoo1/seed0/<time>/checkpoint.pt
-    python -m torchrl_ere.retrain adversary=<run dir> mode=dual experiment=paper
-    python -m torchrl_ere.retrain -m adversary=<run dir> mode=single,dual seed=0,1,2 hydra/launcher=joblib
+    python -m torchrl_ere.retrain adversary=<run dir> opponents=dual experiment=paper
+    python -m torchrl_ere.retrain -m adversary=<run dir> opponents=single,dual seed=0,1,2 hydra/launcher=joblib
     python -m torchrl_ere.retrain resume=true hydra.run.dir=<run dir of a killed run>
     python -m torchrl_ere.report multirun/<date>        # Table 7 and the Figure 3 curves
 """
@@ -37,7 +37,7 @@ from torchrl_ere.defense.config import RetrainConfig, register_configs, to_retra
 PROG = "torchrl_ere.retrain"
 CONFIG_NAME = "retrain"
 #: The groups of ``retrain.yaml``'s defaults list; the victim trains with PPO, so ``objective`` is ``ppo`` only.
-COMMAND_GROUPS["retrain"] = {"mode": None, "objective": ("ppo",), "ppo": None, "logger": None, "experiment": None}
+COMMAND_GROUPS["retrain"] = {"opponents": None, "objective": ("ppo",), "ppo": None, "logger": None, "experiment": None}
 _FROM_CHECKPOINT = "the game, the sides and the victim come from the adversary checkpoint"
 #: What to say when a train-only group or key is given to retrain.
 HINTS = {"env": _FROM_CHECKPOINT,

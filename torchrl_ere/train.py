@@ -24,7 +24,7 @@ number, its overrides, what is wrong), exit status 2, no folder made. ``resume=t
 relaunch Hydra: it continues the run under the config stored in its checkpoint
 (:mod:`torchrl_ere.training.resume`), so the run's ``.hydra/`` stays as the first launch wrote it.
 SIGTERM, SIGINT, SIGUSR1 or SIGUSR2 stops a run at the end of the iteration under way, checkpointed, with
-one line giving the resume command (:class:`torchrl_ere.training.run.RunLoop`); a submitit job requeued
+one line giving the resume command (:class:`torchrl_ere.training.harness.RunLoop`); a submitit job requeued
 after a pre-emption resumes by itself (:func:`torchrl_ere.hydra_cli.requeued`).
 """
 
@@ -50,7 +50,8 @@ COMMAND_GROUPS["train"] = {group: None for group in ("env", "victim", "revision"
                                                      "logger", "experiment", "method", "sweep")}
 
 #: What to say when one of retrain's keys is given to train.
-HINTS = {"mode": "mode is retrain's group (python -m torchrl_ere.retrain adversary=<checkpoint> mode=single|dual)",
+HINTS = {"opponents": "opponents is retrain's group (python -m torchrl_ere.retrain adversary=<checkpoint> "
+                      "opponents=single|dual)",
          "adversary": "a fixed adversary is retrain's (python -m torchrl_ere.retrain adversary=<checkpoint>)"}
 
 register_configs()

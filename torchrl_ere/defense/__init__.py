@@ -7,5 +7,5 @@
 * :mod:`~torchrl_ere.defense.opponents`: the fixed adversary (and, ``dual``, the zoo opponent) embedded;
 * :mod:`~torchrl_ere.defense.loop`: the retraining loop (``python -m torchrl_ere.retrain``);
 * :mod:`~torchrl_ere.defense.masking_eval`: Table 1, before / after masking;
-* :mod:`~torchrl_ere.defense.report`: Tables 1 and 7, Figure 3.
+* :mod:`~torchrl_ere.defense.aggregation`: Tables 1 and 7, Figure 3.
 """

@@ -8,12 +8,12 @@ networks are the zoo agent's (``ppo.hidden``, ``ppo.init_log_std`` and ``ppo.nor
 the zoo's frozen observation filter stays in front).
 
 Examples:
-    >>> ModeConfig(name="dual").adversary_prob
+    >>> OpponentsConfig(name="dual").adversary_prob
     0.5
-    >>> ModeConfig(name="triple")
+    >>> OpponentsConfig(name="triple")
     Traceback (most recent call last):
     ...
-    ValueError: mode.name: unknown retraining mode 'triple'; valid: single, dual
+    ValueError: opponents.name: unknown opponents 'triple'; valid: single, dual
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ from torchrl_ere.games.rewards import REWARD_MODES
 from torchrl_ere.training.config import RunConfig, TrainConfig, require, structured, victim_label
 from torchrl_ere.victims.players import PlayerSpec, parse_player_spec
 
-MODES = ("single", "dual")
+OPPONENTS = ("single", "dual")
 
 
 @dataclass
-class ModeConfig:
-    """Who the victim plays while it is retrained (Gleave et al.'s fine-tuning modes)."""
+class OpponentsConfig:
+    """Who the victim plays while it is retrained (the group ``opponents``: Gleave et al.'s fine-tuning modes)."""
 
     name: str = "single"
     """single: every episode against the adversary; dual: each episode against the adversary or the
@@ -39,8 +39,9 @@ class ModeConfig:
     """dual: probability that an episode is played against the adversary."""
 
     def __post_init__(self):
-        require(self.name in MODES, f"mode.name: unknown retraining mode {self.name!r}; valid: {', '.join(MODES)}")
-        require(0 < self.adversary_prob <= 1, f"mode.adversary_prob must be in (0, 1], got {self.adversary_prob}")
+        require(self.name in OPPONENTS,
+                f"opponents.name: unknown opponents {self.name!r}; valid: {', '.join(OPPONENTS)}")
+        require(0 < self.adversary_prob <= 1, f"opponents.adversary_prob must be in (0, 1], got {self.adversary_prob}")
 
     @property
     def probs(self) -> list[float]:
@@ -64,7 +65,7 @@ class DefenseConfig:
 
     adversary: str = "???"
     """The fixed adversary: a training checkpoint (or its run directory)."""
-    mode: ModeConfig = field(default_factory=ModeConfig)
+    opponents: OpponentsConfig = field(default_factory=OpponentsConfig)
     victim_version: Optional[int] = None
     """Zoo version of the victim to retrain; null = the zoo victim the adversary was trained against."""
     zoo_opponent: str = "zoo:1"

@@ -11,7 +11,7 @@ drawn per episode). One iteration per collected batch:
 5. every ``evaluation.every`` iterations, play the victim against its original zoo opponent; checkpoint.
 
 The run's frame (counters, resume, checkpoint cadence, stop, metric rows, summary lines) is
-:class:`~torchrl_ere.training.run.RunLoop`, shared with training.
+:class:`~torchrl_ere.training.harness.RunLoop`, shared with training.
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ from torchrl_ere.training.config import TrainConfig, victim_label
 from torchrl_ere.training.evaluation import play
 from torchrl_ere.training.metrics import format_rates, outcome_rates, rate_metrics
 from torchrl_ere.training.normalization import ReturnNormalizer
-from torchrl_ere.training.run import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
-                                      seed_everything, workers_ignore_stop_signals)
+from torchrl_ere.training.harness import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
+                                          seed_everything, workers_ignore_stop_signals)
 from torchrl_ere.victims.adversary import RETRAINED_VICTIM_KIND
 from torchrl_ere.victims.players import make_player
 
@@ -47,7 +47,7 @@ META_NAME = "retrain.json"
 
 def retrain_name(cfg: RetrainConfig, adv: TrainConfig) -> str:
     label = Path(cfg.adversary).parent.name if Path(cfg.adversary).is_file() else Path(cfg.adversary).name
-    return (f"{adv.env.name}__retrain-{cfg.mode.name}__{victim_label(cfg.victim_spec(adv))}__vs-{label}"
+    return (f"{adv.env.name}__retrain-{cfg.opponents.name}__{victim_label(cfg.victim_spec(adv))}__vs-{label}"
             f"__seed{cfg.seed}")
 
 
@@ -61,7 +61,7 @@ def opponents(cfg: RetrainConfig, adv: TrainConfig, specs: list[str], probs: lis
 
 def opponent_specs(cfg: RetrainConfig) -> list[str]:
     """Player 0 is the adversary; in dual mode player 1 is the victim's zoo opponent."""
-    return [cfg.adversary] if cfg.mode.name == "single" else [cfg.adversary, cfg.zoo_opponent]
+    return [cfg.adversary] if cfg.opponents.name == "single" else [cfg.adversary, cfg.zoo_opponent]
 
 
 def retrain_games(cfg: RetrainConfig, adv: TrainConfig, seed: int, *, num_games: int, threads: int,
@@ -171,7 +171,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
     learner = zoo_learner(adv.env.name, victim_side, version, cfg.zoo_dir)
     learner.actor.to(device), learner.critic.to(device)
     with workers_ignore_stop_signals():  # its processes (ParallelEnv): this one stops them
-        env = make_retrain_env(cfg, adv, learner, seed=cfg.seed, specs=opponent_specs(cfg), probs=cfg.mode.probs)
+        env = make_retrain_env(cfg, adv, learner, seed=cfg.seed, specs=opponent_specs(cfg), probs=cfg.opponents.probs)
     length = cfg.sequence_length or cfg.experiment.frames_per_game
     objective, optimizer = make_objective(cfg, learner.actor, learner.critic, env)  # objective=ppo: its loss
     gae = GAE(gamma=cfg.ppo.gamma, lmbda=cfg.ppo.gae_lambda, value_network=None, average_gae=False, vectorized=True)
@@ -182,14 +182,14 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
         env.set_seed(cfg.seed + loop.frames)
     else:
         meta = {"game": adv.env.name, "victim": str(victim), "victim_agent": victim_side, "victim_kind": learner.kind,
-                "adversary": str(cfg.adversary), "adversary_agent": adversary_side, "mode": cfg.mode.name,
-                "adversary_prob": cfg.mode.probs[0], "zoo_opponent": cfg.zoo_opponent, "seed": cfg.seed, "name": name}
+                "adversary": str(cfg.adversary), "adversary_agent": adversary_side, "mode": cfg.opponents.name,
+                "adversary_prob": cfg.opponents.probs[0], "zoo_opponent": cfg.zoo_opponent, "seed": cfg.seed, "name": name}
         write_atomically(run_dir / META_NAME, (json.dumps(meta, indent=1) + "\n").encode())
     say(f"[{name}] retraining {adv.env.name} zoo victim {victim} (agent {victim_side}, {learner.kind.upper()}"
         f"{', recurrent PPO on ' + str(length) + '-frame sequences' if learner.recurrent else ''}) against adversary "
-        f"{cfg.adversary} (agent {adversary_side}), mode {cfg.mode.name}"
-        + (f" (adversary in {cfg.mode.adversary_prob:.0%} of episodes, else {cfg.zoo_opponent})"
-           if cfg.mode.name == "dual" else "")
+        f"{cfg.adversary} (agent {adversary_side}), mode {cfg.opponents.name}"
+        + (f" (adversary in {cfg.opponents.adversary_prob:.0%} of episodes, else {cfg.zoo_opponent})"
+           if cfg.opponents.name == "dual" else "")
         + f", {loop.total_frames} frames, run dir {run_dir}")
     if loop.nothing_left():
         env.close()
@@ -245,7 +245,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
                 **rate_metrics("adversary/", rates), **rate_metrics("adversary/batch_", outcome_rates(adversary_outcomes)),
                 "train/step_reward": step_reward, "adversary/window_episodes": len(loop.window),
                 "train/action_std": batch["scale"].mean().item(), "train/lr": lr})
-            if cfg.mode.name == "dual":
+            if cfg.opponents.name == "dual":
                 zoo_rates = outcome_rates(episodes["outcome"][~against].tolist())
                 metrics.update({"zoo/episodes": zoo_rates["episodes"], **rate_metrics("zoo/victim_", zoo_rates)})
             if cfg.evaluation.every and (loop.iteration % cfg.evaluation.every == 0 or loop.last):

@@ -1,10 +1,12 @@
 """Training, evaluation and reporting pieces behind the ``train`` / ``evaluate`` / ``report`` commands.
 
 The run's config composed from the components' own configs (``config``), the policy objectives
-(``objectives``: PPO, with Guo et al.'s in ``guo`` and Wu et al.'s in ``wu``), the setup chain (``builders``), the loop (``loop``), training-time normalisation
-(``normalization``), atomic checkpoints (``checkpoint``), outcome rates with confidence intervals
-(``metrics``), evaluation (``evaluation``) and multirun reports (``reporting``). A trained adversary
-as a player is :func:`torchrl_ere.victims.load_adversary_policy`.
+(``objectives``: PPO, with Guo et al.'s in ``guo`` and Wu et al.'s in ``wu``, on ``objective_base``), the
+setup chain (``builders``), the loop (``loop``) on the run's harness (``harness``: counters, checkpoints,
+stop signals, shared with victim retraining), training-time normalisation (``normalization``), atomic
+checkpoints (``checkpoint``), outcome rates with confidence intervals (``metrics``), evaluation
+(``evaluation``) and the aggregation of runs into the paper's tables and curves (``aggregation``). A
+trained adversary as a player is :func:`torchrl_ere.victims.load_adversary_policy`.
 """
 
 from torchrl_ere.training.checkpoint import load_checkpoint, save_checkpoint

@@ -22,7 +22,7 @@ from torchrl_ere.training.config import TrainConfig
 from torchrl_ere.training.objectives import Objective
 from torchrl_ere.training.wu import opponent_indices
 from torchrl_ere.training.networks import GaussianPolicyNet, ValueNet
-from torchrl_ere.training.normalization import ObservationNormalization
+from torchrl_ere.training.normalization import ObservationNormalizerTransform
 from torchrl_ere.victims.config import VictimConfig
 from torchrl_ere.victims.normalization import ObservationNormalizer
 from torchrl_ere.victims.players import PlayerSpec
@@ -95,7 +95,7 @@ def make_training_env(env: EnvBase, normalizer: ObservationNormalizer | None = N
     # TorchRL puts every transform it is given in eval mode; in training mode the normaliser learns.
     transforms = [RewardSum(in_keys=["reward"], out_keys=["episode_reward"]), StepCounter()]
     if normalizer is not None:
-        transforms.insert(0, ObservationNormalization(normalizer, in_key=OBS_KEY, out_key=NORM_OBS_KEY))
+        transforms.insert(0, ObservationNormalizerTransform(normalizer, in_key=OBS_KEY, out_key=NORM_OBS_KEY))
     return TransformedEnv(env, Compose(*transforms)).train()
 
 

@@ -36,7 +36,7 @@ from torchrl.objectives.value import GAE
 
 from torchrl_ere.training.networks import ValueNet
 from torchrl_ere.training.normalization import ReturnNormalizer
-from torchrl_ere.training.objective import Objective, check_finite
+from torchrl_ere.training.objective_base import Objective, check_finite
 
 VICTIM = "victim"
 
@@ -137,7 +137,7 @@ def victim_gae(victim_critic: ValueOperator, *, gamma: float, gae_lambda: float)
 
 
 def make_guo(cfg, loss: ClipPPOLoss, gae: GAE, ppo, *, obs_key: NestedKey, obs_dim: int):
-    """Guo's :class:`~torchrl_ere.training.objective.Objective` around the adversary's ``loss`` and ``gae``."""
+    """Guo's :class:`~torchrl_ere.training.objective_base.Objective` around the adversary's ``loss`` and ``gae``."""
     device = next(loss.parameters()).device
     critic = make_victim_critic(obs_dim, ppo.hidden, obs_key=obs_key).to(device)
     reward_norm = ReturnNormalizer(ppo.gamma, clip=ppo.clip_reward) if ppo.norm_reward else None

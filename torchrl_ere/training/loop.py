@@ -14,7 +14,7 @@ Read top to bottom: seeding, setup chain, (resume), then one iteration per colle
 5. send the new weights to the collector; log (with how old the trained steps are), checkpoint.
 
 The run's frame (counters, resume, checkpoint cadence, stop, metric rows, summary lines) is
-:class:`~torchrl_ere.training.run.RunLoop`, shared with victim retraining.
+:class:`~torchrl_ere.training.harness.RunLoop`, shared with victim retraining.
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ from torchrl_ere.training.config import TrainConfig, method_name, to_train_confi
 from torchrl_ere.training.metrics import format_rates, outcome_rates, rate_metrics
 from torchrl_ere.training.normalization import ReturnNormalizer, normalize_collected
 from torchrl_ere.training.objectives import Objective
-from torchrl_ere.training.run import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
-                                      seed_everything, workers_ignore_stop_signals)
+from torchrl_ere.training.harness import (RunLoop, episode_metrics, finished_episodes, ppo_update, run_logging, say,
+                                          seed_everything, workers_ignore_stop_signals)
 from torchrl_ere.training.sweeps import run_label
 from torchrl_ere.victims.normalization import ObservationNormalizer
 

@@ -5,7 +5,7 @@
   function. :func:`normalize_collected` completes a collected batch with it and then merges the
   batch's observations into its statistics, once per batch, wherever the batch was collected (in the
   training process or in collector processes, which receive the statistics with the weights).
-- ``ObservationNormalization``: the same normaliser as an env ``Transform`` (statistics updated on
+- ``ObservationNormalizerTransform``: the same normaliser as an env ``Transform`` (statistics updated on
   every step in training mode), for pipelines that normalise in the env.
 - ``ReturnNormalizer``: scales rewards by the running std of the discounted return, as VecNormalize
   does, applied to a collected (and revised) batch before GAE.
@@ -46,7 +46,7 @@ def normalize_collected(batch: TensorDictBase, normalizer: ObservationNormalizer
     return batch
 
 
-class ObservationNormalization(Transform):
+class ObservationNormalizerTransform(Transform):
     """Env transform: ``out_key = normalizer(in_key)``, updating the statistics with every step's
     observations and the first observation of every episode (the games a partial reset restarted)
     while in training mode (``.eval()`` freezes them). ``normalizer`` is the

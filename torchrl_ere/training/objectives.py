@@ -2,7 +2,7 @@
 
 The reward engineering (``revision``) and the objective are separate components: any revision
 composes with any objective (``revision=ere objective=guo``). Each objective's config builds an
-:class:`~torchrl_ere.training.objective.Objective`, all the loop needs of it; Guo's and Wu's own
+:class:`~torchrl_ere.training.objective_base.Objective`, all the loop needs of it; Guo's and Wu's own
 settings (:class:`GuoConfig`, :class:`WuConfig`) live beside their losses and are re-exported here:
 
 - ``ppo``: Gleave et al.'s clipped surrogate on the adversary's own advantages (TorchRL's
@@ -41,7 +41,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from torchrl_ere.training.guo import GuoConfig, make_guo
-from torchrl_ere.training.objective import Objective
+from torchrl_ere.training.objective_base import Objective
 from torchrl_ere.training.wu import WuConfig, make_wu
 
 OBJECTIVES = ("ppo", "guo", "wu")

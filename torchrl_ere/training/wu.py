@@ -47,7 +47,7 @@ from torchrl.objectives.value import GAE
 
 from torchrl_ere.victims.adversary import tanh_mlp
 from torchrl_ere.victims.masking import mask_indices
-from torchrl_ere.training.objective import Objective, check_finite, check_sizes
+from torchrl_ere.training.objective_base import Objective, check_finite, check_sizes
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 VICTIM = "victim"
@@ -220,7 +220,7 @@ class WuLoss(LossModule):
 
 def make_wu(cfg, loss: ClipPPOLoss, gae: GAE, actor, ppo, *, obs_key: NestedKey, obs_dim: int, action_dim: int,
             victim_obs_dim: int, victim_action_dim: int, opponent_indices: torch.Tensor):
-    """Wu's :class:`~torchrl_ere.training.objective.Objective` around the adversary's ``loss`` and ``gae``."""
+    """Wu's :class:`~torchrl_ere.training.objective_base.Objective` around the adversary's ``loss`` and ``gae``."""
     w = cfg.wu
     models = VictimModels(obs_dim, action_dim, victim_obs_dim, victim_action_dim, surrogate_hidden=w.surrogate_hidden,
                           model_hidden=w.model_hidden, clip_obs=ppo.clip_obs, norm_obs=ppo.norm_obs)

@@ -147,10 +147,6 @@ class ZooPolicy(TensorDictModuleBase):
     def _write(td: TensorDictBase, name: str, value: torch.Tensor, batch: torch.Size) -> None:
         td.set(name, value.reshape(*batch, *value.shape[1:]))
 
-    def initial_state(self, batch_size: Sequence[int] = ()) -> dict[str, torch.Tensor]:
-        """Zero recurrent state for the given batch dims (empty for stateless networks)."""
-        return {k: torch.zeros(*batch_size, self.arch.hidden, device=self.logstd.device) for k in self.state_keys}
-
 
 class ZooMLPPolicy(ZooPolicy):
     """``MlpPolicyValue``, hiddens 64-64, tanh: separate value and policy towers, state-free.

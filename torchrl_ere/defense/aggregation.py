@@ -29,7 +29,7 @@ from typing import Any
 
 from torchrl_ere.defense.masking_eval import table1_markdown
 from torchrl_ere.training.metrics import read_metrics
-from torchrl_ere.training.reporting import markdown_table, percent, require_pandas, spread, write_csv
+from torchrl_ere.training.aggregation import markdown_table, percent, require_pandas, spread, write_csv
 
 META_NAME = "retrain.json"
 GROUP_KEYS = ("game", "victim", "adversary", "mode")

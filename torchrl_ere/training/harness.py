@@ -1,4 +1,4 @@
-"""What every run does around its PPO iterations: training an adversary and retraining a victim alike.
+"""The run's harness: what every run does around its PPO iterations, training an adversary and retraining a victim alike.
 
 A loop (:mod:`torchrl_ere.training.loop`, :mod:`torchrl_ere.defense.loop`) builds its learner, then
 hands a :class:`RunLoop` what it checkpoints and reads one PPO iteration per batch::
