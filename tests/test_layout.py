@@ -81,11 +81,13 @@ def arrows() -> dict[tuple[str, str], set[str]]:
 
 
 def root_imports() -> set[str]:
-    """What the root package imports when it loads (its module-level statements; lazy ones excluded)."""
+    """What the root package imports when it loads (every import outside a function: those are lazy)."""
     path = PACKAGE / "__init__.py"
     tree = ast.parse(path.read_text(), str(path))
-    eager = ast.Module(body=[node for node in tree.body if isinstance(node, (ast.Import, ast.ImportFrom))],
-                       type_ignores=[])
+    lazy = {id(node) for function in ast.walk(tree) if isinstance(function, (ast.FunctionDef, ast.AsyncFunctionDef))
+            for node in ast.walk(function)}
+    eager = ast.Module(body=[node for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))
+                             and id(node) not in lazy], type_ignores=[])
     names = set()
     for name in imported_modules(path, eager):
         bits = name.split(".")
