@@ -106,8 +106,8 @@ def test_hostile_checkpoint_is_refused_by_every_command(command, tmp_path):
 # -- train -----------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("overrides, fragments", [
-    (["victim.zoo_dir=/nonexistent/zoo"], ["does not exist", "python -m torchrl_ere.victims.download --dest"]),
-    (["victim.zoo_dir={empty}"], ["empty or incomplete zoo folder", "python -m torchrl_ere.victims.download --dest"]),
+    (["victim.zoo_dir=/nonexistent/zoo"], ["does not exist", "python -m torchrl_ere.download_zoo --dest"]),
+    (["victim.zoo_dir={empty}"], ["empty or incomplete zoo folder", "python -m torchrl_ere.download_zoo --dest"]),
     (["victim.spec=zoo:9"], ["no zoo agent zoo:9 for SumoAnts agent0", "zoo:1, zoo:2, zoo:3, zoo:4"]),
     (["ppo.epochs=0"], ["ppo.epochs must be >= 1"]),
     (["seed=abc"], ["seed=abc"]),
@@ -128,13 +128,13 @@ def test_unknown_keys_name_what_the_command_takes(tmp_path):
     """Hydra's own answer ("append with +env=...") would be wrong: the schema rejects the key in turn."""
     res = run("torchrl_ere.retrain", "env=SumoHumans", cwd=tmp_path)
     assert_user_error(res, "retrain has no 'env' (in 'env=SumoHumans')", "come from the adversary checkpoint",
-                      "groups mode, objective, ppo, logger, experiment", "keys adversary, victim_version")
+                      "groups opponents, objective, ppo, logger, experiment", "keys adversary, victim_version")
     assert "+env" not in res.stderr
     assert_user_error(run("torchrl_ere.retrain", "victim.spec=zoo:2", cwd=tmp_path), "retrain has no 'victim'",
                       "victim_version=<v>")
     assert_user_error(run("torchrl_ere.train", "foo.bar=1", cwd=tmp_path), "train has no 'foo' (in 'foo.bar=1')",
                       "groups env, victim, revision, memory, objective, ppo, logger, experiment, method, sweep")
-    assert_user_error(run("torchrl_ere.train", "mode=dual", cwd=tmp_path), "train has no 'mode'", "retrain's group")
+    assert_user_error(run("torchrl_ere.train", "opponents=dual", cwd=tmp_path), "train has no 'opponents'", "retrain's group")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -271,20 +271,20 @@ def test_match_user_errors(tmp_path):
     assert_user_error(run("torchrl_ere.match", "player0=zoo:5", cwd=tmp_path, zoo=str(tmp_path / "empty")),
                       "no zoo agent zoo:5 for SumoAnts agent0")
     assert_user_error(run("torchrl_ere.match", "player0=zoo:1", cwd=tmp_path, zoo=str(tmp_path / "empty")),
-                      "empty or incomplete zoo folder", "python -m torchrl_ere.victims.download --dest")
+                      "empty or incomplete zoo folder", "python -m torchrl_ere.download_zoo --dest")
     assert_user_error(run("torchrl_ere.match", "player1=zoo:1", f"zoo_dir={tmp_path}/none", cwd=tmp_path),
-                      "does not exist", "python -m torchrl_ere.victims.download --dest")
+                      "does not exist", "python -m torchrl_ere.download_zoo --dest")
 
 
 def test_report_and_download_user_errors(tmp_path):
     assert_user_error(run("torchrl_ere.report", str(tmp_path / "none"), cwd=tmp_path), "no such directory")
     (tmp_path / "file").write_text("")
-    assert_user_error(run("torchrl_ere.victims.download", "--dest", f"{tmp_path}/file/zoo", cwd=tmp_path),
+    assert_user_error(run("torchrl_ere.download_zoo", "--dest", f"{tmp_path}/file/zoo", cwd=tmp_path),
                       "cannot write the zoo folder")
 
 
 @pytest.mark.parametrize("command", ["torchrl_ere.train", "torchrl_ere.retrain", "torchrl_ere.evaluate",
-                                     "torchrl_ere.match", "torchrl_ere.report", "torchrl_ere.victims.download"])
+                                     "torchrl_ere.match", "torchrl_ere.report", "torchrl_ere.download_zoo"])
 def test_help_works_for_every_command(command, tmp_path):
     res = run(command, "--help", cwd=tmp_path)
     assert res.returncode == 0 and "Traceback" not in res.stderr and len(res.stdout.splitlines()) > 3, res.stderr
@@ -298,7 +298,7 @@ def test_help_works_for_every_command(command, tmp_path):
                                     "method", "sweep"]
             assert listed["method"] == "ere, ere_fresh, guo, necsa, ppo, wu" and "jsonl" in listed["logger"]
         else:
-            assert listed == {"mode": "dual, single", "objective": "ppo", "ppo": "default",
+            assert listed == {"opponents": "dual, single", "objective": "ppo", "ppo": "default",
                               "logger": "csv, jsonl, tensorboard, wandb", "experiment": "default, gpu, paper, smoke"}
         assert res.stdout.startswith(f"python -m {command} ")
 
