@@ -29,8 +29,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torchrl_ere"
 COMMANDS = ("train", "retrain", "evaluate", "match", "report", "download_zoo")
 LAYERS = (  # bottom to top
     ("cli", "provenance", "statistics"),  # what every layer shares: one-line user errors, result records, intervals
-    ("composition",),                     # a command's config composed as Hydra does (the commands, training.sweeps)
     ("games", "ere"),                     # the games on MuJoCo; the method on TorchRL
+    ("composition",),                     # a command's config composed as Hydra does, checked against the method
     ("victims",),                         # the players the games embed
     ("training", "gym_adversary"),        # training an adversary; the adversary as a Gymnasium env
     ("defense",),                         # retraining the victim, on the training run's frame
