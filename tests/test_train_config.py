@@ -320,3 +320,20 @@ def test_hostile_checkpoint_is_refused_without_running_its_code(tmp_path):
     with pytest.raises(CheckpointError, match="refused"):
         load_adversary_policy(tmp_path / "evil.pt")
     assert not marker.exists()
+
+
+def test_configs_saved_before_a_rename_still_load():
+    """A checkpoint's config of an earlier release (``revision.n``, retrain's ``mode`` group) reads as today's."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from torchrl_ere.training.resume import upgraded
+
+    saved = dataclasses.asdict(TrainConfig())
+    saved["revision"]["n"] = saved["revision"].pop("group_size") + 50
+    saved["memory"].pop("lr")  # older releases lacked keys: the defaults fill them
+    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), upgraded(saved)))
+    assert cfg.revision.group_size == 150 and cfg.memory == TrainConfig().memory
+    assert upgraded({"mode": {"name": "dual"}, "seed": 3}) == {"opponents": {"name": "dual"}, "seed": 3}
+    assert upgraded(dataclasses.asdict(TrainConfig())) == dataclasses.asdict(TrainConfig())

@@ -293,20 +293,6 @@ def victim_name(cfg: TrainConfig) -> str:
     return victim_label(cfg.victim.player, cfg.victim.masked, cfg.victim.deterministic)
 
 
-#: Keys renamed since a config was saved, old -> new (``group.key``): a checkpoint of an earlier release still loads.
-RENAMED_KEYS = {"revision.n": "revision.group_size"}
-
-
-def upgraded(saved: dict[str, Any]) -> dict[str, Any]:
-    """A saved training config (a checkpoint's ``config``) with the keys of :data:`RENAMED_KEYS` renamed."""
-    saved = {group: dict(value) if isinstance(value, dict) else value for group, value in saved.items()}
-    for old, new in RENAMED_KEYS.items():
-        (group, key), (new_group, new_key) = old.split("."), new.split(".")
-        if isinstance(saved.get(group), dict) and key in saved[group]:
-            saved.setdefault(new_group, {})[new_key] = saved[group].pop(key)
-    return saved
-
-
 def register_configs() -> None:
     """Store the root schema and the ``memory=lstm`` option (:class:`MemoryConfig`, so that the LSTM's keys are
     typed while another option may name a class of the user's own) in Hydra's ConfigStore, and the

@@ -21,8 +21,9 @@ from torchrl_ere.ere.diagnostics import memory_accuracy
 from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.training.builders import adversary_env, make_env
 from torchrl_ere.training.checkpoint import CheckpointError, load_checkpoint
-from torchrl_ere.training.config import TrainConfig, upgraded
+from torchrl_ere.training.config import TrainConfig
 from torchrl_ere.training.metrics import outcome_rates
+from torchrl_ere.training.resume import upgraded
 from torchrl_ere.victims.adversary import load_adversary_policy, read_adversary
 from torchrl_ere.victims.players import parse_player_spec
 

@@ -31,7 +31,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from torchrl_ere.cli import append
 from torchrl_ere.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
-from torchrl_ere.training.config import TrainConfig, to_train_config, upgraded
+from torchrl_ere.training.config import TrainConfig, to_train_config
 
 #: Keys (or key prefixes ending in ".") a resume may change: none changes what is trained.
 RESUMABLE = ("experiment.total_frames", "experiment.checkpoint_every", "experiment.checkpoint_minutes",
@@ -86,6 +86,23 @@ def requested_values(composed: Mapping[str, Any], overrides: Sequence[str]) -> d
     flat = flatten(composed)
     names = override_names(overrides)
     return {k: v for k, v in flat.items() if any(k == n or k.startswith(n + ".") for n in names)}
+
+
+#: Config keys renamed since a checkpoint was written, old -> new (a key, or a group moved whole): a run of an
+#: earlier release still resumes and evaluates.
+RENAMED_KEYS = {"revision.n": "revision.group_size", "mode": "opponents"}
+
+
+def upgraded(saved: Mapping[str, Any]) -> dict[str, Any]:
+    """A checkpoint's saved config with the keys of :data:`RENAMED_KEYS` renamed (unchanged when it has none)."""
+    def renamed(key: str) -> str:
+        old = next((old for old in RENAMED_KEYS if key == old or key.startswith(old + ".")), None)
+        return key if old is None else RENAMED_KEYS[old] + key[len(old):]
+
+    flat = flatten(saved)
+    if all(renamed(key) == key for key in flat):
+        return dict(saved)
+    return unflatten({renamed(key): value for key, value in flat.items()})
 
 
 def resume_config(run_dir: str | Path, requested: Mapping[str, Any], *, resume_from: str | None = None,
