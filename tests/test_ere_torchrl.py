@@ -202,7 +202,7 @@ def _ppo_run(mode, iterations=4):
 
 def test_ppo_pipeline_advantages_change_with_the_revision():
     adv_ere, rew_ere, revision = _ppo_run("two_case")
-    adv_ppo, rew_ppo, _ = _ppo_run("none")
+    adv_ppo, rew_ppo, _ = _ppo_run("memory_only")
     assert len(adv_ere) == len(adv_ppo) == 4
     assert not any(mask.any() for _, _, mask in rew_ppo)
     # Until the revision first changes a reward the two runs see identical data (same seeds); in

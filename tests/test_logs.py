@@ -9,7 +9,8 @@ from hydra import compose, initialize_config_dir
 
 from torchrl_ere import CONFIG_DIR
 from torchrl_ere.training.config import register_configs, to_train_config, victim_name
-from torchrl_ere.training.loop import run_name, train
+from torchrl_ere.training.loop import train
+from torchrl_ere.training.sweeps import run_label
 
 
 def composed(*overrides, hydra=False):
@@ -21,8 +22,8 @@ def composed(*overrides, hydra=False):
 def test_run_names_and_folders_carry_the_victim_settings():
     cfg = to_train_config(composed("victim=zero", "victim.masked=true", "victim.deterministic=true"))
     assert victim_name(cfg) == "zero-masked-det"
-    assert run_name(cfg) == "SumoAnts__ere__zero-masked-det__seed0"
-    assert run_name(to_train_config(composed("victim=zero", "revision=none", "seed=3"))) == "SumoAnts__ppo__zero__seed3"
+    assert run_label(cfg) == "SumoAnts__ere__zero-masked-det__seed0"
+    assert run_label(to_train_config(composed("victim=zero", "revision=none", "seed=3"))) == "SumoAnts__ppo__zero__seed3"
     run_dir = composed("victim=zero", "victim.masked=true", hydra=True).hydra.run.dir
     assert run_dir.startswith("outputs/SumoAnts/ere/zero-masked/seed0/")
     assert composed("victim=zero", hydra=True).hydra.run.dir.startswith("outputs/SumoAnts/ere/zero/seed0/")
@@ -55,7 +56,7 @@ def test_default_logger_is_metrics_jsonl_alone_and_the_others_are_opt_in(tmp_pat
     from torchrl_ere.training.builders import make_logger
 
     cfg = to_train_config(composed("victim=zero"))
-    assert cfg.logger.backend == "jsonl" and make_logger(cfg, tmp_path, run_name(cfg)) is None
+    assert cfg.logger.backend == "jsonl" and make_logger(cfg, tmp_path, run_label(cfg)) is None
     assert list(tmp_path.iterdir()) == []  # nothing written beside what MetricSink writes
     csv = make_logger(to_train_config(composed("victim=zero", "logger=csv")), tmp_path, "name")
     assert isinstance(csv, CSVLogger)

@@ -1,4 +1,4 @@
-"""A memory class of the user's own, outside the package, chosen on the command line (``memory._target_``).
+"""A memory and a revision class of the user's own, outside the package, chosen on the command line (``_target_``).
 
 The class lives in a module written to a temporary folder (on ``PYTHONPATH``), its option file in a
 ``--config-dir``: nothing of it is in torchrl_ere. The revision accepts it by type (``PatternMemory``), the
@@ -29,6 +29,8 @@ NEAREST_RETURNS = '''
 import torch
 from torch import nn
 
+from torchrl_ere.ere import EpisodicRewardRevision
+
 
 class NearestReturns(nn.Module):
     """Keeps the last `capacity` patterns (flattened) with their returns; scores by the mean of the nearest."""
@@ -56,15 +58,23 @@ class NearestReturns(nn.Module):
 
     def set_extra_state(self, state):
         self.keys, self.values = state["keys"], state["values"]
+
+
+class CountingRevision(EpisodicRewardRevision):
+    """ERE that also logs how many patterns each batch scored."""
+
+    def _feedback(self, idx, returns, outcome, reward):
+        *out, stats = super()._feedback(idx, returns, outcome, reward)
+        return (*out, {**stats, "ere/patterns_scored": float(idx.step.numel())})
 '''
 
 
 @pytest.fixture
 def outside(tmp_path, monkeypatch):
-    """``(folder with my_memories.py, config dir with memory/knn.yaml)``, the folder importable."""
-    (tmp_path / "my_memories.py").write_text(NEAREST_RETURNS)
+    """``(folder with my_ere.py, config dir with memory/knn.yaml)``, the folder importable."""
+    (tmp_path / "my_ere.py").write_text(NEAREST_RETURNS)
     (tmp_path / "conf" / "memory").mkdir(parents=True)
-    (tmp_path / "conf" / "memory" / "knn.yaml").write_text("_target_: my_memories.NearestReturns\nneighbours: 3\n")
+    (tmp_path / "conf" / "memory" / "knn.yaml").write_text("_target_: my_ere.NearestReturns\nneighbours: 3\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     return tmp_path, tmp_path / "conf"
 
@@ -80,7 +90,7 @@ def composed(*overrides: str, config_dir=None):
 def test_a_memory_class_from_outside_is_composed_built_and_accepted_by_type(outside):
     _, conf = outside
     cfg = composed("victim=zero", "memory=knn", "memory.neighbours=2", config_dir=conf)
-    assert cfg.memory == {"_target_": "my_memories.NearestReturns", "neighbours": 2}
+    assert cfg.memory == {"_target_": "my_ere.NearestReturns", "neighbours": 2}
     revision = cfg.revision.make(4, cfg.memory, seed=5)
     assert isinstance(revision, EpisodicRewardRevision) and isinstance(revision.memory, PatternMemory)
     assert (type(revision.memory).__name__, revision.memory.neighbours, revision.memory.seed) == ("NearestReturns", 2, 5)
@@ -92,8 +102,8 @@ def test_a_memory_class_from_outside_is_composed_built_and_accepted_by_type(outs
 
 def test_a_bad_target_or_an_ignored_memory_group_fails_by_name(outside):
     _, conf = outside
-    with pytest.raises(ValueError, match=r"memory._target_=my_memories.Missing: cannot import"):
-        memory_config({"_target_": "my_memories.Missing"})
+    with pytest.raises(ValueError, match=r"memory._target_=my_ere.Missing: cannot import"):
+        memory_config({"_target_": "my_ere.Missing"})
     with pytest.raises(ValueError, match=r"memory._target_=torch.nn.Linear is not an nn.Module class with fit"):
         memory_config({"_target_": "torch.nn.Linear"})
     with pytest.raises(ValueError, match=r"unknown key\(s\) hiden for the LSTM memory"):
@@ -103,20 +113,24 @@ def test_a_bad_target_or_an_ignored_memory_group_fails_by_name(outside):
     with pytest.raises(ValueError, match=r"revision.k=5: revision mode 'none' does not use revision.k"):
         composed("method=ppo", "revision.k=5")
     assert RevisionConfig(mode="necsa").learns_memory is False and RevisionConfig().ignored() == ("revision.necsa",)
+    with pytest.raises(ValueError, match=r"revision._target_=my_ere.CountingRevision is not a subclass of NecsaRevision"):
+        composed("method=necsa", "revision._target_=my_ere.CountingRevision")
 
 
 @pytest.mark.slow
-def test_train_with_a_memory_class_from_outside_chosen_on_the_command_line(outside, tmp_path):
+def test_train_with_a_memory_and_a_revision_class_from_outside_chosen_on_the_command_line(outside, tmp_path):
     folder, conf = outside
     run = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(folder), str(REPO)]), "MUJOCO_GL": "egl"}
-    command = [sys.executable, "-m", "torchrl_ere.train", "--config-dir", str(conf), "memory=knn", "env=SumoAnts",
+    command = [sys.executable, "-m", "torchrl_ere.train", "--config-dir", str(conf), "memory=knn",
+               "revision._target_=my_ere.CountingRevision", "env=SumoAnts",
                "victim=zero", "experiment=smoke", "experiment.threads=1", f"hydra.run.dir={run}"]
     done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert any(r.get("ere/episodes", 0) > 0 and r["ere/h_mean"] == r["ere/h_mean"] for r in rows)
+    assert any(r.get("ere/patterns_scored", 0) > 0 for r in rows)  # the revision subclass ran
     state = torch.load(run / "checkpoint.pt", weights_only=True)
-    assert state["config"]["memory"] == {"_target_": "my_memories.NearestReturns", "neighbours": 3}
+    assert state["config"]["memory"] == {"_target_": "my_ere.NearestReturns", "neighbours": 3}
     assert state["revision_state"]["memory._extra_state"]["values"].numel() > 0  # its table was checkpointed
     assert (CONFIG_DIR / "memory").is_dir() and not (CONFIG_DIR / "memory" / "knn.yaml").exists()

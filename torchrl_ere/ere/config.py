@@ -94,13 +94,18 @@ def memory_config(node: MemoryConfig | Mapping[str, Any]) -> MemorySettings:
     return node
 
 
-def memory_class(target: str) -> type:
-    """The class a ``memory._target_`` names, checked to be a :class:`PatternMemory` ``nn.Module``."""
+def imported(key: str, target: str) -> Any:
+    """What ``key=target`` names (``package.module.Name``), imported."""
     module_name, _, name = str(target).rpartition(".")
     try:
-        cls = getattr(importlib.import_module(module_name), name) if module_name else None
+        return getattr(importlib.import_module(module_name), name) if module_name else None
     except (ImportError, AttributeError) as err:
-        raise ValueError(f"memory._target_={target}: cannot import it ({err})") from None
+        raise ValueError(f"{key}={target}: cannot import it ({err})") from None
+
+
+def memory_class(target: str) -> type:
+    """The class a ``memory._target_`` names, checked to be a :class:`PatternMemory` ``nn.Module``."""
+    cls = imported("memory._target_", target)
     if not (isinstance(cls, type) and issubclass(cls, nn.Module) and all(
             callable(getattr(cls, method, None)) for method in ("fit", "score_indexed"))):
         raise ValueError(f"memory._target_={target} is not an nn.Module class with fit(states, index, targets) and "
@@ -177,6 +182,9 @@ class RevisionConfig:
     the method) or train (train them now with the env reward, as fresh as PPO's; revise the rest when it ends)."""
     necsa: NecsaConfig = field(default_factory=NecsaConfig)
     """NECSA's settings, read when mode=necsa."""
+    _target_: Optional[str] = None
+    """The revision class, a subclass of the mode's (EpisodicRewardRevision; NecsaRevision for necsa) built with
+    the same arguments (``package.module.Class``, importable); null: the mode's own."""
 
     def __post_init__(self):
         if self.mode not in CONFIG_MODES:
@@ -185,6 +193,19 @@ class RevisionConfig:
                   mode=None if self.mode == "none" else self.mode, pad=self.pad, unfinished=self.unfinished)
         if self.mode == "necsa" and self.pad is not None:
             raise ValueError("revision: mode=necsa takes whole k-step windows only, pad must be null")
+        if self._target_ is not None:
+            self.revision_class()
+
+    def revision_class(self) -> type[RewardRevision]:
+        """The class :meth:`make` builds: ``_target_``'s, checked to specialise the mode's, or the mode's."""
+        base = NecsaRevision if self.mode == "necsa" else EpisodicRewardRevision
+        if self._target_ is None:
+            return base
+        cls = imported("revision._target_", self._target_)
+        if not (isinstance(cls, type) and issubclass(cls, base)):
+            raise ValueError(f"revision._target_={self._target_} is not a subclass of {base.__name__} (mode "
+                             f"{self.mode}): a revision of your own specialises the mode's class")
+        return cls
 
     @property
     def enabled(self) -> bool:
@@ -198,7 +219,8 @@ class RevisionConfig:
     def ignored(self) -> tuple[str, ...]:
         """The groups and keys this revision does not read: setting one is a mistake (the composition refuses it)."""
         if self.mode == "none":
-            return ("memory", *(f"revision.{key}" for key in ("k", "group_size", "eps", "pad", "unfinished", "necsa")))
+            return ("memory", *(f"revision.{key}" for key in ("k", "group_size", "eps", "pad", "unfinished", "necsa",
+                                                                 "_target_")))
         if self.mode == "necsa":
             return ("memory", "revision.group_size", "revision.pad")
         return ("revision.necsa",)
@@ -208,9 +230,9 @@ class RevisionConfig:
         """The revision transform with its memory; ``None`` when ``mode=none``."""
         if not self.enabled:
             return None
+        cls = self.revision_class()
         if self.mode == "necsa":
-            return NecsaRevision(self.necsa.make(obs_dim, action_dim, seed=seed), k=self.k, eps=self.eps,
-                                 scale=self.necsa.scale, action_key="action" if self.necsa.action else None,
-                                 unfinished=self.unfinished)
-        return EpisodicRewardRevision(make_memory(memory, obs_dim, seed=seed), k=self.k, group_size=self.group_size,
-                                      eps=self.eps, mode=self.mode, pad=self.pad, unfinished=self.unfinished)
+            return cls(self.necsa.make(obs_dim, action_dim, seed=seed), k=self.k, eps=self.eps, scale=self.necsa.scale,
+                       action_key="action" if self.necsa.action else None, unfinished=self.unfinished)
+        return cls(make_memory(memory, obs_dim, seed=seed), k=self.k, group_size=self.group_size, eps=self.eps,
+                   mode=self.mode, pad=self.pad, unfinished=self.unfinished)

@@ -42,11 +42,6 @@ from torchrl_ere.training.sweeps import run_label
 from torchrl_ere.victims.normalization import ObservationNormalizer
 
 
-def run_name(cfg: TrainConfig) -> str:
-    """``<game>__<method>__<victim>__seed<s>``, then the values this job's sweep varies (if any)."""
-    return run_label(cfg)
-
-
 STALENESS_BINS = ("0", "1", "2", "3plus")
 
 
@@ -131,7 +126,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
     device = resolve_device(cfg.device)
     adversary, victim_agent = cfg.env.sides()
 
-    name = run_name(cfg)
+    name = run_label(cfg)
 
     # Setup chain (the logger first: a missing optional backend fails before any env starts).
     logger = make_logger(cfg, run_dir, name)
