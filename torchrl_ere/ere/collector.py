@@ -21,6 +21,11 @@ from torchrl.collectors import Collector
 POLICY_VERSION_KEY = ("collector", "policy_version")
 
 
+def stamp_policy_version(batch: TensorDictBase, version: int) -> TensorDictBase:
+    """``batch`` with every step's :data:`POLICY_VERSION_KEY` set to ``version`` (in place)."""
+    return batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, version))
+
+
 class RevisedCollector(Collector):
     """``Collector`` whose batches are ERE-revised finished episodes, exactly ``frames_per_batch`` steps each.
 
@@ -99,7 +104,7 @@ class RevisedCollector(Collector):
             return
         for batch in super().iterator():
             self.env_frames += batch.numel()
-            batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, yielded))  # one policy update per yielded batch
+            stamp_policy_version(batch, yielded)  # one policy update per yielded batch
             for out in self._ready(self.revision.revise(batch)):
                 yielded += 1
                 yield out

@@ -10,6 +10,8 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
+from torchrl_ere.running_moments import merge_moments
+
 ENCODERS = ("identity", "random_projection")
 
 
@@ -30,6 +32,17 @@ def check_memory_args(*, obs_dim: int = 1, hidden: int = 1, mlp: int = 1, encode
         raise ValueError(f"memory: lr must be > 0, got {lr!r}")
 
 
+def to_memory(memory: nn.Module, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
+    """States (as the memory's dtype) and the other tensors on the memory's device; a memory without
+    parameters keeps the states' device (and dtype, float32 for integer states)."""
+    param = next(memory.parameters(), None)
+    if param is not None:
+        device, dtype = param.device, param.dtype
+    else:
+        device, dtype = states.device, states.dtype if states.is_floating_point() else torch.float32
+    return (states.to(device, dtype), *(t.to(device) for t in tensors))
+
+
 class _RunningMoments(nn.Module):
     """Count, mean and sum of squared deviations of a stream of vectors (float64 buffers)."""
 
@@ -39,23 +52,12 @@ class _RunningMoments(nn.Module):
         self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
         self.register_buffer("m2", torch.zeros(shape, dtype=torch.float64))
 
-    @torch.no_grad()
     def update(self, x: Tensor) -> None:
-        """Merge a batch ``[M, *shape]`` in (Chan et al.'s parallel update)."""
-        x = x.detach().to(torch.float64).reshape(-1, *self.mean.shape)
-        n_b = x.shape[0]
-        if n_b == 0:
-            return
-        if not torch.isfinite(x).all():
-            raise ValueError("running statistics: non-finite values (nan/inf) in the update")
-        mean_b = x.mean(0)
-        m2_b = ((x - mean_b) ** 2).sum(0)
-        n_a = self.count.clone()
-        n = n_a + n_b
-        delta = mean_b - self.mean
-        self.mean.add_(delta * (n_b / n))
-        self.m2.add_(m2_b + delta**2 * (n_a * n_b / n))
-        self.count.fill_(n)
+        """Merge a batch ``[M, *shape]`` in (:func:`~torchrl_ere.running_moments.merge_moments`)."""
+        merged = merge_moments(self.count, self.mean, self.m2, x)
+        if merged is not None:
+            for buffer, value in zip((self.count, self.mean, self.m2), merged):
+                buffer.copy_(value)
 
     def std(self, floor: float) -> Tensor:
         var = self.m2 / self.count.clamp_min(1.0)
@@ -195,7 +197,7 @@ class EpisodicMemory(nn.Module):
         """
         if self.optimizer is None or index.shape[0] == 0:
             return float("nan")
-        states, index, targets = self._on_device(states, index, targets)
+        states, index, targets = to_memory(self, states, index, targets)
         self.update_stats(states, targets)
         p = index.shape[0]
         size = p if self.fit_batch_size is None else min(self.fit_batch_size, p)
@@ -211,11 +213,6 @@ class EpisodicMemory(nn.Module):
                 loss.backward()
                 self.optimizer.step()
         return loss.item()
-
-    def _on_device(self, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
-        """States (in the memory's dtype) and the other tensors on the memory's device."""
-        param = self.head[0].weight
-        return (states.to(param.device, param.dtype), *(t.to(param.device) for t in tensors))
 
     @torch.no_grad()
     def update_stats(self, states: Tensor | None = None, targets: Tensor | None = None) -> None:

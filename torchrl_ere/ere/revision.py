@@ -18,6 +18,7 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.ere.feedback import MODES, GroupMean, check_group_size, conditional_revision
+from torchrl_ere.ere.memory import to_memory
 from torchrl_ere.ere.patterns import PatternIndex, check_pattern_args, pattern_index
 
 REVISION_MODES = (*MODES, "necsa")
@@ -407,16 +408,6 @@ class EpisodicRewardRevision(Transform):
         out["ere/unrevised_change_absmax"] = untouched.abs().max().item() if untouched.numel() else math.nan
         return out
 
-    @staticmethod
-    def _to_memory(memory: nn.Module, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
-        """States (as the memory's dtype) and index tensors on the memory's device."""
-        param = next(memory.parameters(), None)
-        if param is not None:
-            device, dtype = param.device, param.dtype
-        else:
-            device, dtype = states.device, states.dtype if states.is_floating_point() else torch.float32
-        return (states.to(device, dtype), *(t.to(device) for t in tensors))
-
     @torch.no_grad()
     def _predict(self, states: Tensor, index: Tensor, memory: nn.Module | None = None) -> Tensor:
         """h = M(p) for every pattern, with ``memory`` (default: the revision's); uses the memory's
@@ -424,7 +415,7 @@ class EpisodicRewardRevision(Transform):
         if index.shape[0] == 0:
             return states.new_zeros(0)
         memory = self.memory if memory is None else memory
-        states, index = self._to_memory(memory, states, index)
+        states, index = to_memory(memory, states, index)
         score_indexed = getattr(memory, "score_indexed", None)
         if callable(score_indexed):
             return self._checked(score_indexed(states, index), index.shape[0])

@@ -27,7 +27,7 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
-from torchrl_ere.ere.collector import POLICY_VERSION_KEY
+from torchrl_ere.ere.collector import POLICY_VERSION_KEY, stamp_policy_version
 from torchrl_ere.ere.revision import has_steps
 from torchrl_ere.training.builders import (NORM_OBS_KEY, OBS_KEY, acting_policy, make_collector, make_env, make_logger,
                                            make_normalizer, make_objective, make_policy, physics_clock,
@@ -169,7 +169,7 @@ def _train(cfg: TrainConfig, run_dir: Path) -> dict[str, Any]:
         for batch in loop.batches(collector, physics_clock(collector)):
             # 1. Collect: the batch's normalised observations (identity when norm_obs=false), its policy's version.
             normalize_collected(batch, obs_norm, in_key=OBS_KEY, out_key=NORM_OBS_KEY)
-            batch.set(POLICY_VERSION_KEY, torch.full(batch.shape, loop.updates))
+            stamp_policy_version(batch, loop.updates)
             loop.lap("collect")
             episodes = finished_episodes(batch, unstable="unstable")
             loop.window.extend(episodes["outcome"].tolist())

@@ -24,6 +24,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from torchrl_ere.running_moments import merge_moments
+
 
 class RunningMeanStd(nn.Module):
     """Running mean and (population) variance over the leading dims of every update (float64 buffers)."""
@@ -34,22 +36,15 @@ class RunningMeanStd(nn.Module):
         self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
         self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
 
-    @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        """Merge a batch in (Chan et al.'s parallel update)."""
-        x = x.detach().to(self.mean.device, torch.float64).reshape(-1, *self.mean.shape)
-        if not torch.isfinite(x).all():
-            raise ValueError("RunningMeanStd.update: non-finite values in the input")
-        n = x.shape[0]
-        if n == 0:
+        """Merge a batch in (:func:`~torchrl_ere.running_moments.merge_moments`)."""
+        merged = merge_moments(self.count, self.mean, self.var * self.count, x)
+        if merged is None:
             return
-        batch_mean, batch_var = x.mean(0), x.var(0, unbiased=False)
-        delta = batch_mean - self.mean
-        total = self.count + n
-        m2 = self.var * self.count + batch_var * n + delta.pow(2) * self.count * n / total
-        self.mean.add_(delta * n / total)
-        self.var.copy_(m2 / total)
-        self.count.copy_(total)
+        count, mean, m2 = merged
+        self.mean.copy_(mean)
+        self.var.copy_(m2 / count)
+        self.count.copy_(count)
 
     def normalize(self, x: torch.Tensor, clip: float, eps: float = 1e-8) -> torch.Tensor:
         out = (x.to(self.mean.device, torch.float64) - self.mean) / torch.sqrt(self.var + eps)
