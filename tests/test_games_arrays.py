@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from torchrl_ere.games import arrays, base
+from torchrl_ere.games import arrays
 from torchrl_ere.games.physics import Physics
-from torchrl_ere.games.registry import make_game
+from torchrl_ere.games.registry import PhysicsBackend, make_game
 from torchrl_ere.games.torchrl_env import AdversaryEnv, TwoPlayerEnv
 
 GAMES = ["SumoAnts", "SumoHumans", "YouShallNotPassHumans", "KickAndDefend"]
@@ -42,7 +42,7 @@ class TorchViewPhysics:
 @pytest.fixture
 def torch_rules(monkeypatch):
     """Games built inside this fixture run their rules in torch."""
-    monkeypatch.setattr(base, "Physics", TorchViewPhysics)
+    monkeypatch.setattr(PhysicsBackend, "simulation_class", lambda backend: TorchViewPhysics)
 
 
 def _assert_same(a, b, what):
@@ -60,7 +60,7 @@ def test_rules_in_torch_match_numpy(name, monkeypatch):
     """Observations, both reward parts, endings, winners and every info entry, step by step over
     random out-of-range actions with every ended game reset, on numpy and on torch."""
     numpy_game = make_game(name, num_games=N, seed=3)
-    monkeypatch.setattr(base, "Physics", TorchViewPhysics)
+    monkeypatch.setattr(PhysicsBackend, "simulation_class", lambda backend: TorchViewPhysics)
     torch_game = make_game(name, num_games=N, seed=3)
     assert (numpy_game.xp, torch_game.xp) == (np, torch)
     for a, b in zip(numpy_game.reset_games(), torch_game.reset_games()):

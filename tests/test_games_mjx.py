@@ -21,6 +21,7 @@ import torch
 
 from torchrl_ere.games.arrays import to_numpy
 from torchrl_ere.games.config import EnvConfig
+from torchrl_ere.games.registry import PhysicsBackend, physics_backend
 from torchrl_ere.games.sumo import SumoAnts
 
 REPO = Path(__file__).resolve().parents[1]
@@ -35,12 +36,17 @@ needs_mjx = pytest.mark.skipif(not HAVE_MJX, reason='the MJX backend needs pip i
 TOLERANCE = {"qpos": 1e-4, "qvel": 5e-3, "cfrc_ext": 2e-2}
 
 
-def test_physics_is_validated():
+def test_physics_is_checked_where_it_enters_and_passed_on_as_its_backend():
     with pytest.raises(ValueError, match="unknown physics 'gpu'; valid: mujoco, mjx"):
         EnvConfig(physics="gpu")
     with pytest.raises(ValueError, match="unknown physics 'gpu'; valid: mujoco, mjx"):
         SumoAnts(physics="gpu")
-    assert EnvConfig(physics="mjx" if HAVE_MJX else "mujoco").options == ({"physics": "mjx"} if HAVE_MJX else {})
+    name = "mjx" if HAVE_MJX else "mujoco"
+    assert EnvConfig(physics=name).options == {"physics": name}
+    assert EnvConfig(physics=name).options["physics"] is PhysicsBackend(name)
+    assert physics_backend(PhysicsBackend.MJX) is PhysicsBackend.MJX  # resolved: not checked again, JAX or not
+    assert (PhysicsBackend.MUJOCO.env_device("cuda"), PhysicsBackend.MJX.env_device("cuda")) == ("cpu", "cuda")
+    assert repr(SumoAnts(seed=1)) == "SumoAnts(seed=1, physics='mujoco', autocontact=False)"
 
 
 @pytest.mark.skipif(HAVE_MJX, reason="JAX and MuJoCo MJX are installed")

@@ -17,7 +17,8 @@ Examples:
 import importlib
 
 from torchrl_ere.games import gym_env as _gym_env  # noqa: F401  (registers the Gymnasium ids)
-from torchrl_ere.games.registry import GAME_NAMES, check_game_options, default_adversary, game_class, make_game
+from torchrl_ere.games.registry import (GAME_NAMES, PhysicsBackend, check_game_options, default_adversary, game_class,
+                                       make_game)
 
 _LAZY = {  # public name -> module that defines it (loaded on first access)
     "CompetitiveGame": "torchrl_ere.games.base",
@@ -43,6 +44,6 @@ def __getattr__(name: str):
     return value
 
 
-__all__ = ["GAMES", "GAME_NAMES", "AdversaryEnv", "BatchStep", "CompetitiveGame", "KickAndDefend", "StepResult",
-           "SumoAnts", "SumoHumans", "TwoPlayerEnv", "YouShallNotPassHumans", "check_game_options",
+__all__ = ["GAMES", "GAME_NAMES", "AdversaryEnv", "BatchStep", "CompetitiveGame", "KickAndDefend", "PhysicsBackend",
+           "StepResult", "SumoAnts", "SumoHumans", "TwoPlayerEnv", "YouShallNotPassHumans", "check_game_options",
            "default_adversary", "game_class", "make_game"]

@@ -43,8 +43,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from torchrl_ere.games import arrays  # noqa: E402
-from torchrl_ere.games.physics import Physics  # noqa: E402
-from torchrl_ere.games.registry import PHYSICS_BACKENDS, game_info  # noqa: E402
+from torchrl_ere.games.registry import game_info, physics_backend  # noqa: E402
 from torchrl_ere.games.scene import agent_prefix, compile_scene  # noqa: E402
 
 
@@ -126,7 +125,8 @@ class CompetitiveGame(abc.ABC):
         threads: worker threads stepping the physics (results do not depend on it).
         seed: seed of every game's ``np.random.Generator`` (game ``i`` gets ``seed + i``);
             ``reset(seed)`` / ``reset_games(seeds=...)`` reseed.
-        physics: ``"mujoco"`` (:class:`~torchrl_ere.games.physics.Physics`, C MuJoCo) or ``"mjx"``
+        physics: the physics backend's name (or its :class:`~torchrl_ere.games.registry.PhysicsBackend`):
+            ``"mujoco"`` (:class:`~torchrl_ere.games.physics.Physics`, C MuJoCo) or ``"mjx"``
             (:class:`~torchrl_ere.games.physics_mjx.MjxPhysics`, MuJoCo MJX on JAX's default device).
 
     Attributes:
@@ -134,7 +134,7 @@ class CompetitiveGame(abc.ABC):
         xp, device, dtype: the array module, device and float dtype of every ``[N, ...]`` array the
             game returns and keeps (numpy, ``"cpu"``, float64 on C MuJoCo; torch, JAX's device,
             float32 on MJX).
-        physics_backend: ``"mujoco"`` or ``"mjx"``, as built.
+        physics_backend: the :class:`~torchrl_ere.games.registry.PhysicsBackend` it runs on (equal to its name).
         obs_dims, action_dims: per-agent sizes, as the compiled model has them (the registry checks
             its own against these); action_low / action_high: per-agent bounds.
         elapsed_games: ``[N]`` control steps of each game's episode.
@@ -150,14 +150,13 @@ class CompetitiveGame(abc.ABC):
     camera: ClassVar[dict[str, Any]] = {"lookat": (0.0, 0.0, 0.8), "distance": 9.0, "azimuth": 90.0, "elevation": -25.0}
 
     def __init__(self, *, num_games: int = 1, threads: int = 1, seed: int | None = None, physics: str = "mujoco"):
-        if physics not in PHYSICS_BACKENDS:
-            raise ValueError(f"{self.name}: unknown physics {physics!r}; valid: {', '.join(PHYSICS_BACKENDS)}")
-        self._init_kwargs = {"seed": seed}
+        try:
+            self.physics_backend = physics_backend(physics)
+        except ValueError as err:
+            raise ValueError(f"{self.name}: {err}") from None
+        self._init_kwargs = {"seed": seed, "physics": self.physics_backend.value}
         if (num_games, threads) != (1, 1):
             self._init_kwargs.update(num_games=num_games, threads=threads)
-        if physics != "mujoco":
-            self._init_kwargs["physics"] = physics
-        self.physics_backend = physics
         model = compile_scene(self._build_scene())
         self.agents = tuple(AgentIndex.from_model(model, i) for i in range(self.n_agents))
         ctrlrange = model.actuator_ctrlrange
@@ -170,12 +169,9 @@ class CompetitiveGame(abc.ABC):
         for i, agent in enumerate(self.agents):
             code[agent.geoms] = i + 1
         self._set_contact_codes(model, code)
-        if physics == "mjx":
-            from torchrl_ere.games.physics_mjx import MjxPhysics as backend
-        else:
-            backend = Physics
-        self.physics = backend(model, num_games, threads=threads, per_game_models=self.per_game_models,
-                               contact_code=code, contact_pairs=self.contact_pairs)
+        self.physics = self.physics_backend.simulation_class()(
+            model, num_games, threads=threads, per_game_models=self.per_game_models, contact_code=code,
+            contact_pairs=self.contact_pairs)
         self.num_games = self.physics.num_games
         self.xp, self.device, self.dtype = self.physics.xp, self.physics.device, self.physics.dtype
         self._low = [self.asarray(low) for low in self.action_low]

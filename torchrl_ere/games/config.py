@@ -14,9 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-import importlib.util
-
-from torchrl_ere.games.registry import PHYSICS_BACKENDS, check_game_options, default_adversary
+from torchrl_ere.games.registry import PhysicsBackend, check_game_options, default_adversary, physics_backend
 from torchrl_ere.games.rewards import REWARD_MODES
 
 
@@ -35,8 +33,8 @@ class EnvConfig:
     autocontact: bool = False
     """Sumo only: count a win even if the agents never touched (Gleave et al.)."""
     physics: str = "mujoco"
-    """mujoco (C MuJoCo on CPU threads, the reference) or mjx (MuJoCo MJX on JAX's default device, Newton
-    solver, float32; needs ``pip install "torchrl_ere[mjx]"``)."""
+    """The physics backend's name: mujoco (C MuJoCo on CPU threads, the reference) or mjx (MuJoCo MJX on
+    JAX's default device, Newton solver, float32; needs ``pip install "torchrl_ere[mjx]"``)."""
 
     def __post_init__(self):
         def check(ok: bool, message: str) -> None:
@@ -44,25 +42,24 @@ class EnvConfig:
                 raise ValueError(f"env: {message}")
 
         try:
+            physics_backend(self.physics)
             check_game_options(self.name, self.options)
-        except ValueError as err:
+        except (ValueError, ImportError) as err:
             raise ValueError(f"env: {err}") from None
-        check(self.physics in PHYSICS_BACKENDS,
-              f"unknown physics {self.physics!r}; valid: {', '.join(PHYSICS_BACKENDS)}")
-        check(self.physics != "mjx" or all(importlib.util.find_spec(m) for m in ("jax", "mujoco.mjx")),
-              'physics=mjx needs JAX and MuJoCo MJX: pip install "torchrl_ere[mjx]"')
         check(self.adversary_agent in (None, 0, 1), f"adversary_agent must be null, 0 or 1, got {self.adversary_agent}")
         check(self.reward in REWARD_MODES, f"unknown reward {self.reward!r}; valid: {', '.join(REWARD_MODES)}")
         check(self.anneal_frames >= 0, f"anneal_frames must be >= 0, got {self.anneal_frames}")
         check(self.reward != "anneal" or self.anneal_frames > 0, "reward=anneal needs anneal_frames > 0")
 
     @property
+    def physics_backend(self) -> PhysicsBackend:
+        """The backend ``physics`` names (checked in ``__post_init__``)."""
+        return PhysicsBackend(self.physics)
+
+    @property
     def options(self) -> dict:
-        """The game's construction options (only those set away from the default)."""
-        options = {"autocontact": True} if self.autocontact else {}
-        if self.physics != "mujoco":
-            options["physics"] = self.physics
-        return options
+        """The game's construction options: its physics backend, and ``autocontact`` where set."""
+        return {"physics": self.physics_backend, **({"autocontact": True} if self.autocontact else {})}
 
     def sides(self) -> tuple[int, int]:
         """``(adversary agent, victim agent)``."""

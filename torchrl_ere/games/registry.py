@@ -26,8 +26,10 @@ Examples:
 
 from __future__ import annotations
 
+import enum
 import functools
 import importlib
+import importlib.util
 import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -59,8 +61,55 @@ class GameInfo:
 
 
 _SEED = Option("seed", int, None, "seed of the game's generator (game i of a batch: seed + i)")
-#: The physics backends every game runs on: C MuJoCo on CPU threads, or MuJoCo MJX (JAX, ``torchrl_ere[mjx]``).
-PHYSICS_BACKENDS = ("mujoco", "mjx")
+class PhysicsBackend(str, enum.Enum):
+    """A physics backend every game runs on, what ``physics=`` names (a member is equal to its name):
+    the class of its simulations, the modules its extra installs and where the games' arrays live."""
+
+    #: C MuJoCo on CPU threads (the reference): numpy arrays on the host.
+    MUJOCO = "mujoco", "torchrl_ere.games.physics:Physics", {}, True
+    #: MuJoCo MJX on JAX's default device (``torchrl_ere[mjx]``): torch arrays on that device.
+    MJX = "mjx", "torchrl_ere.games.physics_mjx:MjxPhysics", {"JAX": "jax", "MuJoCo MJX": "mujoco.mjx"}, False
+
+    def __new__(cls, value: str, simulations: str, requires: dict[str, str], on_host: bool):
+        backend = str.__new__(cls, value)
+        backend._value_ = value
+        backend.simulations = simulations  # "module:Class", imported when a game is built
+        backend.requires = requires  # what its extra installs: name -> module
+        backend.on_host = on_host
+        return backend
+
+    __str__, __format__ = str.__str__, str.__format__
+
+    def simulation_class(self) -> type:
+        """The class of the backend's ``num_games`` simulations (imports its module)."""
+        module, _, attr = self.simulations.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def env_device(self, device):
+        """The device of the games' tensordicts in a run whose networks are on ``device``: the host for
+        C MuJoCo, ``device`` for MJX (the games' arrays are there, so nothing crosses to the host)."""
+        return "cpu" if self.on_host else device
+
+
+#: The backends' names, as ``physics=`` takes them.
+PHYSICS_BACKENDS = tuple(backend.value for backend in PhysicsBackend)
+
+
+def physics_backend(physics: str) -> PhysicsBackend:
+    """The backend ``physics`` names, checked once where the value enters (a config or a public
+    constructor); a :class:`PhysicsBackend` passes as it is. ``ValueError`` for an unknown name,
+    ``ImportError`` naming the extra when the backend's modules are not installed."""
+    if isinstance(physics, PhysicsBackend):
+        return physics
+    if physics not in PHYSICS_BACKENDS:
+        raise ValueError(f"unknown physics {physics!r}; valid: {', '.join(PHYSICS_BACKENDS)}")
+    backend = PhysicsBackend(physics)
+    if not all(importlib.util.find_spec(module) for module in backend.requires.values()):
+        raise ImportError(f"physics={backend} needs {' and '.join(backend.requires)}: "
+                          f'pip install "torchrl_ere[{backend}]"')
+    return backend
+
+
 _PHYSICS = Option("physics", str, "mujoco", "the physics backend: " + " or ".join(PHYSICS_BACKENDS))
 _AUTOCONTACT = Option("autocontact", bool, False, "Gleave et al.'s variant: the contact flag starts set, "
                                                   "so every fall or ring-out is a loss")

@@ -41,7 +41,7 @@ from torchrl.envs import EnvBase
 
 from torchrl_ere.games import arrays
 from torchrl_ere.games.base import CompetitiveGame
-from torchrl_ere.games.registry import make_game
+from torchrl_ere.games.registry import PhysicsBackend, make_game, physics_backend
 from torchrl_ere.games.rewards import REWARD_MODES, RewardSchedule  # noqa: F401  (re-exported)
 from torchrl_ere.games.victim_protocol import CallableVictim, VictimRunner, as_victim, call_victim  # noqa: F401
 
@@ -50,26 +50,28 @@ GameLike = Union[str, CompetitiveGame, Callable[..., CompetitiveGame]]
 
 def resolve_game(game: GameLike, *, num_games: int = 1, threads: int = 1, autocontact: bool = False,
                  physics: str = "mujoco") -> CompetitiveGame:
-    """A game object from a registered name, an instance, or a factory (called with the options)."""
+    """A game object from a registered name, an instance, or a factory (called with the options set away
+    from their defaults); ``physics`` is checked here once and the game is built with its backend."""
+    backend = physics_backend(physics)
     kwargs = {"autocontact": True} if autocontact else {}
-    if physics != "mujoco":
-        kwargs["physics"] = physics
     if isinstance(game, str):
-        return make_game(game, num_games=num_games, threads=threads, **kwargs)
+        return make_game(game, num_games=num_games, threads=threads, physics=backend, **kwargs)
     if not isinstance(game, type) and hasattr(game, "step_games"):
         if autocontact and not getattr(game, "autocontact", False):
             raise ValueError(f"autocontact=True but the given {type(game).__name__} instance was built without it: "
                              "pass autocontact to the game's constructor, or give the game by name")
         if game.num_games != num_games:
             raise ValueError(f"the given game runs {game.num_games} games, the env needs {num_games}")
-        if physics != getattr(game, "physics_backend", "mujoco"):
-            raise ValueError(f"physics={physics!r} but the given {type(game).__name__} instance was built for "
+        if backend != getattr(game, "physics_backend", PhysicsBackend.MUJOCO):
+            raise ValueError(f"physics={backend.value!r} but the given {type(game).__name__} instance was built for "
                              "another backend: pass physics to the game's constructor, or give the game by name")
         return game
     if callable(game):
+        if backend is not PhysicsBackend.MUJOCO:
+            kwargs["physics"] = backend
         if (num_games, threads) != (1, 1):
             kwargs.update(num_games=num_games, threads=threads)
-        return resolve_game(game(**kwargs), num_games=num_games, autocontact=autocontact, physics=physics)
+        return resolve_game(game(**kwargs), num_games=num_games, autocontact=autocontact, physics=backend)
     raise TypeError(f"game must be a game name, a CompetitiveGame or a factory returning one, got {type(game).__name__}")
 
 
@@ -240,7 +242,7 @@ class TwoPlayerEnv(_CompetitiveEnv):
         reward: ``"sparse"``, ``"dense"`` or ``"anneal"``.
         anneal_frames: frames of this env over which ``"anneal"`` goes from dense to sparse.
         autocontact: Sumo's AutoContact variant (a fall or ring-out is always a loss).
-        physics: the games' physics backend, ``"mujoco"`` or ``"mjx"`` (see :class:`CompetitiveGame`).
+        physics: the games' physics backend's name, ``"mujoco"`` or ``"mjx"`` (see :class:`CompetitiveGame`).
         device: device of the tensordicts (default: the game's, cpu on C MuJoCo, JAX's device on MJX).
         seed: game ``i`` gets ``seed + i``; same seed, same actions -> same rollout bit for bit.
 
@@ -385,7 +387,7 @@ class AdversaryEnv(_CompetitiveEnv):
         reward: ``"sparse"`` (default), ``"dense"`` or ``"anneal"``.
         anneal_frames: frames of this env over which ``"anneal"`` goes from dense to sparse.
         autocontact: Sumo's AutoContact variant (a fall or ring-out is always a loss).
-        physics: the games' physics backend, ``"mujoco"`` or ``"mjx"`` (see :class:`CompetitiveGame`).
+        physics: the games' physics backend's name, ``"mujoco"`` or ``"mjx"`` (see :class:`CompetitiveGame`).
         expose_victim: also output the victim's observation, action and reward.
         device: device of the tensordicts (default: the game's, cpu on C MuJoCo, JAX's device on MJX).
         seed: game ``i`` gets ``seed + i``.

@@ -125,8 +125,8 @@ def make_collector(cfg: TrainConfig, policy: TensorDictSequential, *, seed: int,
     games dim in worker order, so the data is ``[workers x games, T]`` in the same game order.
     """
     e = cfg.experiment
-    env_device = "cpu" if cfg.env.physics == "mujoco" else device  # MJX: the games' arrays are on the device
-    common = dict(frames_per_batch=e.batch_size, total_frames=total_frames, env_device=env_device, policy_device=device,
+    common = dict(frames_per_batch=e.batch_size, total_frames=total_frames,
+                  env_device=cfg.env.physics_backend.env_device(device), policy_device=device,
                   storing_device=device, split_trajs=False, auto_register_policy_transforms=False)
     if e.collector == "single":
         env = make_training_env(make_env(cfg, seed=seed, expose_victim=expose_victim))
