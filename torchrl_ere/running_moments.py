@@ -6,8 +6,8 @@ batch in with :func:`merge_moments`; each keeps its own buffers (and so its chec
 
 Examples:
     >>> import torch
-    >>> count, mean, m2 = merge_moments(torch.tensor(0.0, dtype=torch.float64), torch.zeros(()),
-    ...                                 torch.zeros(()), torch.tensor([1.0, 3.0]))
+    >>> zero = torch.zeros((), dtype=torch.float64)
+    >>> count, mean, m2 = merge_moments(zero, zero, zero, torch.tensor([1.0, 3.0]))
     >>> count.item(), mean.item(), (m2 / count).item()
     (2.0, 2.0, 1.0)
 """

@@ -1,9 +1,10 @@
 """The one owner of the games' facts (importable without MuJoCo).
 
-Configs, the Gymnasium ids, the TorchRL envs and the players all read the games from here: each
-game's name, its class as an ``"module:Class"`` string (imported only when a game is built), its
-construction options with their types and defaults, its roles, its default adversary (the agent the
-papers attack) and its observation and action sizes per agent. What only the compiled MuJoCo model
+Configs, the Gymnasium ids, the TorchRL envs and the players all read the games from here: the physics
+backends every game runs on (:class:`PhysicsBackend`), each game's name, its class as an
+``"module:Class"`` string (imported only when a game is built), its construction options with their
+types and defaults, its roles, its default adversary (the agent the papers attack) and its observation
+and action sizes per agent. What only the compiled MuJoCo model
 knows (the action bounds and the observation layouts) :func:`model_facts` computes once per process.
 ``num_games`` and ``threads`` are not options of a game but of how many copies run at once; every
 game takes them (see :class:`torchrl_ere.games.base.CompetitiveGame`).
@@ -60,7 +61,6 @@ class GameInfo:
     action_dims: tuple[int, int]
 
 
-_SEED = Option("seed", int, None, "seed of the game's generator (game i of a batch: seed + i)")
 class PhysicsBackend(str, enum.Enum):
     """A physics backend every game runs on, what ``physics=`` names (a member is equal to its name):
     the class of its simulations, the modules its extra installs and where the games' arrays live."""
@@ -110,6 +110,7 @@ def physics_backend(physics: str) -> PhysicsBackend:
     return backend
 
 
+_SEED = Option("seed", int, None, "seed of the game's generator (game i of a batch: seed + i)")
 _PHYSICS = Option("physics", str, "mujoco", "the physics backend: " + " or ".join(PHYSICS_BACKENDS))
 _AUTOCONTACT = Option("autocontact", bool, False, "Gleave et al.'s variant: the contact flag starts set, "
                                                   "so every fall or ring-out is a loss")
