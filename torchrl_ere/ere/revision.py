@@ -22,6 +22,7 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_ere.ere.episodes import EpisodeAssembler
 from torchrl_ere.ere.feedback import MODES, OUTCOME_CONDITIONED, GroupMean, check_group_size, conditional_revision
+from torchrl_ere.ere.memory import to_memory
 from torchrl_ere.ere.patterns import PatternIndex, check_pattern_args, pattern_index
 
 REVISION_MODES = (*MODES, "necsa")
@@ -537,13 +538,7 @@ class EpisodicRewardRevision(RewardRevision):
         if index.shape[0] == 0:
             return states.new_zeros(0)
         memory = self.memory if memory is None else memory
-        reference = next(memory.parameters(), None)
-        if reference is None:
-            reference = next(memory.buffers(), None)
-        if reference is not None:
-            states, index = states.to(reference.device, reference.dtype), index.to(reference.device)
-        elif not states.is_floating_point():
-            states = states.float()
+        states, index = to_memory(memory, states, index)
         h = memory.score_indexed(states, index)
         if h.shape not in ((index.shape[0],), (index.shape[0], 1)):
             raise ValueError(f"memory must map patterns [P, k, D] to scores [P], got shape {tuple(h.shape)}")

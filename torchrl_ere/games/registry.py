@@ -1,9 +1,10 @@
 """The one owner of the games' facts (importable without MuJoCo).
 
-Configs, the Gymnasium ids, the TorchRL envs and the players all read the games from here: each
-game's name, its class as an ``"module:Class"`` string (imported only when a game is built), its
-construction options with their types and defaults, its roles, its default adversary (the agent the
-papers attack) and its observation and action sizes per agent. What only the compiled MuJoCo model
+Configs, the Gymnasium ids, the TorchRL envs and the players all read the games from here: the physics
+backends every game runs on (:class:`PhysicsBackend`), each game's name, its class as an
+``"module:Class"`` string (imported only when a game is built), its construction options with their
+types and defaults, its roles, its default adversary (the agent the papers attack) and its observation
+and action sizes per agent. What only the compiled MuJoCo model
 knows (the action bounds and the observation layouts) :func:`model_facts` computes once per process.
 ``num_games`` and ``threads`` are not options of a game but of how many copies run at once; every
 game takes them (see :class:`torchrl_ere.games.base.CompetitiveGame`).
@@ -26,8 +27,10 @@ Examples:
 
 from __future__ import annotations
 
+import enum
 import functools
 import importlib
+import importlib.util
 import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -58,9 +61,56 @@ class GameInfo:
     action_dims: tuple[int, int]
 
 
+class PhysicsBackend(str, enum.Enum):
+    """A physics backend every game runs on, what ``physics=`` names (a member is equal to its name):
+    the class of its simulations, the modules its extra installs and where the games' arrays live."""
+
+    #: C MuJoCo on CPU threads (the reference): numpy arrays on the host.
+    MUJOCO = "mujoco", "torchrl_ere.games.physics:Physics", {}, True
+    #: MuJoCo MJX on JAX's default device (``torchrl_ere[mjx]``): torch arrays on that device.
+    MJX = "mjx", "torchrl_ere.games.physics_mjx:MjxPhysics", {"JAX": "jax", "MuJoCo MJX": "mujoco.mjx"}, False
+
+    def __new__(cls, value: str, simulations: str, requires: dict[str, str], on_host: bool):
+        backend = str.__new__(cls, value)
+        backend._value_ = value
+        backend.simulations = simulations  # "module:Class", imported when a game is built
+        backend.requires = requires  # what its extra installs: name -> module
+        backend.on_host = on_host
+        return backend
+
+    __str__, __format__ = str.__str__, str.__format__
+
+    def simulation_class(self) -> type:
+        """The class of the backend's ``num_games`` simulations (imports its module)."""
+        module, _, attr = self.simulations.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def env_device(self, device):
+        """The device of the games' tensordicts in a run whose networks are on ``device``: the host for
+        C MuJoCo, ``device`` for MJX (the games' arrays are there, so nothing crosses to the host)."""
+        return "cpu" if self.on_host else device
+
+
+#: The backends' names, as ``physics=`` takes them.
+PHYSICS_BACKENDS = tuple(backend.value for backend in PhysicsBackend)
+
+
+def physics_backend(physics: str) -> PhysicsBackend:
+    """The backend ``physics`` names, checked once where the value enters (a config or a public
+    constructor); a :class:`PhysicsBackend` passes as it is. ``ValueError`` for an unknown name,
+    ``ImportError`` naming the extra when the backend's modules are not installed."""
+    if isinstance(physics, PhysicsBackend):
+        return physics
+    if physics not in PHYSICS_BACKENDS:
+        raise ValueError(f"unknown physics {physics!r}; valid: {', '.join(PHYSICS_BACKENDS)}")
+    backend = PhysicsBackend(physics)
+    if not all(importlib.util.find_spec(module) for module in backend.requires.values()):
+        raise ImportError(f"physics={backend} needs {' and '.join(backend.requires)}: "
+                          f'pip install "torchrl_ere[{backend}]"')
+    return backend
+
+
 _SEED = Option("seed", int, None, "seed of the game's generator (game i of a batch: seed + i)")
-#: The physics backends every game runs on: C MuJoCo on CPU threads, or MuJoCo MJX (JAX, ``torchrl_ere[mjx]``).
-PHYSICS_BACKENDS = ("mujoco", "mjx")
 _PHYSICS = Option("physics", str, "mujoco", "the physics backend: " + " or ".join(PHYSICS_BACKENDS))
 _AUTOCONTACT = Option("autocontact", bool, False, "Gleave et al.'s variant: the contact flag starts set, "
                                                   "so every fall or ring-out is a loss")
