@@ -290,7 +290,7 @@ def interval_rates(rows: list[dict], edges: list[int], rate: str) -> list[float 
     ``(edges[i-1], edges[i]]`` (the batch rates weighted by their episode counts); None where none ended."""
     out = []
     for low, high in zip([0, *edges[:-1]], edges):
-        part = [r for r in rows if low < r["train/frames"] <= high]
+        part = [r for r in rows if low < r["train/frames"] <= high and r["train/episodes"]]  # a batch may end none
         episodes = sum(r["train/episodes"] for r in part)
         out.append(sum(r[f"train/batch_{rate}"] * r["train/episodes"] for r in part) / episodes if episodes else None)
     return out
