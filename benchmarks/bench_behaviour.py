@@ -59,7 +59,8 @@ def run_all(checkout: Path, runs: Path) -> dict[str, dict]:
         (runs / f"{name}.log").write_text(done.stdout + done.stderr)
         if done.returncode:
             raise SystemExit(f"{name} failed with {checkout} (exit {done.returncode}); see {runs / name}.log")
-        lines = [_STAMP.sub("", line) for line in (done.stdout + done.stderr).splitlines() if line.strip()]
+        lines = [_STAMP.sub("", line).replace(str(runs), "<runs>")  # the run folders differ, not the behaviour
+                 for line in (done.stdout + done.stderr).splitlines() if line.strip()]
         metrics = runs / name / "metrics.jsonl"
         rows = [] if not metrics.is_file() else [
             {k: v for k, v in json.loads(line).items() if not k.startswith("time/")}

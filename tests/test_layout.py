@@ -28,7 +28,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "torchrl_ere"
 COMMANDS = ("train", "retrain", "evaluate", "match", "report", "download_zoo")
 LAYERS = (  # bottom to top
-    ("cli", "provenance", "statistics"),  # what every layer shares: one-line user errors, result records, intervals
+    ("cli", "provenance", "statistics", "running_moments"),  # shared: one-line user errors, result records,
+                                                             # intervals, the normalisers' running moments
     ("games", "ere"),                     # the games on MuJoCo; the method on TorchRL
     ("composition",),                     # a command's config composed as Hydra does, checked against the method
     ("victims",),                         # the players the games embed

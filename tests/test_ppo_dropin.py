@@ -253,7 +253,7 @@ def test_official_ppo_mujoco_script_trains_with_ere(tmp_path, zoo_dir, route, li
 
 def test_revised_collector_arguments_fail_loudly():
     revision = EpisodicRewardRevision(EpisodicMemory(OBS, hidden=8, mlp=8))
-    with pytest.raises(TypeError, match="revise"):
+    with pytest.raises(TypeError, match="RewardRevision"):
         RevisedCollector(make_env(), revision=object(), frames_per_batch=10, total_frames=20)
     with pytest.raises(ValueError, match="split_trajs"):
         RevisedCollector(make_env(), revision=revision, frames_per_batch=10, total_frames=20, split_trajs=True)

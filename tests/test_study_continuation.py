@@ -70,6 +70,8 @@ def test_separation_pools_each_interval_by_episodes(tmp_path):
         (tmp_path / job).mkdir()
         (tmp_path / job / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in rows(r)))
     assert study.interval_rates(rows(grid["0"][1]), [500_000, 750_000], "win_rate") == [0.075, 0.2]
+    none_ended = rows([(0.0, 10), (None, 0), (0.2, 10)])  # a batch in which no episode ended has no rate
+    assert study.interval_rates(none_ended, [500_000, 750_000], "win_rate") == [0.0, 0.2]
     described = [{"job": job, "method": method, "frames": 750_000} for job, (method, _) in grid.items()]
     table = study.separation(described, tmp_path, ["ppo", "ere"], "win_rate")
     assert [row["frames"] for row in table] == [[0, 500_000], [500_000, 750_000]]

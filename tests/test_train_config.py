@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from torchrl_ere import CONFIG_DIR
+from torchrl_ere.ere.config import MemoryConfig
 from torchrl_ere.training.checkpoint import load_checkpoint, save_checkpoint
 from torchrl_ere.training.config import ExperimentConfig, TrainConfig, register_configs, to_train_config
 from torchrl_ere.training.metrics import outcome_rates, wilson_interval
@@ -75,8 +76,13 @@ def test_option_files_hold_only_what_differs_from_the_schema():
             values = OmegaConf.load(path)
             if group == "experiment":  # @package _global_
                 values = values.get("experiment", {})
-            assert "defaults" not in values, f"{path} repeats the schema through a defaults list"
-            assert set(values) <= set(schema[group]), f"{path}: {sorted(set(values) - set(schema[group]))}"
+            if group == "memory":  # an open group (a user's class by _target_): the LSTM's schema is the option lstm
+                assert list(values.pop("defaults")) == ["lstm", "_self_"], path
+                fields = set(MemoryConfig.__dataclass_fields__)
+            else:
+                assert "defaults" not in values, f"{path} repeats the schema through a defaults list"
+                fields = set(schema[group])
+            assert set(values) <= fields, f"{path}: {sorted(set(values) - fields)}"
 
 
 def test_paper_preset_is_gleave_et_al_scale(fake_zoo, monkeypatch):

@@ -188,7 +188,7 @@ class RevisionConfig:
 
     def __post_init__(self):
         if self.mode not in CONFIG_MODES:
-            raise ValueError(f"revision: unknown mode {self.mode!r}; valid: {', '.join(CONFIG_MODES)}")
+            raise ValueError(f"revision: unknown revision mode {self.mode!r}; valid: {', '.join(CONFIG_MODES)}")
         _prefixed("revision", check_revision_args, k=self.k, group_size=self.group_size, eps=self.eps,
                   mode=None if self.mode == "none" else self.mode, pad=self.pad, unfinished=self.unfinished)
         if self.mode == "necsa" and self.pad is not None:
