@@ -53,7 +53,7 @@ def test_smoke_ere_command_against_a_zoo_victim(zoo_dir, tmp_path):
     assert state["revision_state"]["group.episodes"].item() == sum(r["ere/episodes"] for r in rows)
     # Unfinished episodes' fragments stay out of the checkpoint: a resumed run could never finish them
     # (whether this run ended with some held depends on its episodes; test_ere_revision holds some for sure).
-    assert state["revision_state"]["episodes._extra_state"] == {"held": None}
+    assert state["revision_state"]["assembler._extra_state"] == {"held": None}
     assert set(state["rng"]) == {"python", "numpy", "torch"}
 
 
@@ -103,7 +103,7 @@ def test_resume_continues_to_the_same_frame_count_with_the_revision_state(zoo_di
     assert stats and all(end[k].sum() > memory1[k].sum() for k in stats)
     assert not torch.equal(end["memory.head.0.weight"], memory1["memory.head.0.weight"])
     # Nothing left over from the killed run's unfinished episodes.
-    held = end["episodes._extra_state"]["held"]
+    held = end["assembler._extra_state"]["held"]
     assert held is None or held["batch_size"] <= 2 * 500
 
     # A finished run resumed again has nothing left to do.
