@@ -1,0 +1,11 @@
+- env=KickAndDefend
+- method=ppo
+- seed=0
+- victim.spec=zoo\:1
+- experiment.total_frames=5013504
+- experiment.frames_per_batch=16384
+- experiment.games_per_worker=128
+- experiment.threads_per_worker=1
+- experiment.threads=1
+- experiment.progress_bar=False
+- experiment.checkpoint_every=3
