@@ -187,7 +187,7 @@ def _retrain(cfg: RetrainConfig, run_dir: Path) -> dict[str, Any]:
         write_atomically(run_dir / META_NAME, (json.dumps(meta, indent=1) + "\n").encode())
     say(f"[{name}] retraining {adv.env.name} zoo victim {victim} (agent {victim_side}, {learner.kind.upper()}"
         f"{', recurrent PPO on ' + str(length) + '-frame sequences' if learner.recurrent else ''}) against adversary "
-        f"{cfg.adversary} (agent {adversary_side}), mode {cfg.opponents.name}"
+        f"{cfg.adversary} (agent {adversary_side}), opponents {cfg.opponents.name}"
         + (f" (adversary in {cfg.opponents.adversary_prob:.0%} of episodes, else {cfg.zoo_opponent})"
            if cfg.opponents.name == "dual" else "")
         + f", {loop.total_frames} frames, run dir {run_dir}")
