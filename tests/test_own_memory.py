@@ -108,6 +108,8 @@ def test_a_bad_target_or_an_ignored_memory_group_fails_by_name(outside):
         memory_config({"_target_": "torch.nn.Linear"})
     with pytest.raises(ValueError, match=r"unknown key\(s\) hiden for the LSTM memory"):
         memory_config({"hiden": 3})
+    with pytest.raises(ValueError, match=r"unknown key\(s\) hiden for the LSTM memory"):
+        composed("+memory.hiden=3")  # appended to the composed group: the root schema does not type it
     with pytest.raises(ValueError, match=r"memory=knn: revision mode 'necsa' does not use memory"):
         composed("method=necsa", "memory=knn", config_dir=conf)
     with pytest.raises(ValueError, match=r"revision.k=5: revision mode 'none' does not use revision.k"):

@@ -39,8 +39,12 @@ def check_used(cfg: DictConfig, overrides: list[str]) -> None:
     memory is its own table; ``revision.k=5`` with no revision): it would be silently ignored."""
     if "revision" not in cfg or not isinstance(cfg.revision.get("mode"), str):
         return
-    from torchrl_ere.ere.config import RevisionConfig
+    from omegaconf import OmegaConf
 
+    from torchrl_ere.ere.config import RevisionConfig, memory_config
+
+    if "memory" in cfg:  # an open group: its keys are checked here, not by the root schema (an appended key survives)
+        memory_config(OmegaConf.to_container(cfg.memory, resolve=False))
     mode = cfg.revision.mode
     ignored = RevisionConfig(mode=mode).ignored()
     for override in overrides:
