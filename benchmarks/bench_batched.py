@@ -125,19 +125,27 @@ def own_states_rate(name: str, n: int, threads: int, frames: int, victim: str | 
     for t, (before, ctrl, done, sizes) in enumerate(recorded):
         for i, m in enumerate(models):
             d = datas[id(m)]
-            m.geom_size[:] = sizes[i]
-            mujoco.mj_setState(m, d, before[i], spec)
-            d.ctrl[:] = ctrl[i]
-            start = time.perf_counter()
-            mujoco.mj_step(m, d, frame_skip)
-            mujoco.mj_rnePostConstraint(m, d)
-            elapsed += time.perf_counter() - start
+            elapsed += replay_step(m, d, before[i], ctrl[i], sizes[i], frame_skip)
             if t + 1 < len(recorded) and not done[i]:  # the replay is the env's own step, bit for bit
                 mujoco.mj_getState(m, d, after, spec)
                 if not np.array_equal(after, recorded[t + 1][0][i]):
                     raise RuntimeError(f"{name}: replaying game {i} step {t} did not reproduce the env's next state")
     env.game.close()
     return steps * n / elapsed
+
+
+def replay_step(m: mujoco.MjModel, d: mujoco.MjData, state: np.ndarray, ctrl: np.ndarray, geom_size: np.ndarray,
+                frame_skip: int, clock=time.perf_counter) -> float:
+    """Step ``d`` from a recorded integration ``state`` (``mjSTATE_INTEGRATION``, warm start included) with
+    ``ctrl`` and the model's ``geom_size`` of that step; the ``clock`` time of ``frame_skip`` x ``mj_step`` +
+    ``mj_rnePostConstraint``."""
+    m.geom_size[:] = geom_size
+    mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+    d.ctrl[:] = ctrl
+    start = clock()
+    mujoco.mj_step(m, d, frame_skip)
+    mujoco.mj_rnePostConstraint(m, d)
+    return clock() - start
 
 
 def make_victim(name: str, agent: int):

@@ -7,7 +7,11 @@
 2. Wall time of one whole revision step (``revision(batch)``: assemble, patterns, fit (default: one
    epoch over every pattern), predict, group means, revise), and its split, on a 16,384-step ``[8, 2048]`` batch
    of 500-step episodes with 380-dim observations, in steady state (held fragments from the
-   previous batch completed by this one); median of several batches.
+   previous batch completed by this one); median of several batches; for each encoder and each memory
+   ``--precisions`` (float32, bfloat16), every configuration revising the same batches in turn, with the
+   fit's and the prediction's achieved GFLOP/s (the products the memory computes, counted from the layer
+   sizes; backward = 2x forward) beside the rate of one large matrix product in the same precision on the
+   same threads (the practical peak), measured before every batch.
 
 Run: ``python benchmarks/bench_ere.py`` (``--help`` for sizes). Writes benchmarks/results/bench_ere.json.
 """
@@ -51,24 +55,56 @@ def stream_batch(index: int, envs: int, horizon: int, episode_len: int, obs_dim:
 
 
 def _instrument(revision: EpisodicRewardRevision) -> dict[str, list[float]]:
-    """Time the revision's components on every call (episode assembly, patterns, fit, predict)."""
+    """Time the revision's components on every call (episode assembly, patterns, fit, predict). Patterns
+    are timed module-wide, into the phases of the revision last named in ``_instrument.current``."""
     import torchrl_ere.ere.revision as module
 
     phases: dict[str, list[float]] = {"assemble": [], "patterns": [], "fit": [], "predict": []}
 
-    def timed(name, fn):
+    def timed(name, fn, into=None):
         def wrapper(*a, **k):
             t0 = time.perf_counter()
             out = fn(*a, **k)
-            phases[name].append(time.perf_counter() - t0)
+            (into or _instrument.current)[name].append(time.perf_counter() - t0)
             return out
         return wrapper
 
-    revision.assembler.split_rows = timed("assemble", revision.assembler.split_rows)
-    revision.memory.fit = timed("fit", revision.memory.fit)
-    revision.score = timed("predict", revision.score)
-    module.pattern_index = timed("patterns", module.pattern_index)
+    revision.assembler.split_rows = timed("assemble", revision.assembler.split_rows, phases)
+    revision.memory.fit = timed("fit", revision.memory.fit, phases)
+    revision.score = timed("predict", revision.score, phases)
+    if not hasattr(_instrument, "current"):
+        module.pattern_index = timed("patterns", module.pattern_index)
+    _instrument.current = phases
     return phases
+
+
+def memory_flops(memory: EpisodicMemory, patterns: int, states: int, k: int) -> dict[str, float]:
+    """FLOPs of the LSTM's and the head's products in one epoch's fit (forward + backward) and in one
+    prediction, over ``patterns`` patterns of ``k`` states from a table of ``states`` states, as
+    :class:`EpisodicMemory` computes them: in
+    float32 PyTorch's fused LSTM (input and hidden product at every position of every pattern); in bfloat16
+    the written-out one (no hidden product at the zero state, and in the prediction the input product
+    once per state)."""
+    lstm, (first, _, last) = memory.lstm, memory.head
+    gates = 4 * lstm.hidden_size
+    input_product, hidden_product = 2 * lstm.input_size * gates, 2 * lstm.hidden_size * gates
+    head = 2 * (first.in_features * first.out_features + last.in_features * last.out_features)
+    if memory.precision == "float32":
+        per_pattern = k * (input_product + hidden_product) + head
+        return {"fit": 3.0 * patterns * per_pattern, "predict": float(patterns * per_pattern)}
+    per_pattern = (k - 1) * hidden_product + head
+    return {"fit": 3.0 * patterns * (k * input_product + per_pattern),
+            "predict": float(states * input_product + patterns * per_pattern)}
+
+
+def matmul_peak(dtype: torch.dtype, size: int = 2048, repeats: int = 5) -> float:
+    """GFLOP/s of a ``size``-square matrix product in ``dtype`` on this process's threads."""
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * size**3 * repeats / (time.perf_counter() - start) / 1e9
 
 
 def literal_algorithm_3(memory, optimizer, patterns, targets) -> float:
@@ -92,6 +128,7 @@ def main() -> None:
     parser.add_argument("--k", type=int, default=3)
     parser.add_argument("--literal-subset", type=int, default=300, help="patterns timed in the literal loop")
     parser.add_argument("--repeats", type=int, default=5, help="timed revision steps (median reported)")
+    parser.add_argument("--precisions", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16"])
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "bench_ere.json"))
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -145,30 +182,52 @@ def main() -> None:
     print(f"  speedup: {batched_rate / literal_rate:.1f}x")
 
     # ---- 2. whole revision step, steady state, default settings (full-epoch fit), with its phases
-    results = {}
-    for encoder in ("identity", "random_projection"):
+    configs = [(e, p) for e in ("identity", "random_projection") for p in args.precisions]
+    revisions, phases = {}, {}
+    warm_up = stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen)
+    for encoder, precision in configs:
         torch.manual_seed(0)
-        revision = EpisodicRewardRevision(EpisodicMemory(args.obs_dim, encoder=encoder), k=args.k)
-        revision(stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen))  # warm-up
-        phases = _instrument(revision)
-        times, finished = [], []
-        for i in range(1, args.repeats + 1):
-            batch = stream_batch(i, args.envs, args.horizon, args.episode_len, args.obs_dim, gen)
+        revision = EpisodicRewardRevision(EpisodicMemory(args.obs_dim, encoder=encoder, precision=precision), k=args.k)
+        revision(warm_up.clone())
+        revisions[encoder, precision], phases[encoder, precision] = revision, _instrument(revision)
+    # every configuration revises the same batches, in turn, batch after batch: a slow phase of the VM hits all
+    times = {c: [] for c in configs}
+    finished, patterns, peaks = [], [], {name: [] for name in args.precisions}
+    for i in range(1, args.repeats + 1):
+        batch = stream_batch(i, args.envs, args.horizon, args.episode_len, args.obs_dim, gen)
+        for name in args.precisions:
+            peaks[name].append(matmul_peak(getattr(torch, name)))
+        for config in configs:
+            _instrument.current = phases[config]
             start = time.perf_counter()
-            out = revision(batch)
-            times.append(time.perf_counter() - start)
-            finished.append(int(out["next", "done"].sum()))
-        split = {name: statistics.median(ts) for name, ts in phases.items()}
-        split["rest"] = statistics.median(times) - sum(split.values())
-        results[encoder] = {"median_s": statistics.median(times), "times_s": times, "phases_median_s": split,
-                            "us_per_frame": 1e6 * statistics.median(times) / steps,
-                            "finished_episodes": finished, "steps_out": out.shape[0],
-                            "fit_steps": "one epoch" if revision.memory.fit_steps is None else revision.memory.fit_steps,
-                            "fit_batch_size": revision.memory.fit_batch_size, "held_steps": revision.held_steps}
+            out = revisions[config](batch.clone())
+            times[config].append(time.perf_counter() - start)
+        finished.append(int(out["next", "done"].sum()))
+        patterns.append(out.shape[0] - max(0, args.k - 2) * finished[-1])  # min(T, T - k + 2) per episode
+    results = {}
+    for config in configs:
+        (encoder, precision), revision, median = config, revisions[config], statistics.median(times[config])
+        split = {name: statistics.median(ts) for name, ts in phases[config].items()}
+        split["rest"] = median - sum(split.values())
+        flops = memory_flops(revision.memory, statistics.median(patterns), out.shape[0] + statistics.median(finished),
+                             args.k)
+        gflops = {phase: flops[phase] / split[phase] / 1e9 for phase in ("fit", "predict")}
+        peak = statistics.median(peaks[precision])
+        results[f"{encoder}/{precision}"] = {
+            "encoder": encoder, "precision": precision, "median_s": median, "times_s": times[config],
+            "phases_median_s": split, "us_per_frame": 1e6 * median / steps,
+            "gflop": {phase: value / 1e9 for phase, value in flops.items()}, "gflop_per_s": gflops,
+            "matmul_peak_gflop_per_s": peak, "speedup_over_float32": statistics.median(
+                a / b for a, b in zip(times[encoder, "float32"], times[config])) if (encoder, "float32") in times else None,
+            "finished_episodes": finished, "steps_out": out.shape[0], "patterns": statistics.median(patterns),
+            "fit_steps": "one epoch" if revision.memory.fit_steps is None else revision.memory.fit_steps,
+            "fit_batch_size": revision.memory.fit_batch_size, "held_steps": revision.held_steps}
         print(f"revision step, {steps} steps [{args.envs}, {args.horizon}], {args.episode_len}-step episodes, "
-              f"encoder={encoder}: median {statistics.median(times):.2f} s over {args.repeats} "
-              f"({1e6 * statistics.median(times) / steps:.0f} us/frame; ~{statistics.median(finished)} episodes "
-              f"finished per batch); phases: " + ", ".join(f"{k} {v:.3f} s" for k, v in split.items()))
+              f"encoder={encoder}, {precision}: median {median:.2f} s over {args.repeats} "
+              f"({1e6 * median / steps:.0f} us/frame; ~{statistics.median(finished)} episodes "
+              f"finished per batch); phases: " + ", ".join(f"{k} {v:.3f} s" for k, v in split.items())
+              + f"; fit {gflops['fit']:.0f} GFLOP/s, predict {gflops['predict']:.0f} GFLOP/s "
+              f"(a {precision} matrix product: {peak:.0f})")
 
     report = {"torch_threads": torch.get_num_threads(), "obs_dim": args.obs_dim, "k": args.k,
               "batch_steps": steps, "episode_len": args.episode_len, "memory_update": memory_update,

@@ -20,7 +20,8 @@ Beside it are each run's median physics share of an iteration (``time/physics_sh
 wall time), its ERE revision time and the age of its trained data.
 
 ``--repeats`` runs the whole set that many times, layouts interleaved, so a slow phase of the VM hits
-every layout; the table gives medians over repeats.
+every layout; the table gives medians over repeats. A ``--methods`` entry may carry overrides after ``@``
+(``ere@memory.precision=bfloat16``): a variant of a method, measured under that whole string.
 
 Run: ``python benchmarks/bench_grid.py`` (about 20 minutes on 2 cores at the defaults; writes
 ``benchmarks/results/bench_grid.json``).
@@ -47,8 +48,9 @@ RESULTS = REPO / "benchmarks" / "results" / "bench_grid.json"
 LAYOUTS = {"parallel_1t": (True, 1), "serial_2t": (False, 2), "parallel_2t": (True, 2)}
 
 
-def train_command(args, method: str, threads: int, run_dir: Path) -> list[str]:
-    return [sys.executable, "-m", "torchrl_ere.train", f"env={args.game}", f"method={method}", "seed=0",
+def train_command(args, variant: str, threads: int, run_dir: Path) -> list[str]:
+    method, *overrides = variant.split("@")
+    return [sys.executable, "-m", "torchrl_ere.train", f"env={args.game}", f"method={method}", *overrides, "seed=0",
             f"victim.spec={args.victim}", f"experiment.total_frames={args.frames}",
             f"experiment.frames_per_batch={args.batch}", f"experiment.games_per_worker={args.games}",
             f"experiment.threads_per_worker={threads}", f"experiment.threads={threads}",
@@ -105,7 +107,7 @@ def describe(stamped: list[tuple[float, dict]], window: tuple[float, float]) -> 
 
 def measure(args, layout: str, work: Path) -> dict:
     together, threads = LAYOUTS[layout]
-    dirs = {m: work / f"{layout}_{m}" for m in args.methods}
+    dirs = {m: work / f"{layout}_{i}_{m.split('@')[0]}" for i, m in enumerate(args.methods)}  # no '=' in a run dir
     for d in dirs.values():
         d.mkdir(parents=True)
     commands = {m: train_command(args, m, threads, dirs[m]) for m in args.methods}

@@ -17,7 +17,8 @@ the methods that do them, for N games in one process at each N in ``--games``:
 
 Per phase: microseconds per frame and share of the batch. The batches measured come after every game
 has played ``--warmup-steps`` steps, so every game is past its first landing and the rates are those
-of whole episodes. ``--set k=v`` passes overrides to the config (e.g. ``experiment.threads=1``).
+of whole episodes. ``--set k=v`` passes overrides to the config (e.g. ``experiment.threads=1``). The
+batches are collected on one torch thread, as training collects them (``training.harness.collected``).
 
 Run: ``python benchmarks/bench_profile.py --games 32 128 512`` (writes
 ``benchmarks/results/bench_profile.json``).
@@ -152,6 +153,7 @@ def profile(n: int, batch: int, warmup_steps: int, measured: int, overrides: lis
     from torchrl_ere import CONFIG_DIR
     from torchrl_ere.training.builders import OBS_KEY, acting_policy, make_collector, make_env, make_normalizer, make_policy
     from torchrl_ere.training.config import register_configs, to_train_config
+    from torchrl_ere.training.harness import collected
 
     register_configs()
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
@@ -170,9 +172,8 @@ def profile(n: int, batch: int, warmup_steps: int, measured: int, overrides: lis
     instrument(clock, collector, policy)
     threads = cfg.experiment.threads_per_worker
     rows, frames = [], 0
-    torch.set_num_threads(cfg.experiment.threads)
     try:
-        for i, data in enumerate(collector):
+        for i, data in enumerate(collected(collector, cfg.experiment.threads)):  # training's torch threads
             if i >= warmup:
                 rows.append(phases(clock, threads))
                 frames += data.numel()

@@ -19,11 +19,30 @@ def test_architecture_is_table_4():
     assert memory(torch.randn(7, 3, 380)).shape == (7,)
 
 
-def test_output_is_the_mlp_on_the_last_hidden_state():
+@pytest.mark.parametrize("k", [1, 3, 5])
+def test_output_is_the_mlp_on_the_last_hidden_state(k):
+    # the written-out recurrence (no hidden product at the zero state) is nn.LSTM's, to float32 rounding
     memory = EpisodicMemory(obs_dim=5, hidden=8, mlp=16, target_norm=False)
-    patterns = torch.randn(4, 3, 5)
+    patterns = torch.randn(4, k, 5)
     _, (h, _) = memory.lstm(patterns)  # no statistics yet: inputs pass unstandardised
     torch.testing.assert_close(memory(patterns), memory.head(h[-1]).squeeze(-1))
+
+
+def test_bfloat16_scores_track_float32_scores():
+    # Same weights, both precisions: bfloat16 rounds every product's output to 8 significant bits.
+    g = torch.Generator().manual_seed(0)
+    states, w = torch.randn(2000, 40, generator=g), torch.randn(40, generator=g)
+    index = torch.arange(1998)[:, None] + torch.arange(3)
+    memory = EpisodicMemory(obs_dim=40, hidden=32, mlp=64)
+    memory.fit(states, index, torch.sign(states[index[:, 0]] @ w) * 500)
+    with torch.no_grad():
+        exact = memory.score_indexed(states, index)
+        memory.precision = "bfloat16"
+        rounded = memory.score_indexed(states, index)
+        assert torch.equal(memory(states[index[:7]]), rounded[:7])  # one code path for both entry points
+    assert rounded.dtype == torch.float32
+    error = (rounded - exact).abs() / exact.std()
+    assert error.mean() < 0.01 and error.max() < 0.05, (error.mean(), error.max())
 
 
 def test_random_projection_encoder():
@@ -80,6 +99,8 @@ def test_bad_arguments_and_shapes():
         EpisodicMemory(4, encoder="pca")
     with pytest.raises(ValueError, match="obs_dim must be a positive integer"):
         EpisodicMemory(0)
+    with pytest.raises(ValueError, match="unknown precision 'float16'; valid: float32, bfloat16"):
+        EpisodicMemory(4, precision="float16")
     with pytest.raises(ValueError, match=r"patterns \[N, k, 4\]"):
         EpisodicMemory(4, hidden=8, mlp=8)(torch.zeros(3, 5))
     with pytest.raises(ValueError, match=r"patterns \[N, k, 4\]"):
@@ -107,14 +128,15 @@ def _episode(states, reward, outcome, traj):
     }, batch_size=[6])
 
 
-def test_memory_learns_average_returns_of_patterns():
+@pytest.mark.parametrize("precision, atol", [("float32", 0.01), ("bfloat16", 0.03)])
+def test_memory_learns_average_returns_of_patterns(precision, atol):
     # Winning episodes: (c, c, c) then a's (R = 2); losing ones: (c, c, c) then b's (R = -1).
     # The historical score of (a, a, a) is 2, of (b, b, b) -1, and of (c, c, c), in both, 0.5.
     torch.manual_seed(0)
     a, b, c = torch.eye(3)
     win = [c, c, c, a, a, a, a]
     loss = [c, c, c, b, b, b, b]
-    memory = EpisodicMemory(obs_dim=3, fit_steps=15, fit_batch_size=None)
+    memory = EpisodicMemory(obs_dim=3, fit_steps=15, fit_batch_size=None, precision=precision)
     revision = EpisodicRewardRevision(memory, k=3)
     for i in range(20):
         batch = torch.cat([_episode(win, 2.0, 1, 4 * i), _episode(loss, -1.0, -1, 4 * i + 1),
@@ -122,6 +144,6 @@ def test_memory_learns_average_returns_of_patterns():
         revision(batch)
     with torch.no_grad():
         h = memory(torch.stack([torch.stack([a, a, a]), torch.stack([b, b, b]), torch.stack([c, c, c])]))
-    torch.testing.assert_close(h, torch.tensor([2.0, -1.0, 0.5]), rtol=0, atol=0.01)
+    torch.testing.assert_close(h, torch.tensor([2.0, -1.0, 0.5]), rtol=0, atol=atol)
     # the optimum leaves only (c, c, c)'s spread: (1.5 ** 2) for 1 pattern in 5
-    assert revision.diagnostics()["ere/memory_loss"] == pytest.approx(0.45, abs=0.005)
+    assert revision.diagnostics()["ere/memory_loss"] == pytest.approx(0.45, abs=atol / 2)

@@ -142,6 +142,7 @@ def test_revision_configs_map_to_modes_and_compose_with_the_objective(fake_zoo):
     ("revision.unfinished=drop", "revision: unknown revision unfinished='drop'; valid: hold, train"),
     ("memory.encoder=pca", "memory: unknown encoder 'pca'"),
     ("memory.fit_steps=-2", "memory: fit_steps must be null"),
+    ("memory.precision=float16", "memory: unknown precision 'float16'; valid: float32, bfloat16"),
     ("objective.name=a2c", "objective.name: unknown objective 'a2c'"),
     ("env.name=Pong", "env: unknown game 'Pong'"),
     ("env.reward=shaped", "env: unknown reward 'shaped'"),

@@ -62,14 +62,20 @@ class MemoryConfig:
     """Patterns per Adam step (null: all patterns of the batch)."""
     lr: float = 1e-3
     """Adam learning rate of the memory (paper: 1e-3)."""
+    precision: str = "float32"
+    """float32, or bfloat16: the memory's arithmetic under autocast, for hardware with native bfloat16 (weights
+    and Adam stay float32): the revision 2.1-2.4x faster on an AVX512-BF16 CPU, scores within 0.3% of their
+    spread on average (docs/speed.md)."""
 
     def __post_init__(self):
         _prefixed("memory", check_memory_args, hidden=self.hidden, mlp=self.mlp, encoder=self.encoder,
-                  proj_dim=self.proj_dim, fit_steps=self.fit_steps, fit_batch_size=self.fit_batch_size, lr=self.lr)
+                  proj_dim=self.proj_dim, fit_steps=self.fit_steps, fit_batch_size=self.fit_batch_size, lr=self.lr,
+                  precision=self.precision)
 
     def make(self, obs_dim: int, *, seed: int = 0) -> EpisodicMemory:
         return EpisodicMemory(obs_dim, hidden=self.hidden, mlp=self.mlp, encoder=self.encoder, proj_dim=self.proj_dim,
-                              fit_steps=self.fit_steps, fit_batch_size=self.fit_batch_size, lr=self.lr, seed=seed)
+                              fit_steps=self.fit_steps, fit_batch_size=self.fit_batch_size, lr=self.lr,
+                              precision=self.precision, seed=seed)
 
 
 #: What the ``memory`` group holds: the LSTM's settings, or a user's class as ``{"_target_": ..., **arguments}``.

@@ -13,11 +13,12 @@ from torch import Tensor, nn
 from torchrl_ere.running_moments import merge_moments
 
 ENCODERS = ("identity", "random_projection")
+PRECISIONS = ("float32", "bfloat16")
 
 
 def check_memory_args(*, obs_dim: int = 1, hidden: int = 1, mlp: int = 1, encoder: str = "identity",
                       proj_dim: int = 1, fit_steps: int | None = None, fit_batch_size: int | None = None,
-                      lr: float = 1e-3) -> None:
+                      lr: float = 1e-3, precision: str = "float32") -> None:
     """Validate :class:`EpisodicMemory`'s arguments (also used by its config, before any build)."""
     for name, value in (("obs_dim", obs_dim), ("hidden", hidden), ("mlp", mlp), ("proj_dim", proj_dim)):
         if not isinstance(value, int) or value < 1:
@@ -30,6 +31,8 @@ def check_memory_args(*, obs_dim: int = 1, hidden: int = 1, mlp: int = 1, encode
         raise ValueError(f"memory: fit_batch_size must be null (all patterns) or an integer >= 1, got {fit_batch_size!r}")
     if not (isinstance(lr, (int, float)) and lr > 0):
         raise ValueError(f"memory: lr must be > 0, got {lr!r}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"memory: unknown precision {precision!r}; valid: {', '.join(PRECISIONS)}")
 
 
 def to_memory(memory: nn.Module, states: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:
@@ -84,6 +87,13 @@ class EpisodicMemory(nn.Module):
     ``encoder="random_projection"`` first multiplies it by a fixed seeded Gaussian ``[D, proj_dim]``
     matrix (NECSA-style).
 
+    ``precision="bfloat16"`` runs the memory's products and its LSTM in bfloat16 under autocast (weights,
+    Adam and the normalisers stay float32), for CPUs and GPUs with native bfloat16 arithmetic; scores differ
+    from float32 ones by about 0.3% of their spread on average. In bfloat16 the LSTM's recurrence is written
+    out (on ``self.lstm``'s weights): a pattern starts from the zero state, so its first step needs no
+    hidden-state product, and :meth:`score_indexed` computes each state's input projection once for the up
+    to k patterns that contain it.
+
     Args:
         obs_dim: state dimension D.
         hidden: LSTM hidden size.
@@ -100,6 +110,7 @@ class EpisodicMemory(nn.Module):
         fit_batch_size: patterns per Adam step, drawn without replacement (``None``: all). Default
             1024, the fastest per pattern of 256 / 1024 / 4096 on 16k-pattern batches here.
         lr: Adam learning rate (paper: 1e-3).
+        precision: ``"float32"`` (default) or ``"bfloat16"`` (see above).
         seed: seed of the random projection matrix and of the minibatch draws (in the ``state_dict``).
 
     Examples:
@@ -125,14 +136,16 @@ class EpisodicMemory(nn.Module):
         fit_steps: int | None = None,
         fit_batch_size: int | None = 1024,
         lr: float = 1e-3,
+        precision: str = "float32",
         seed: int = 0,
     ):
         super().__init__()
         check_memory_args(obs_dim=obs_dim, hidden=hidden, mlp=mlp, encoder=encoder, proj_dim=proj_dim,
-                          fit_steps=fit_steps, fit_batch_size=fit_batch_size, lr=lr)
+                          fit_steps=fit_steps, fit_batch_size=fit_batch_size, lr=lr, precision=precision)
         if not clip > 0:
             raise ValueError(f"EpisodicMemory: clip must be > 0, got {clip!r}")
         self.obs_dim, self.encoder, self.target_norm, self.clip = obs_dim, encoder, target_norm, clip
+        self.precision = precision
         self.obs_stats = _RunningMoments((obs_dim,))
         self.target_stats = _RunningMoments(())
         in_dim = obs_dim
@@ -159,15 +172,14 @@ class EpisodicMemory(nn.Module):
             raise ValueError(
                 f"EpisodicMemory expects patterns [N, k, {self.obs_dim}], got {tuple(patterns.shape)}"
             )
-        _, (h, _) = self.lstm(self._encode(patterns))
-        return self._score(h[-1])
+        with self._autocast():
+            return self._score_encoded(self._encode(patterns))
 
     def score_indexed(self, states: Tensor, index: Tensor, *, chunk: int = 2048) -> Tensor:
         """``self(states[index])`` for patterns given as rows ``index [P, k]`` of a state table.
 
-        Gathered and scored ``chunk`` patterns at a time: the fused LSTM on a cache-sized block of
-        gathered patterns is faster (2.3x here) than unrolling the k positions to share each state's
-        input projection, and the ``[P, k, D]`` gather is never materialised whole.
+        Each state is standardised once (in bfloat16, its input projection too); the LSTM runs ``chunk``
+        patterns at a time on cache-sized blocks gathered from the table, never on all ``[P, k, D]`` at once.
         """
         if states.ndim != 2 or states.shape[-1] != self.obs_dim or index.ndim != 2:
             raise ValueError(
@@ -176,14 +188,48 @@ class EpisodicMemory(nn.Module):
             )
         if index.shape[0] == 0:
             return states.new_zeros(0)
-        return torch.cat([self(states[index[i:i + chunk]]) for i in range(0, index.shape[0], chunk)])
+        with self._autocast():
+            table = self._encode(states)
+            if self.precision == "bfloat16":
+                table = self._input_gates(table)
+                return torch.cat([self._score(self._last_hidden(table[index[i:i + chunk]]))
+                                  for i in range(0, index.shape[0], chunk)])
+            return torch.cat([self._score_encoded(table[index[i:i + chunk]]) for i in range(0, index.shape[0], chunk)])
+
+    def _autocast(self) -> torch.autocast:
+        return torch.autocast(self.obs_stats.mean.device.type, dtype=torch.bfloat16,
+                              enabled=self.precision == "bfloat16")
 
     def _encode(self, x: Tensor) -> Tensor:
         x = self.standardise(x)
         return x @ self.projection.to(x.dtype) if self.encoder == "random_projection" else x
 
+    def _input_gates(self, x: Tensor) -> Tensor:
+        """``[..., in_dim]`` encoded states -> ``[..., 4 * hidden]``: the LSTM's input product and both biases."""
+        return F.linear(x, self.lstm.weight_ih_l0, self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0)
+
+    def _score_encoded(self, x: Tensor) -> Tensor:
+        """``[N, k, in_dim]`` encoded patterns -> their ``[N]`` scores: PyTorch's fused LSTM in float32 (the
+        fastest there), the written-out recurrence in bfloat16 (2-3x faster there than the fused one)."""
+        if self.precision == "bfloat16":
+            return self._score(self._last_hidden(self._input_gates(x)))
+        _, (h, _) = self.lstm(x)
+        return self._score(h[-1])
+
+    def _last_hidden(self, gates: Tensor) -> Tensor:
+        """The LSTM's last hidden state ``[N, hidden]`` over ``[N, k, 4 * hidden]`` input gates, from the zero
+        state (PyTorch's gate order i, f, g, o)."""
+        i, _, g, o = gates[:, 0].chunk(4, dim=-1)
+        cell = i.sigmoid() * g.tanh()
+        hidden = o.sigmoid() * cell.tanh()
+        for t in range(1, gates.shape[1]):
+            i, f, g, o = (gates[:, t] + F.linear(hidden, self.lstm.weight_hh_l0)).chunk(4, dim=-1)
+            cell = f.sigmoid() * cell + i.sigmoid() * g.tanh()
+            hidden = o.sigmoid() * cell.tanh()
+        return hidden
+
     def _score(self, hidden: Tensor) -> Tensor:
-        score = self.head(hidden).squeeze(-1)
+        score = self.head(hidden).squeeze(-1).float()
         if self.target_norm and self.target_stats.count.item() > 0:
             score = score * self.target_stats.std(1e-3).to(score.dtype) + self.target_stats.mean.to(score.dtype)
         return score
@@ -206,9 +252,13 @@ class EpisodicMemory(nn.Module):
         draws = torch.rand(repeats, p, generator=self._generator).argsort(dim=1).reshape(-1)
         draws = draws[: steps * size].reshape(steps, size).to(states.device)
         targets = targets.to(states.dtype)
+        with self._autocast():
+            encoded = self._encode(states)  # the normalisers are fixed for the epoch: each state once
         with torch.enable_grad():
             for batch in draws:
-                loss = F.mse_loss(self(states[index[batch]]), targets[batch])
+                with self._autocast():
+                    scores = self._score_encoded(encoded[index[batch]])
+                loss = F.mse_loss(scores, targets[batch])
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 self.optimizer.step()
