@@ -81,10 +81,9 @@ def _instrument(revision: EpisodicRewardRevision) -> dict[str, list[float]]:
 def memory_flops(memory: EpisodicMemory, patterns: int, states: int, k: int) -> dict[str, float]:
     """FLOPs of the LSTM's and the head's products in one epoch's fit (forward + backward) and in one
     prediction, over ``patterns`` patterns of ``k`` states from a table of ``states`` states, as
-    :class:`EpisodicMemory` computes them: in
-    float32 PyTorch's fused LSTM (input and hidden product at every position of every pattern); in bfloat16
-    the written-out one (no hidden product at the zero state, and in the prediction the input product
-    once per state)."""
+    :class:`EpisodicMemory` computes them: in float32 PyTorch's fused LSTM (input and hidden product at every
+    position of every pattern); in bfloat16 the written-out one (no hidden product at the zero state, and in
+    the prediction the input product once per state)."""
     lstm, (first, _, last) = memory.lstm, memory.head
     gates = 4 * lstm.hidden_size
     input_product, hidden_product = 2 * lstm.input_size * gates, 2 * lstm.hidden_size * gates

@@ -21,11 +21,12 @@ def test_architecture_is_table_4():
 
 @pytest.mark.parametrize("k", [1, 3, 5])
 def test_output_is_the_mlp_on_the_last_hidden_state(k):
-    # the written-out recurrence (no hidden product at the zero state) is nn.LSTM's, to float32 rounding
     memory = EpisodicMemory(obs_dim=5, hidden=8, mlp=16, target_norm=False)
     patterns = torch.randn(4, k, 5)
     _, (h, _) = memory.lstm(patterns)  # no statistics yet: inputs pass unstandardised
     torch.testing.assert_close(memory(patterns), memory.head(h[-1]).squeeze(-1))
+    # bfloat16's written-out recurrence (no hidden product at the zero state), run in float32, is nn.LSTM's
+    torch.testing.assert_close(memory._last_hidden(memory._input_gates(patterns)), h[-1])
 
 
 def test_bfloat16_scores_track_float32_scores():
@@ -39,7 +40,8 @@ def test_bfloat16_scores_track_float32_scores():
         exact = memory.score_indexed(states, index)
         memory.precision = "bfloat16"
         rounded = memory.score_indexed(states, index)
-        assert torch.equal(memory(states[index[:7]]), rounded[:7])  # one code path for both entry points
+        # both entry points agree (to bfloat16 rounding: another CPU may block the products otherwise)
+        torch.testing.assert_close(memory(states[index[:7]]), rounded[:7], rtol=0, atol=0.01 * exact.std().item())
     assert rounded.dtype == torch.float32
     error = (rounded - exact).abs() / exact.std()
     assert error.mean() < 0.01 and error.max() < 0.05, (error.mean(), error.max())
