@@ -54,28 +54,33 @@ def stream_batch(index: int, envs: int, horizon: int, episode_len: int, obs_dim:
     }, batch_size=[envs, horizon])
 
 
-def _instrument(revision: EpisodicRewardRevision) -> dict[str, list[float]]:
-    """Time the revision's components on every call (episode assembly, patterns, fit, predict). Patterns
-    are timed module-wide, into the phases of the revision last named in ``_instrument.current``."""
-    import torchrl_ere.ere.revision as module
+class PhaseTimer:
+    """Times revisions' components on every call (episode assembly, patterns, fit, predict), one dict of
+    phase lists per attached revision. ``pattern_index`` is a module function, wrapped once for all: it
+    times into the phases of the revision named in :attr:`current`."""
 
-    phases: dict[str, list[float]] = {"assemble": [], "patterns": [], "fit": [], "predict": []}
+    def __init__(self):
+        import torchrl_ere.ere.revision as module
 
-    def timed(name, fn, into=None):
+        self.current: dict[str, list[float]] | None = None
+        module.pattern_index = self._timed("patterns", module.pattern_index)
+
+    def _timed(self, name, fn, into=None):
         def wrapper(*a, **k):
             t0 = time.perf_counter()
             out = fn(*a, **k)
-            (into or _instrument.current)[name].append(time.perf_counter() - t0)
+            phases = into if into is not None else self.current
+            if phases is not None:
+                phases[name].append(time.perf_counter() - t0)
             return out
         return wrapper
 
-    revision.assembler.split_rows = timed("assemble", revision.assembler.split_rows, phases)
-    revision.memory.fit = timed("fit", revision.memory.fit, phases)
-    revision.score = timed("predict", revision.score, phases)
-    if not hasattr(_instrument, "current"):
-        module.pattern_index = timed("patterns", module.pattern_index)
-    _instrument.current = phases
-    return phases
+    def attach(self, revision: EpisodicRewardRevision) -> dict[str, list[float]]:
+        phases: dict[str, list[float]] = {"assemble": [], "patterns": [], "fit": [], "predict": []}
+        revision.assembler.split_rows = self._timed("assemble", revision.assembler.split_rows, phases)
+        revision.memory.fit = self._timed("fit", revision.memory.fit, phases)
+        revision.score = self._timed("predict", revision.score, phases)
+        return phases
 
 
 def memory_flops(memory: EpisodicMemory, patterns: int, states: int, k: int) -> dict[str, float]:
@@ -182,13 +187,13 @@ def main() -> None:
 
     # ---- 2. whole revision step, steady state, default settings (full-epoch fit), with its phases
     configs = [(e, p) for e in ("identity", "random_projection") for p in args.precisions]
-    revisions, phases = {}, {}
+    revisions, phases, timer = {}, {}, PhaseTimer()
     warm_up = stream_batch(0, args.envs, args.horizon, args.episode_len, args.obs_dim, gen)
     for encoder, precision in configs:
         torch.manual_seed(0)
         revision = EpisodicRewardRevision(EpisodicMemory(args.obs_dim, encoder=encoder, precision=precision), k=args.k)
         revision(warm_up.clone())
-        revisions[encoder, precision], phases[encoder, precision] = revision, _instrument(revision)
+        revisions[encoder, precision], phases[encoder, precision] = revision, timer.attach(revision)
     # every configuration revises the same batches, in turn, batch after batch: a slow phase of the VM hits all
     times = {c: [] for c in configs}
     finished, patterns, peaks = [], [], {name: [] for name in args.precisions}
@@ -197,7 +202,7 @@ def main() -> None:
         for name in args.precisions:
             peaks[name].append(matmul_peak(getattr(torch, name)))
         for config in configs:
-            _instrument.current = phases[config]
+            timer.current = phases[config]
             start = time.perf_counter()
             out = revisions[config](batch.clone())
             times[config].append(time.perf_counter() - start)
