@@ -189,7 +189,7 @@ def test_config_errors_are_one_line_without_hydras_search_path(capsys, monkeypat
     line = error_line(capsys, train.main, f"hydra.run.dir={tmp_path / 'run'}")  # the main job, with no zoo
     assert "TORCHRL_ERE_ZOO is not set" in line and "victim=zero" in line, line
     # Hydra skips a missing option of an optional group (method, sweep): it would train the default method.
-    assert "method=nppo: method has no option 'nppo' (did you mean 'ppo'?); its options: ere, ere_fresh, guo" in \
+    assert "method=nppo: method has no option 'nppo' (did you mean 'ppo'?); its options: ere, ere_fresh, ere_heldout, guo" in \
         error_line(capsys, train.main, "victim=zero", "method=nppo")
     assert "sweep has no option 'tabel8' (did you mean 'table8'?)" in error_line(capsys, sweeps.main, "sweep=tabel8")
 
@@ -296,7 +296,7 @@ def test_help_works_for_every_command(command, tmp_path):
         if command == "torchrl_ere.train":
             assert list(listed) == ["env", "victim", "revision", "memory", "objective", "ppo", "logger", "experiment",
                                     "method", "sweep"]
-            assert listed["method"] == "ere, ere_fresh, guo, necsa, ppo, wu" and "jsonl" in listed["logger"]
+            assert listed["method"] == "ere, ere_fresh, ere_heldout, guo, necsa, outcome_shaping, ppo, wu" and "jsonl" in listed["logger"]
         else:
             assert listed == {"opponents": "dual, single", "objective": "ppo", "ppo": "default",
                               "logger": "csv, jsonl, tensorboard, wandb", "experiment": "default, gpu, paper, smoke"}

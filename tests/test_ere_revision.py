@@ -495,3 +495,57 @@ def test_warns_once_when_every_episode_is_a_tie():
         decisive(batch(1, 1, 0))  # one win among the ties: the env reports outcomes
         decisive(batch(2 * TIE_WARNING_EPISODES, 0, 10_000))
     assert not caught
+
+
+def test_scoring_before_fit_scores_with_the_memory_earlier_batches_left_then_fits_the_same():
+    """The held-out control: h = M(P) with M as it was before this batch; the fit is the method's, unchanged."""
+    def memory():
+        torch.manual_seed(0)
+        return EpisodicMemory(1, hidden=8, mlp=8, fit_steps=3, fit_batch_size=None)
+
+    method, heldout = memory(), memory()
+    for m in (method, heldout):  # one earlier batch, so that M is neither at its init nor fitted on this batch
+        EpisodicRewardRevision(m, k=3)(four_episodes()[:7])
+    patterns = torch.tensor([[-4, 1, 2], [1, 2, 3], [2, 3, 4], [-1, -2, -3], [-2, -3, -4], [5, 6, 7],
+                             [10, 10, 10], [10, 10, 10]], dtype=torch.float32).unsqueeze(-1)
+    with torch.no_grad():
+        expected = heldout(patterns)
+    out = EpisodicRewardRevision(heldout, k=3, eps=0.5, scoring="before_fit")(four_episodes())
+    fitted = EpisodicRewardRevision(method, k=3, eps=0.5)(four_episodes())
+    steps = [0, 1, 2, 4, 5, 7, 9, 10]
+    torch.testing.assert_close(out["ere", "h_score"].squeeze(-1)[steps], expected, rtol=0, atol=1e-6)
+    assert not torch.allclose(out["ere", "h_score"], fitted["ere", "h_score"])
+    assert all(torch.equal(a, b) for a, b in zip(method.parameters(), heldout.parameters()))
+    revised = out["ere", "revised"].squeeze(-1)
+    change = (out["next", "reward"] - out["next", "reward_env"]).squeeze(-1)
+    torch.testing.assert_close(change[revised], 0.5 * out["ere", "delta"].squeeze(-1)[revised], rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="unknown revision scoring='later'"):
+        EpisodicRewardRevision(FixedScore(lambda p: p.sum((1, 2))), scoring="later")
+
+
+def test_outcome_shaping_adds_eps_to_won_steps_and_takes_it_from_lost_ones():
+    from torchrl_ere.ere import OutcomeShaping
+
+    out = OutcomeShaping(eps=0.25)(four_episodes())  # A win, B loss, C tie, D loss
+    env = [1, 0, 0, 2, 0, 0, -3, 1, 1, 0, 0, 0]
+    shift = [0.25] * 4 + [-0.25] * 3 + [0] * 2 + [-0.25] * 3
+    assert out["next", "reward"].squeeze(-1).tolist() == [e + s for e, s in zip(env, shift)]
+    assert out["next", "reward_env"].squeeze(-1).tolist() == env
+    assert out["ere", "delta"].squeeze(-1).tolist() == [1] * 4 + [-1] * 3 + [0] * 2 + [-1] * 3
+    assert out["ere", "revised"].squeeze(-1).tolist() == [True] * 7 + [False] * 2 + [True] * 3
+    assert not out["ere", "h_score"].any()
+    # an episode cut across batches is held, then shaped whole, as ERE's are
+    shaping = OutcomeShaping(eps=0.25)
+    first = shaping(four_episodes()[:10])
+    assert first.shape[0] == 9 and shaping.held_steps == 1
+    rest = shaping(four_episodes()[10:])
+    assert torch.equal(torch.cat([first, rest])["next", "reward"], out["next", "reward"])
+    assert shaping.diagnostics()["ere/eps_residual_max"] == 0.0
+    fresh = OutcomeShaping(eps=0.25)
+    fresh.load_state_dict(shaping.state_dict())
+    assert fresh.held_steps == 0 and "memory" not in repr(fresh)
+    for bad in ({"k": 3}, {"mode": "two_case"}):
+        with pytest.raises(TypeError, match="OutcomeShaping takes no"):
+            OutcomeShaping(**bad)
+    with pytest.raises(ValueError, match="revision coefficient eps must be a finite number >= 0"):
+        OutcomeShaping(eps=-1.0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -109,3 +110,22 @@ def test_resume_continues_to_the_same_frame_count_with_the_revision_state(zoo_di
     # A finished run resumed again has nothing left to do.
     again = train(config(*overrides, "resume=true"), tmp_path)
     assert again["frames"] == 1500 and len(read_metrics(tmp_path / "metrics.jsonl")) == 3
+
+
+@pytest.mark.zoo
+def test_the_two_controls_train_against_a_zoo_victim(zoo_dir, tmp_path):
+    """method=outcome_shaping: every trained step of a finished episode moved by +-eps with its outcome, no memory
+    in the checkpoint; method=ere_heldout: ERE's outputs, the memory fitted."""
+    train(config(*TINY, "method=outcome_shaping", "revision.eps=0.5", f"victim.zoo_dir={zoo_dir}"), tmp_path / "shaping")
+    rows = read_metrics(tmp_path / "shaping" / "metrics.jsonl")
+    shaped = [r for r in rows if r["ere/episodes"] > 0]  # 2 games x 500 steps: the first batch may finish none
+    assert len(rows) == 2 and shaped and not any("ere/memory_loss" in r for r in rows)
+    for r in shaped:
+        assert r["ere/eps_residual_max"] <= 1e-6 and r["ere/unrevised_change_absmax"] in (None, 0)  # None: no tie
+        assert r["ere/revised_frac"] == pytest.approx(1 - r["ere/tie_steps"] / r["train/trained_frames"])
+    state = load_checkpoint(tmp_path / "shaping")
+    assert not any(key.startswith("memory.") for key in state["revision_state"])
+    train(config(*TINY, "method=ere_heldout", f"victim.zoo_dir={zoo_dir}"), tmp_path / "heldout")
+    rows = read_metrics(tmp_path / "heldout" / "metrics.jsonl")
+    assert len(rows) == 2 and math.isfinite(rows[-1]["ere/memory_loss"]) and "ere/delta_abs_mean" in rows[-1]
+    assert load_checkpoint(tmp_path / "heldout")["config"]["revision"]["scoring"] == "before_fit"

@@ -134,6 +134,32 @@ def test_revision_configs_map_to_modes_and_compose_with_the_objective(fake_zoo):
     assert (fresh.revision.unfinished, fresh.objective.name, method_name(fresh)) == ("train", "ppo", "ere_fresh")
 
 
+def test_the_two_controls_compose_as_methods(fake_zoo):
+    """method=ere_heldout: ERE scoring before its fit; method=outcome_shaping: a constant by outcome, no memory;
+    each refuses the keys it does not read."""
+    from torchrl_ere.ere import EpisodicRewardRevision, OutcomeShaping
+    from torchrl_ere.training.config import method_name
+
+    heldout = to_train_config(composed("method=ere_heldout"))
+    revision = heldout.revision.make(4, heldout.memory)
+    assert isinstance(revision, EpisodicRewardRevision) and revision.scoring == "before_fit"
+    assert (revision.mode, revision.eps, method_name(heldout)) == ("two_case", 0.1, "ere_heldout")
+    shaping = to_train_config(composed("method=outcome_shaping"))
+    revision = shaping.revision.make(4, shaping.memory)
+    assert isinstance(revision, OutcomeShaping) and (revision.eps, revision.unfinished) == (0.15, "hold")
+    assert method_name(shaping) == "outcome_shaping" and not shaping.revision.learns_memory
+    assert to_train_config(composed("method=outcome_shaping", "revision.eps=0.3")).revision.eps == 0.3
+    from torchrl_ere.composition import compose
+
+    for unread in ("revision.k=5", "revision.scoring=before_fit", "memory.hidden=8"):
+        with pytest.raises(ValueError, match=f"{unread}: revision mode 'outcome_shaping' does not use"):
+            compose(["method=outcome_shaping", unread])
+    with pytest.raises(ValueError, match="revision mode 'necsa' does not use revision.scoring"):
+        compose(["method=necsa", "revision.scoring=before_fit"])
+    with pytest.raises(ValueError, match="unknown revision scoring='after'; valid: after_fit, before_fit"):
+        to_train_config(composed("revision.scoring=after"))
+
+
 @pytest.mark.parametrize("override, message", [
     ("revision.k=0", "revision: pattern length k must be an integer >= 1"),
     ("revision.eps=-0.1", "revision: revision coefficient eps must be a finite number >= 0"),

@@ -4,7 +4,8 @@ Knows nothing about MuJoCo or the games: it reads observations, rewards, done fl
 trajectory ids from collected TensorDicts. One module per job: ``patterns`` (k-step windows),
 ``episodes`` (whole episodes out of batches), ``memory`` (M and its fit), ``feedback`` (Eq. 3-5),
 ``revision`` (the transforms and the memory's contract), ``outcome`` (the outcome from a Gym env's
-``info``), ``necsa`` (NECSA's tabular memory and its revision, the Table 8 baseline), ``config`` (the Hydra
+``info``), ``necsa`` (NECSA's tabular memory and its revision, the Table 8 baseline), ``shaping`` (plain outcome
+shaping, a control without a memory), ``config`` (the Hydra
 groups ``revision`` and ``memory``), ``diagnostics`` (the memory's accuracy on episodes it was not fitted on),
 ``collector`` (a collector that yields revised batches).
 
@@ -34,6 +35,7 @@ from torchrl_ere.ere.outcome import OutcomeInfoReader
 from torchrl_ere.ere.patterns import extract_patterns
 from torchrl_ere.ere.revision import (ERE_KEYS, EpisodicRewardRevision, FixedScore, PatternMemory, RewardRevision,
                                      has_steps)
+from torchrl_ere.ere.shaping import OutcomeShaping
 
 __all__ = [
     "ERE_KEYS",
@@ -45,6 +47,7 @@ __all__ = [
     "NecsaMemory",
     "NecsaRevision",
     "OutcomeInfoReader",
+    "OutcomeShaping",
     "PatternMemory",
     "RevisedCollector",
     "RevisionConfig",

@@ -31,6 +31,7 @@ from torchrl_ere.ere.memory import EpisodicMemory, check_memory_args
 from torchrl_ere.ere.necsa import NecsaMemory, NecsaRevision, check_necsa_args
 from torchrl_ere.ere.revision import (REVISION_MODES, EpisodicRewardRevision, PatternMemory, RewardRevision,
                                      check_revision_args)
+from torchrl_ere.ere.shaping import OutcomeShaping
 
 CONFIG_MODES = ("none", *REVISION_MODES)
 """The config's revision modes: a transform's, or ``none`` (no revision at all: PPO)."""
@@ -174,18 +175,22 @@ class RevisionConfig:
     mode: str = "two_case"
     """two_case (ERE), all_case / historical_score (ablations), memory_only (a control: the memory learns, no
     reward changes), none (no revision: Gleave et al.'s PPO), necsa (NECSA's table and unconditional revision,
-    settings in ``necsa``; the ``memory`` group is not used)."""
+    settings in ``necsa``; the ``memory`` group is not used), outcome_shaping (a control: r += eps * outcome on
+    every step of a finished episode, no memory)."""
     k: int = 3
     """Pattern length in states; k=1 is the 'state' ablation."""
     group_size: int = 100
     """n, the episodes per group of the running mean of episode returns (Eq. 4)."""
     eps: float = 0.1
-    """Revision strength (Eq. 3)."""
+    """Revision strength (Eq. 3); with outcome_shaping, the constant added per step."""
     pad: Optional[str] = None
     """null (steps without a full pattern stay unrevised) or edge (repeat the final state)."""
     unfinished: str = "hold"
     """Steps of episodes still running at a batch's end: hold (train them once their episode finished, revised;
     the method) or train (train them now with the env reward, as fresh as PPO's; revise the rest when it ends)."""
+    scoring: str = "after_fit"
+    """When the memory scores a batch: after_fit (with the memory just fitted on it: Algorithm 1, the method) or
+    before_fit (with the memory earlier batches left: held-out scores, a control)."""
     necsa: NecsaConfig = field(default_factory=NecsaConfig)
     """NECSA's settings, read when mode=necsa."""
     _target_: Optional[str] = None
@@ -196,7 +201,8 @@ class RevisionConfig:
         if self.mode not in CONFIG_MODES:
             raise ValueError(f"revision: unknown revision mode {self.mode!r}; valid: {', '.join(CONFIG_MODES)}")
         _prefixed("revision", check_revision_args, k=self.k, group_size=self.group_size, eps=self.eps,
-                  mode=None if self.mode == "none" else self.mode, pad=self.pad, unfinished=self.unfinished)
+                  mode=None if self.mode == "none" else self.mode, pad=self.pad, unfinished=self.unfinished,
+                  scoring=self.scoring)
         if self.mode == "necsa" and self.pad is not None:
             raise ValueError("revision: mode=necsa takes whole k-step windows only, pad must be null")
         if self._target_ is not None:
@@ -204,7 +210,7 @@ class RevisionConfig:
 
     def revision_class(self) -> type[RewardRevision]:
         """The class :meth:`make` builds: ``_target_``'s, checked to specialise the mode's, or the mode's."""
-        base = NecsaRevision if self.mode == "necsa" else EpisodicRewardRevision
+        base = {"necsa": NecsaRevision, "outcome_shaping": OutcomeShaping}.get(self.mode, EpisodicRewardRevision)
         if self._target_ is None:
             return base
         cls = imported("revision._target_", self._target_)
@@ -219,16 +225,19 @@ class RevisionConfig:
 
     @property
     def learns_memory(self) -> bool:
-        """Whether the revision scores with the ``memory`` group's learnt memory (not: no revision, NECSA's table)."""
-        return self.mode not in ("none", "necsa")
+        """Whether the revision scores with the ``memory`` group's learnt memory (not: no revision, NECSA's table,
+        outcome shaping)."""
+        return self.mode not in ("none", "necsa", "outcome_shaping")
 
     def ignored(self) -> tuple[str, ...]:
         """The groups and keys this revision does not read: setting one is a mistake (the composition refuses it)."""
         if self.mode == "none":
-            return ("memory", *(f"revision.{key}" for key in ("k", "group_size", "eps", "pad", "unfinished", "necsa",
-                                                                 "_target_")))
+            return ("memory", *(f"revision.{key}" for key in ("k", "group_size", "eps", "pad", "unfinished", "scoring",
+                                                                 "necsa", "_target_")))
         if self.mode == "necsa":
-            return ("memory", "revision.group_size", "revision.pad")
+            return ("memory", "revision.group_size", "revision.pad", "revision.scoring")
+        if self.mode == "outcome_shaping":
+            return ("memory", *(f"revision.{key}" for key in ("k", "group_size", "pad", "scoring", "necsa")))
         return ("revision.necsa",)
 
     def make(self, obs_dim: int, memory: MemorySettings, *, seed: int = 0,
@@ -240,5 +249,7 @@ class RevisionConfig:
         if self.mode == "necsa":
             return cls(self.necsa.make(obs_dim, action_dim, seed=seed), k=self.k, eps=self.eps, scale=self.necsa.scale,
                        action_key="action" if self.necsa.action else None, unfinished=self.unfinished)
+        if self.mode == "outcome_shaping":
+            return cls(eps=self.eps, unfinished=self.unfinished)
         return cls(make_memory(memory, obs_dim, seed=seed), k=self.k, group_size=self.group_size, eps=self.eps,
-                   mode=self.mode, pad=self.pad, unfinished=self.unfinished)
+                   mode=self.mode, pad=self.pad, unfinished=self.unfinished, scoring=self.scoring)

@@ -25,7 +25,12 @@ from torchrl_ere.ere.feedback import MODES, OUTCOME_CONDITIONED, GroupMean, chec
 from torchrl_ere.ere.memory import to_memory
 from torchrl_ere.ere.patterns import PatternIndex, check_pattern_args, pattern_index
 
-REVISION_MODES = (*MODES, "necsa")
+REVISION_MODES = (*MODES, "necsa", "outcome_shaping")
+SCORING = ("after_fit", "before_fit")
+"""When ERE scores a batch's patterns: ``after_fit``, with the memory just fitted on that batch (Algorithm 1,
+the method: a score is partly the pattern's own episode return, learnt in-sample); ``before_fit``, with the
+memory as earlier batches left it (held-out scores: a control that says how much of ERE's signal is
+in-sample). The fit happens either way."""
 UNFINISHED = ("hold", "train")
 """What happens to the steps of episodes still running at the end of a batch: ``hold`` them until their
 episode finishes, then train them revised (the method); or ``train`` them now with the env reward."""
@@ -40,7 +45,7 @@ _ENV_ERR = (
 
 
 def check_revision_args(*, k: int = 3, group_size: int | None = 100, eps: float = 0.1, mode: str | None = "two_case",
-                        pad: str | None = None, unfinished: str = "hold") -> None:
+                        pad: str | None = None, unfinished: str = "hold", scoring: str = "after_fit") -> None:
     """Validate a revision's arguments: the one check, run where a value enters (the config when it is read,
     a constructor when it is called); ``group_size=None``: a revision without groups (NECSA); ``mode=None``:
     the config's ``none``, checked by the config."""
@@ -49,6 +54,8 @@ def check_revision_args(*, k: int = 3, group_size: int | None = 100, eps: float 
         raise ValueError(f"unknown revision mode {mode!r}; valid: {', '.join(REVISION_MODES)}")
     if unfinished not in UNFINISHED:
         raise ValueError(f"unknown revision unfinished={unfinished!r}; valid: {', '.join(UNFINISHED)}")
+    if scoring not in SCORING:
+        raise ValueError(f"unknown revision scoring={scoring!r}; valid: {', '.join(SCORING)}")
     if group_size is not None:
         check_group_size(group_size)
     if not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps < 0:
@@ -147,7 +154,7 @@ class RewardRevision(Transform):
         check_revision_args(k=k, group_size=group_size, eps=eps, mode=mode, pad=pad, unfinished=unfinished)
         if mode not in self.modes:
             raise ValueError(f"{name} does not implement mode {mode!r} (valid: {', '.join(self.modes)}); "
-                             "mode 'necsa' is NecsaRevision(NecsaMemory(...))")
+                             "mode 'necsa' is NecsaRevision(NecsaMemory(...)), mode 'outcome_shaping' OutcomeShaping(eps)")
         reward_key, observation_key = unravel_key(reward_key), unravel_key(observation_key)
         if next_observation_key is None:
             obs = observation_key if isinstance(observation_key, tuple) else (observation_key,)
@@ -428,7 +435,8 @@ class EpisodicRewardRevision(RewardRevision):
 
     For every episode that finishes in a batch, in finishing order: extract its k-step patterns, fit
     the memory on (patterns, R_e) (R_e = undiscounted sum of the environment reward), predict
-    h = M(p) with the updated memory, compute the group mean Rbar (Eq. 4) and the feedback
+    h = M(p) with the updated memory (``scoring="before_fit"``: with the memory before this fit), compute the
+    group mean Rbar (Eq. 4) and the feedback
     delta = h - Rbar (Eq. 5), and revise the reward of each pattern's initial step (Eq. 3, ``mode``).
     All finished episodes of a batch are processed together; the group bookkeeping stays exact per
     episode, and the memory's ``fit`` takes its minibatch Adam steps over all their patterns (the
@@ -464,6 +472,8 @@ class EpisodicRewardRevision(RewardRevision):
         eps: revision coefficient epsilon (>= 0).
         mode: ``"two_case"`` (the method), ``"all_case"``, ``"historical_score"`` or ``"memory_only"``
             (the memory learns and scores, no reward changes).
+        scoring: ``"after_fit"`` (the method) or ``"before_fit"`` (held-out scores, a control); see
+            :data:`SCORING`.
 
     Keyword Args:
         reward_key, outcome_key, done_key, traj_key: where to read the env reward ([..., 1]),
@@ -498,13 +508,15 @@ class EpisodicRewardRevision(RewardRevision):
     modes = MODES
 
     def __init__(self, memory: PatternMemory, k: int = 3, group_size: int = 100, eps: float = 0.1,
-                 mode: str = "two_case", **keys):
+                 mode: str = "two_case", scoring: str = "after_fit", **keys):
         if not (isinstance(memory, nn.Module) and isinstance(memory, PatternMemory)):
             raise TypeError(f"EpisodicRewardRevision: memory must be an nn.Module implementing PatternMemory "
                             f"(fit(states, index, targets) and score_indexed(states, index)), got {type(memory).__name__}; "
                             "a fixed scoring module is FixedScore(module)")
+        check_revision_args(scoring=scoring)
         super().__init__(memory, k=k, eps=eps, mode=mode, group_size=group_size, **keys)
         self.group = GroupMean(group_size)
+        self.scoring = scoring
 
     @property
     def coefficient(self) -> float:
@@ -515,12 +527,15 @@ class EpisodicRewardRevision(RewardRevision):
         return self.mode in OUTCOME_CONDITIONED
 
     def _feedback(self, idx: PatternIndex, returns: Tensor, outcome: Tensor, reward: Tensor):
-        """Fit M, predict h, group mean and delta (Eq. 4-5), revise (Eq. 3)."""
+        """Fit M and predict h (in the order ``scoring`` says), group mean and delta (Eq. 4-5), revise (Eq. 3)."""
         layout, step = idx.layout, idx.step
         n, device = reward.shape[0], reward.device
         targets = returns[layout.episode[step]]
+        if self.scoring == "before_fit":
+            h = self.score(idx.states, idx.index).to(device)
         loss = self.memory.fit(idx.states, idx.index, targets) if step.numel() else None
-        h = self.score(idx.states, idx.index).to(device)
+        if self.scoring == "after_fit":
+            h = self.score(idx.states, idx.index).to(device)
         group_mean = self.group(returns)
         delta = h.to(torch.float64) - group_mean[layout.episode[step]]
         h_step = torch.zeros(n, dtype=torch.float64, device=device)
@@ -550,5 +565,6 @@ class EpisodicRewardRevision(RewardRevision):
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(k={self.k}, group_size={self.group.group_size}, eps={self.eps}, "
-            f"mode={self.mode!r}, unfinished={self.unfinished!r}, held_steps={self.held_steps})"
+            f"mode={self.mode!r}, scoring={self.scoring!r}, unfinished={self.unfinished!r}, "
+            f"held_steps={self.held_steps})"
         )
