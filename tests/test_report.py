@@ -168,6 +168,9 @@ def test_report_without_matplotlib_writes_tables_and_says_how(tmp_path, monkeypa
     assert report.main([str(tmp_path)]) == 0
     out = capsys.readouterr().out.splitlines()
     assert (tmp_path / "report.md").is_file() and (tmp_path / "report.csv").is_file()
+    record = json.loads((tmp_path / "provenance.json").read_text())  # what wrote the tables
+    assert record["command"] == f"python -m torchrl_ere.report {tmp_path}" and "sha" in record["commit"]
+    assert {"platform", "cpus"} <= set(record["machine"]) and "torch" in record["packages"]
     assert not (tmp_path / "win_rate.png").exists()
     assert out[-1] == 'plots skipped: matplotlib is not installed; get them with pip install "torchrl_ere[report]"'
 
@@ -354,7 +357,8 @@ def test_each_saved_file_is_read_once_per_run(tmp_path, monkeypatch, capsys):
     read_text = Path.read_text
 
     def counted(path, *args, **kwargs):
-        reads[path.relative_to(tmp_path).as_posix()] += 1
+        if path.is_relative_to(tmp_path):  # the runs' files (the provenance reads package metadata too)
+            reads[path.relative_to(tmp_path).as_posix()] += 1
         return read_text(path, *args, **kwargs)
 
     monkeypatch.setattr(Path, "read_text", counted)

@@ -4,7 +4,8 @@ Writes ``report.md`` (the paper's tables: rows = games, columns = methods or set
 +- std over seeds of the best and of the final win / non-loss rate with the seeds and frames; then one
 row per configuration), ``report.csv`` and ``report_cells.csv`` (the same numbers) and
 ``win_rate.png`` / ``non_loss_rate.png`` (a panel per game, mean +- std over seeds, as its Figures 2
-and 11), and prints the tables. Several folders (e.g. one sweep per game) make one report, with ``--out``.
+and 11), and prints the tables; ``provenance.json`` records the command, commit, machine and packages that
+wrote them. Several folders (e.g. one sweep per game) make one report, with ``--out``.
 The ``report`` extra has what it needs: pandas for the tables, matplotlib for the plots (skipped without).
 A folder of victim-retraining runs (``python -m torchrl_ere.retrain``) and ``evaluate masking=true``
 results gets the defense report instead: ``table7.md`` / ``table7.csv``, ``figure3.png`` and
@@ -14,9 +15,11 @@ results gets the defense report instead: ``table7.md`` / ``table7.csv``, ``figur
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from torchrl_ere.cli import check_writable, plain_text, user_errors
+from torchrl_ere.provenance import provenance, write_json
 from torchrl_ere.defense.aggregation import has_defense_results, write_defense_report
 from torchrl_ere.training.aggregation import PLOTS_HINT, find_runs, report_markdown, require_pandas, write_report
 
@@ -37,6 +40,9 @@ def main(argv: list[str] | None = None) -> int:
         runs = find_runs(args.runs)  # no folder, or no runs in it
         check_writable(args.out or args.runs[0], "output folder")
         paths = write_report(args.runs, args.out, runs)
+        out = Path(args.out or args.runs[0])
+        paths["provenance"] = write_json(out / "provenance.json", provenance(["python", "-m", "torchrl_ere.report",
+                                                                             *(argv if argv is not None else sys.argv[1:])]))
     print(report_markdown(runs))
     for name, path in paths.items():
         print(f"{name}: {path}")
