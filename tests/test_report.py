@@ -415,3 +415,26 @@ def test_interval_estimates_decide_by_the_probability_of_improvement(tmp_path):
         (tmp_path / str(job) / "eval500.json").unlink()
     (row,) = interval_estimates(find_runs(tmp_path), reps=2000)
     assert row["verdict"] == "has too few seeds for a verdict against"
+
+
+def test_report_gives_each_runs_age_of_trained_data(tmp_path):
+    from torchrl_ere.training.aggregation import age_table, data_age
+
+    _game_run(tmp_path, "0", "KickAndDefend", ["method=ppo", "seed=0"], [0.1] * 10, [0.2] * 10)
+    assert age_table(find_runs(tmp_path)) == ""  # a run that logged no ages: no section
+    _game_run(tmp_path, "1", "KickAndDefend", ["method=ere", "seed=0"], [0.1] * 10, [0.2] * 10)
+    fresh, older = {"0": 1.0, "1": 0.0, "2": 0.0, "3plus": 0.0}, {"0": 0.5, "1": 0.25, "2": 0.25, "3plus": 0.0}
+    rows = [json.loads(line) for line in (tmp_path / "1" / "metrics.jsonl").read_text().splitlines()]
+    rows = [{**row, **{f"train/stale_{k}": v for k, v in (older if i == 9 else fresh).items()},
+             "train/mean_age": 2.0 if i == 9 else 0.0} for i, row in enumerate(rows)]  # the last tenth is older
+    rows.insert(4, {"train/frames": 4500.0, "train/mean_age": float("nan")})  # a batch that trained nothing
+    (tmp_path / "1" / "metrics.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
+    age = data_age(rows)
+    assert list(age) == ["train/stale_0", "train/stale_1", "train/stale_2", "train/stale_3plus", "train/mean_age"]
+    assert age["train/mean_age"] == (pytest.approx(0.2), 2.0)  # the NaN row is skipped, not averaged
+    assert age["train/stale_0"] == (pytest.approx(0.95), 0.5) and age["train/stale_3plus"] == (0.0, 0.0)
+    table = age_table(find_runs(tmp_path))
+    assert "| game | setting | seed | age 0 % | age 1 % | age 2 % | age 3+ % | mean age | mean age, last tenth |" in table
+    assert "| KickAndDefend | method=ere | 0 | 95 | 2 | 2 | 0 | 0.20 | 2.00 |" in table
+    assert "method=ppo" not in table  # it logged no ages: no row
+    assert "## Age of the trained data, per run" in write_report(tmp_path, tmp_path / "out")["markdown"].read_text()

@@ -93,6 +93,8 @@ class Run:
     """Per row: at least ``experiment.window`` episodes had finished (rows without episode counts: True)."""
     evaluations: list[dict] = field(default_factory=list)
     """``python -m torchrl_ere.evaluate`` results found in the run folder (:func:`read_evaluations`)."""
+    age: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """The age of the data it trained on, as the loop logged it (:func:`data_age`): ``(run, last tenth)``."""
 
     def best(self, series: list[float]) -> float:
         values = [v for v in series if v is not None and math.isfinite(v)]
@@ -228,7 +230,8 @@ def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
         runs.append(Run(run_dir, "", seed, [r.get("train/frames") for r in rows],
                         [r.get(CURVES[0]) for r in rows], [r.get(CURVES[1]) for r in rows], game, victim,
                         overrides, method=method_of(cfg),
-                        full_window=[n >= window for n in finished], evaluations=read_evaluations(run_dir)))
+                        full_window=[n >= window for n in finished], evaluations=read_evaluations(run_dir),
+                        age=data_age(rows)))
         choices.append(kept)
     if not runs:
         raise FileNotFoundError(f"no training runs (metrics.jsonl) under {', '.join(map(str, _roots(root)))}")
@@ -242,6 +245,50 @@ def find_runs(root: str | Path | Sequence[str | Path]) -> list[Run]:
         r.setting = _joined(x for x in p if x not in shared) or _unnamed(r)
         r.label = _joined(x for x in lab if x not in common) or _unnamed(r)
     return runs
+
+
+AGE_SHARE = "train/stale_"  # + "<k>": the share of trained steps collected k policy updates earlier
+AGE_MEAN = "train/mean_age"
+
+
+def data_age(rows: list[dict]) -> dict[str, tuple[float, float]]:
+    """Each age-of-data metric a run logged (``train/stale_<k>``: the share of its trained steps collected
+    ``k`` policy updates before the update that used them; ``train/mean_age``), averaged over its iterations
+    and over their last tenth: ``{key: (run, last tenth)}``, in the order the loop logs them."""
+    keys = [k for k in dict.fromkeys(k for r in rows for k in r) if k.startswith(AGE_SHARE) or k == AGE_MEAN]
+    last = rows[-max(1, len(rows) // 10):]
+
+    def mean(some: list[dict], key: str) -> float:
+        values = [r[key] for r in some if isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
+        return statistics.fmean(values) if values else math.nan
+
+    return {key: (mean(rows, key), mean(last, key)) for key in keys}
+
+
+def age_table(runs: list[Run]) -> str:
+    """Markdown, one row per run that logged the age of its trained data (:func:`data_age`), games in the
+    paper's order; empty when none did."""
+    aged = [r for r in runs if r.age]
+    if not aged:
+        return ""
+    keys = list(dict.fromkeys(k for r in aged for k in r.age))
+    shares = [k for k in keys if k.startswith(AGE_SHARE)]
+    rank = {game: i for i, game in enumerate(_ordered_games(r.game or UNKNOWN_GAME for r in aged))}
+    column = {setting: i for i, setting in enumerate(dict.fromkeys(r.setting for r in aged))}
+    aged.sort(key=lambda r: (rank[r.game or UNKNOWN_GAME], column[r.setting], r.seed is None, r.seed or 0))
+    head = ["game", "setting", "seed", *(f"age {k.removeprefix(AGE_SHARE).replace('plus', '+')} %"
+                                        for k in shares), "mean age", "mean age, last tenth"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in aged:
+        cells = [r.game or UNKNOWN_GAME, r.setting, str(r.seed)]
+        cells += [f"{100 * r.age[k][0]:.0f}" if k in r.age and math.isfinite(r.age[k][0]) else "-" for k in shares]
+        cells += [f"{r.age[AGE_MEAN][i]:.2f}" if AGE_MEAN in r.age and math.isfinite(r.age[AGE_MEAN][i]) else "-"
+                  for i in (0, 1)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return ("## Age of the trained data, per run\n\nage k %: the share of the trained steps collected k policy "
+            "updates before the update that trained on them; mean age: in updates. Means over the run's iterations "
+            "(and over their last tenth). PPO trains on the batch it just collected (age 0); ERE holds unfinished "
+            "episodes until they end.\n\n" + "\n".join(lines) + "\n")
 
 
 EVALUATION_KEYS = ("episodes", "win_rate", "tie_rate", "loss_rate", "opponent", "adversary_deterministic")
@@ -551,11 +598,14 @@ def to_markdown(summary) -> str:
 
 
 def report_markdown(runs: list[Run]) -> str:
-    """The paper's tables, then one row per configuration, then the evaluations (if any)."""
+    """The paper's tables, then one row per configuration, then the evaluations, their interval estimates
+    and the age of each run's trained data (each if any)."""
     evaluations, intervals = evaluation_table(runs), interval_table(interval_estimates(runs))
+    ages = age_table(runs)
     return (f"## As the paper lays them out\n\n{paper_tables(runs)}\n"
             f"## Per configuration (all games)\n\n{to_markdown(summarise(runs))}"
-            + (f"\n{evaluations}" if evaluations else "") + (f"\n{intervals}" if intervals else ""))
+            + (f"\n{evaluations}" if evaluations else "") + (f"\n{intervals}" if intervals else "")
+            + (f"\n{ages}" if ages else ""))
 
 
 def curves_figure(runs: list[Run], metric: str = "win"):
