@@ -1,0 +1,13 @@
+- env=KickAndDefend
+- victim.spec=zoo\:1
+- experiment.frames_per_batch=16384
+- experiment.games_per_worker=128
+- experiment.progress_bar=False
+- experiment.checkpoint_every=3
+- experiment.checkpoint_every=3
+- method=ere
+- seed=4
+- experiment.total_frames=5013504
+- experiment.threads_per_worker=1
+- experiment.threads=1
+- experiment.checkpoint_every=3
