@@ -278,17 +278,17 @@ def age_table(runs: list[Run]) -> str:
     aged.sort(key=lambda r: (rank[r.game or UNKNOWN_GAME], column[r.setting], r.seed is None, r.seed or 0))
     head = ["game", "setting", "seed", *(f"age {k.removeprefix(AGE_SHARE).replace('plus', '+')} %"
                                         for k in shares), "mean age", "mean age, last tenth"]
-    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    cells = []
     for r in aged:
-        cells = [r.game or UNKNOWN_GAME, r.setting, str(r.seed)]
-        cells += [f"{100 * r.age[k][0]:.0f}" if k in r.age and math.isfinite(r.age[k][0]) else "-" for k in shares]
-        cells += [f"{r.age[AGE_MEAN][i]:.2f}" if AGE_MEAN in r.age and math.isfinite(r.age[AGE_MEAN][i]) else "-"
-                  for i in (0, 1)]
-        lines.append("| " + " | ".join(cells) + " |")
+        row = [r.game or UNKNOWN_GAME, r.setting, str(r.seed)]
+        row += [f"{100 * r.age[k][0]:.0f}" if k in r.age and math.isfinite(r.age[k][0]) else "-" for k in shares]
+        row += [f"{r.age[AGE_MEAN][i]:.2f}" if AGE_MEAN in r.age and math.isfinite(r.age[AGE_MEAN][i]) else "-"
+                for i in (0, 1)]
+        cells.append(row)
     return ("## Age of the trained data, per run\n\nage k %: the share of the trained steps collected k policy "
             "updates before the update that trained on them; mean age: in updates. Means over the run's iterations "
             "(and over their last tenth). PPO trains on the batch it just collected (age 0); ERE holds unfinished "
-            "episodes until they end.\n\n" + "\n".join(lines) + "\n")
+            "episodes until they end.\n\n" + markdown_table(require_pandas().DataFrame(cells, columns=head)))
 
 
 EVALUATION_KEYS = ("episodes", "win_rate", "tie_rate", "loss_rate", "opponent", "adversary_deterministic")
